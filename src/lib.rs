@@ -1,0 +1,49 @@
+//! # softgrain
+//!
+//! Deterministic ensembles of 2D soft-grain packings: N inflated membranes (closed spring-mass
+//! rings of n points) squeezed in a walled square box, after J. A. Åström and M. Karttunen,
+//! *Cell aggregation: Packing soft grains*, Phys. Rev. E 73, 062301 (2006),
+//! doi:10.1103/PhysRevE.73.062301. The model is specified in MODEL.md (shared with the project).
+//!
+//! ## Module map (physics core first; nothing in it knows about files or the CLI)
+//!
+//! * [`math`]: `Real`, `Vec2`, polygon helpers; the units convention.
+//! * [`model`]: [`SceneParams`] (validated scene), [`Packing`] (SoA state), seeded placement.
+//! * [`forces`]: springs, both pressure laws, contacts of both friction types, walls; the Verlet
+//!   list with a skin built from a cell list.
+//! * [`relax`]: FIRE 2.0 and damped Verlet; [`StopReason`] as data.
+//! * [`topology`]: tangle detection (point inside another membrane, self-crossing).
+//! * [`observables`]: wall forces, areas, porosity, contacts, Z, energies.
+//! * [`protocol`]: inflation (quasi-static or ramped) and compression; [`run_replica`].
+//! * [`theory`]: the free-energy predictions, paper forms and exact discrete forms.
+//!
+//! Above the core: [`spec`] (TOML input with positions) and [`cli`].
+//!
+//! ## Units
+//! Reduced units: `r0` sets the length unit and the point mass `m` the mass unit; forces are in
+//! the units of `E = eps*l0` and `P*l0`.
+#![warn(missing_docs)]
+#![deny(clippy::float_cmp)]
+
+pub mod cli;
+pub mod forces;
+pub mod math;
+pub mod model;
+pub mod observables;
+pub mod protocol;
+pub mod relax;
+pub mod spec;
+pub mod theory;
+pub mod topology;
+
+pub use forces::{ForceField, ForceParams};
+pub use math::{Real, Vec2};
+pub use model::{Friction, Packing, PressureLaw, SceneParams};
+pub use protocol::{
+    Mode, ProtocolParams, ReplicaSummary, SimError, Stage, StepRecord, run_replica,
+};
+pub use relax::{Method, RelaxParams, StopReason};
+pub use spec::{Scenario, SpecError};
+
+/// Version of the physics: bump by hand whenever results of a replica would change.
+pub const PHYSICS_VERSION: u32 = 1;

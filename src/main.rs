@@ -1,0 +1,15 @@
+//! The `softgrain` binary: parse flags, run, map errors to an exit code.
+
+use clap::Parser;
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let cli = softgrain::cli::Cli::parse();
+    match softgrain::cli::run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,220 @@
+//! What is measured at every recorded step (MODEL.md section 6).
+//!
+//! [`observe`] reads a relaxed state and its force field and returns an [`Observation`]: wall
+//! forces (total and per wall), the net inflation force, areas, perimeters, porosity, contacts
+//! between membranes with their force vectors and split along/across the centroid line, Z, and
+//! energies where they exist. It allocates (once per recorded step, not per integration step).
+
+use crate::forces::{ForceField, inflation_net_force};
+use crate::math::{Real, Vec2, polygon_area, polygon_centroid, polygon_perimeter};
+use crate::model::{Packing, PressureLaw, SceneParams};
+use crate::theory;
+use serde::Serialize;
+
+/// One membrane at one step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MembraneObs {
+    /// Membrane index.
+    pub membrane: u32,
+    /// Shoelace area a_i.
+    pub area: Real,
+    /// Perimeter.
+    pub perimeter: Real,
+    /// Reduced area N a_i / L^2.
+    pub reduced_area: Real,
+    /// Area centroid.
+    pub cx: Real,
+    /// Area centroid.
+    pub cy: Real,
+    /// Membranes it touches.
+    pub n_contacts: u32,
+    /// Walls it touches (0-4).
+    pub n_wall_contacts: u32,
+    /// Predicted mean contact force F_a = |f(P, r_i)| / Z, r_i = sqrt(a_i / pi) (None when Z = 0).
+    pub f_a: Option<Real>,
+}
+
+/// One pair of membranes in contact at one step: the force membrane `j` exerts on membrane `i`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ContactObs {
+    /// First membrane (i < j).
+    pub i: u32,
+    /// Second membrane.
+    pub j: u32,
+    /// Force of j on i, x.
+    pub fx: Real,
+    /// Force of j on i, y.
+    pub fy: Real,
+    /// |F|.
+    pub f: Real,
+    /// Component along the centroid line from i to j, positive when compressive (pushes i away).
+    pub f_normal: Real,
+    /// Component across the centroid line (signed, `n x F`).
+    pub f_tangential: Real,
+    /// Active contact terms (point pairs for `high`, point-polygon terms for `zero`).
+    pub terms: u32,
+}
+
+/// Everything measured on one state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Observation {
+    /// Total normal wall force F_w.
+    pub f_wall: Real,
+    /// Force on the wall x = 0.
+    pub f_wall_left: Real,
+    /// Force on the wall x = L.
+    pub f_wall_right: Real,
+    /// Force on the wall y = 0.
+    pub f_wall_bottom: Real,
+    /// Force on the wall y = L.
+    pub f_wall_top: Real,
+    /// Wall pressure p_w = F_w / (4 L).
+    pub p_wall: Real,
+    /// Net inflation force over all membranes, x (zero under law `area`).
+    pub f_inflation_net_x: Real,
+    /// Net inflation force over all membranes, y.
+    pub f_inflation_net_y: Real,
+    /// Area fraction tau = sum a_i / L^2.
+    pub area_fraction: Real,
+    /// Porosity 1 - tau.
+    pub porosity: Real,
+    /// Mean membrane-membrane contacts per membrane.
+    pub z: Real,
+    /// Mean wall contacts per membrane.
+    pub z_wall: Real,
+    /// Number of contacting membrane pairs.
+    pub n_contacts: u32,
+    /// Mean contact force magnitude (0 without contacts).
+    pub f_contact_mean: Real,
+    /// Mean membrane area.
+    pub area_mean: Real,
+    /// Largest point force.
+    pub residual: Real,
+    /// Total energy (law `area` only: law `l0` has none).
+    pub energy: Option<Real>,
+    /// Springs + contacts + walls energy (both laws).
+    pub energy_elastic: Real,
+    /// Longest spring over its rest length.
+    pub stretch_max: Real,
+    /// Per membrane.
+    pub membranes: Vec<MembraneObs>,
+    /// Per contacting pair.
+    pub contacts: Vec<ContactObs>,
+}
+
+/// Measures a state whose forces (`pack.force`) are current for `ff`.
+pub fn observe(
+    scene: &SceneParams,
+    pack: &Packing,
+    ff: &mut ForceField,
+    p_l0: Real,
+) -> Observation {
+    let nm = pack.n_membranes;
+    let l = pack.box_size;
+    let walls = ff.walls;
+    let net = inflation_net_force(&ff.params, &pack.pos);
+    let mut membranes: Vec<MembraneObs> = Vec::with_capacity(nm);
+    let mut centroids = Vec::with_capacity(nm);
+    let h = 0.5 * ff.params.dc;
+    for k in 0..nm {
+        let ring = pack.membrane(k);
+        let a = polygon_area(ring);
+        let c = polygon_centroid(ring);
+        centroids.push(c);
+        let mut touch = [false; 4];
+        for p in ring {
+            touch[0] |= p.x < h;
+            touch[1] |= p.x > l - h;
+            touch[2] |= p.y < h;
+            touch[3] |= p.y > l - h;
+        }
+        membranes.push(MembraneObs {
+            membrane: k as u32,
+            area: a,
+            perimeter: polygon_perimeter(ring),
+            reduced_area: nm as Real * a / (l * l),
+            cx: c.x,
+            cy: c.y,
+            n_contacts: 0,
+            n_wall_contacts: touch.iter().filter(|&&t| t).count() as u32,
+            f_a: None,
+        });
+    }
+    let mut contacts = Vec::new();
+    for ((i, j), pf) in ff.pair_forces(&pack.pos) {
+        let d = centroids[j as usize] - centroids[i as usize];
+        let dn = d.norm();
+        let nhat = if dn > 0.0 {
+            d * (1.0 / dn)
+        } else {
+            Vec2::new(1.0, 0.0)
+        };
+        membranes[i as usize].n_contacts += 1;
+        membranes[j as usize].n_contacts += 1;
+        contacts.push(ContactObs {
+            i,
+            j,
+            fx: pf.force.x,
+            fy: pf.force.y,
+            f: pf.force.norm(),
+            f_normal: -pf.force.dot(nhat),
+            f_tangential: nhat.cross(pf.force),
+            terms: pf.terms,
+        });
+    }
+    let z = 2.0 * contacts.len() as Real / nm as Real;
+    for m in &mut membranes {
+        let r_i = (m.area.max(0.0) / std::f64::consts::PI).sqrt();
+        m.f_a = theory::mean_contact_force(scene, p_l0, r_i, z);
+    }
+    let total_area: Real = membranes.iter().map(|m| m.area).sum();
+    let tau = total_area / (l * l);
+    let f_mean = if contacts.is_empty() {
+        0.0
+    } else {
+        contacts.iter().map(|c| c.f).sum::<Real>() / contacts.len() as Real
+    };
+    let e = ff.energy(&pack.pos);
+    let stretch_max = max_spring(pack) / ff.params.l0;
+    Observation {
+        f_wall: walls.total(),
+        f_wall_left: walls.left,
+        f_wall_right: walls.right,
+        f_wall_bottom: walls.bottom,
+        f_wall_top: walls.top,
+        p_wall: walls.total() / (4.0 * l),
+        f_inflation_net_x: net.x,
+        f_inflation_net_y: net.y,
+        area_fraction: tau,
+        porosity: 1.0 - tau,
+        z,
+        z_wall: membranes
+            .iter()
+            .map(|m| m.n_wall_contacts as Real)
+            .sum::<Real>()
+            / nm as Real,
+        n_contacts: contacts.len() as u32,
+        f_contact_mean: f_mean,
+        area_mean: total_area / nm as Real,
+        residual: crate::relax::max_force(&pack.force),
+        energy: match scene.pressure_law {
+            PressureLaw::Area => Some(e.total()),
+            PressureLaw::L0 => None,
+        },
+        energy_elastic: e.springs + e.contacts + e.walls,
+        stretch_max,
+        membranes,
+        contacts,
+    }
+}
+
+fn max_spring(pack: &Packing) -> Real {
+    let n = pack.n_points;
+    let mut m: Real = 0.0;
+    for ring in pack.pos.chunks_exact(n) {
+        for s in 0..n {
+            m = m.max((ring[(s + 1) % n] - ring[s]).norm());
+        }
+    }
+    m
+}

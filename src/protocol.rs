@@ -1,0 +1,378 @@
+//! Protocols (MODEL.md section 5): inflation, quasi-static or ramped, and compression.
+//!
+//! [`run_replica`] is the one entry point: place the membranes, walk the pressure schedule,
+//! relax (or ramp) to each pressure, check the state for bursts and tangles, observe, and hand
+//! each [`StepRecord`] to a callback as soon as it exists, so that a caller can stream records and
+//! keep everything finished even when a later step fails. A replica is a pure function of its
+//! scene, protocol and relaxation parameters.
+
+use crate::forces::{ForceField, ForceParams};
+use crate::math::Real;
+use crate::model::placement::{PlacementError, place};
+use crate::model::{Packing, ParamError, PressureLaw, SceneParams, check_range};
+use crate::observables::{Observation, observe};
+use crate::relax::{
+    RelaxContext, RelaxParams, StopReason, damped_step, damping_rate, md_step, relax,
+};
+use crate::topology::find_tangle;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// How the pressure is raised.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Relax to mechanical equilibrium at every pressure of the schedule.
+    Quasistatic,
+    /// Damped dynamics with P*l0 rising continuously at `rate`, recorded at the schedule.
+    Ramped,
+}
+
+impl fmt::Display for Mode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Mode::Quasistatic => "quasistatic",
+            Mode::Ramped => "ramped",
+        })
+    }
+}
+
+/// What a replica does after placement.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ProtocolParams {
+    /// Recorded pressures P*l0, non-decreasing (default: `0, 1, ..., 60`).
+    pub schedule: Vec<Real>,
+    /// Quasi-static or ramped (default: `quasistatic`).
+    pub mode: Mode,
+    /// Ramp rate of P*l0 per unit time (ramped only; default: `1`). Slower is closer to
+    /// quasi-static and proportionally more expensive.
+    pub rate: Real,
+    /// Relative box change dL/L of the compression protocol at the last pressure, or `None`
+    /// (default: `None`). K comes from central differences at L(1 - dL/L) and L(1 + dL/L).
+    pub compress: Option<Real>,
+}
+
+impl Default for ProtocolParams {
+    fn default() -> Self {
+        ProtocolParams {
+            schedule: (0..=60).map(|k| k as Real).collect(),
+            mode: Mode::Quasistatic,
+            rate: 1.0,
+            compress: None,
+        }
+    }
+}
+
+impl ProtocolParams {
+    /// Checks ranges; errors name the key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if self.schedule.is_empty() || self.schedule.len() > 10_000_000 {
+            return Err(ParamError {
+                key: "protocol.p_l0",
+                message: format!("needs 1 to 1e7 pressures, got {}", self.schedule.len()),
+            });
+        }
+        for (k, w) in self.schedule.windows(2).enumerate() {
+            if !(w[1] >= w[0]) {
+                return Err(ParamError {
+                    key: "protocol.p_l0",
+                    message: format!(
+                        "pressures must be non-decreasing, got {} after {} (entry {})",
+                        w[1],
+                        w[0],
+                        k + 1
+                    ),
+                });
+            }
+        }
+        for &p in &self.schedule {
+            check_range("protocol.p_l0", p, 0.0, 1e9, false)?;
+        }
+        check_range("protocol.rate", self.rate, 0.0, 1e9, true)?;
+        if let Some(c) = self.compress {
+            check_range("protocol.compress", c, 0.0, 0.2, true)?;
+        }
+        Ok(())
+    }
+}
+
+/// Which part of the protocol a record belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// The inflation schedule.
+    Inflate,
+    /// Compression at the last pressure (box L(1 +- dL/L)).
+    Compress,
+}
+
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Stage::Inflate => "inflate",
+            Stage::Compress => "compress",
+        })
+    }
+}
+
+/// One recorded step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Position in the record sequence (0, 1, ...).
+    pub step: u32,
+    /// Inflation or compression.
+    pub stage: Stage,
+    /// Pressure force P*l0.
+    pub p_l0: Real,
+    /// Box side at this record.
+    pub box_size: Real,
+    /// Why the relaxation (or ramp segment) stopped.
+    pub stop: StopReason,
+    /// Integration steps spent reaching this record.
+    pub relax_steps: u64,
+    /// Measurements.
+    pub obs: Observation,
+}
+
+/// How a replica ended.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplicaSummary {
+    /// `Converged` when every relaxation converged; `MaxSteps` when some did not; `Ramped` for a
+    /// completed ramp; otherwise the fatal reason that ended the run.
+    pub stop: StopReason,
+    /// Records emitted.
+    pub n_records: u32,
+    /// Relaxations that ran out of steps.
+    pub n_unconverged: u32,
+    /// Integration steps in total.
+    pub total_steps: u64,
+    /// Point-steps (integration steps times points).
+    pub point_steps: u64,
+    /// Pressure at which a fatal stop happened.
+    pub failed_at_p_l0: Option<Real>,
+    /// Bulk modulus K = -V dp_w/dV from the compression protocol.
+    pub bulk_modulus: Option<Real>,
+}
+
+/// Why a replica could not start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A parameter out of range.
+    #[error("invalid parameter {0}")]
+    Param(#[from] ParamError),
+    /// No initial placement.
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+}
+
+struct Runner<'a> {
+    scene: &'a SceneParams,
+    rp: &'a RelaxParams,
+    pack: Packing,
+    ff: ForceField,
+    dt_md: Real,
+    gamma: Real,
+    total_steps: u64,
+}
+
+impl Runner<'_> {
+    fn ctx(&self, p_l0: Real) -> RelaxContext {
+        let scale = p_l0.max(1e-3 * self.scene.eps_l0);
+        RelaxContext {
+            mass: self.scene.mass,
+            dt_md: self.dt_md,
+            tol_abs: self.rp.tol * scale,
+            gamma: self.gamma,
+        }
+    }
+
+    fn set_pressure(&mut self, p_l0: Real) {
+        self.ff.params.p = p_l0 / self.scene.l0();
+    }
+
+    fn burst_check(&self, p_l0: Real) -> Option<StopReason> {
+        let pb = self.scene.burst_p_l0()?;
+        (p_l0 >= pb).then(|| {
+            StopReason::Burst(format!(
+                "P*l0 = {p_l0} is at or beyond the burst pressure 2 eps tan(pi/n) * l0 = {pb:.6} of law 'area'"
+            ))
+        })
+    }
+
+    /// Relax at the current pressure, then check topology.
+    fn relax_here(&mut self, p_l0: Real) -> (StopReason, u64) {
+        let ctx = self.ctx(p_l0);
+        let out = relax(&mut self.pack, &mut self.ff, self.rp, ctx);
+        self.total_steps += out.steps;
+        (self.after(out.stop), out.steps)
+    }
+
+    fn after(&self, stop: StopReason) -> StopReason {
+        if stop.is_fatal() {
+            return stop;
+        }
+        match find_tangle(&self.pack) {
+            Some(t) => StopReason::Tangled(t.to_string()),
+            None => stop,
+        }
+    }
+
+    /// Damped dynamics from `p_from` to `p_to` at the ramp rate.
+    fn ramp(&mut self, p_from: Real, p_to: Real, rate: Real) -> (StopReason, u64) {
+        let nsteps = (((p_to - p_from) / (rate * self.dt_md)).ceil() as u64).max(1);
+        self.ff.compute(&self.pack.pos, &mut self.pack.force);
+        for s in 1..=nsteps {
+            let p = p_from + (p_to - p_from) * s as Real / nsteps as Real;
+            if let Some(b) = self.burst_check(p) {
+                self.total_steps += s;
+                return (b, s);
+            }
+            self.set_pressure(p);
+            damped_step(
+                &mut self.pack,
+                &mut self.ff,
+                self.dt_md,
+                self.gamma,
+                self.scene.mass,
+            );
+            if s % 256 == 0 || s == nsteps {
+                let fmax = crate::relax::max_force(&self.pack.force);
+                if !fmax.is_finite() {
+                    self.total_steps += s;
+                    return (
+                        StopReason::Diverged(format!("non-finite force during ramp at P*l0 = {p}")),
+                        s,
+                    );
+                }
+            }
+        }
+        self.total_steps += nsteps;
+        (self.after(StopReason::Ramped), nsteps)
+    }
+}
+
+/// Runs one replica; calls `on_record` with each finished record and the state it describes.
+/// Fatal stops (burst, tangle, divergence) end the run and are reported in the summary; the
+/// records emitted before them stand.
+pub fn run_replica(
+    scene: &SceneParams,
+    protocol: &ProtocolParams,
+    rp: &RelaxParams,
+    mut on_record: impl FnMut(&StepRecord, &Packing),
+) -> Result<ReplicaSummary, SimError> {
+    scene.validate()?;
+    protocol.validate()?;
+    rp.validate()?;
+    let pack = place(scene)?;
+    let fp = ForceParams::new(scene, protocol.schedule[0]);
+    let dt_md = md_step(rp.dt_frac, scene.mass, scene.k_max());
+    let mut r = Runner {
+        scene,
+        rp,
+        pack,
+        ff: ForceField::new(fp, rp.skin * scene.dc()),
+        dt_md,
+        gamma: damping_rate(rp, scene.mass, scene.k_max()),
+        total_steps: 0,
+    };
+    let mut summary = ReplicaSummary {
+        stop: StopReason::Converged,
+        n_records: 0,
+        n_unconverged: 0,
+        total_steps: 0,
+        point_steps: 0,
+        failed_at_p_l0: None,
+        bulk_modulus: None,
+    };
+    let mut emit = |r: &mut Runner,
+                    stage: Stage,
+                    p_l0: Real,
+                    stop: StopReason,
+                    steps: u64,
+                    summary: &mut ReplicaSummary| {
+        let obs = observe(r.scene, &r.pack, &mut r.ff, p_l0);
+        if stop == StopReason::MaxSteps {
+            summary.n_unconverged += 1;
+        }
+        let rec = StepRecord {
+            step: summary.n_records,
+            stage,
+            p_l0,
+            box_size: r.pack.box_size,
+            stop,
+            relax_steps: steps,
+            obs,
+        };
+        summary.n_records += 1;
+        on_record(&rec, &r.pack);
+        rec.obs.p_wall
+    };
+    let finish = |r: &Runner, mut s: ReplicaSummary| {
+        s.total_steps = r.total_steps;
+        s.point_steps = r.total_steps * scene.n_total() as u64;
+        if !s.stop.is_fatal() {
+            s.stop = match (protocol.mode, s.n_unconverged) {
+                (_, k) if k > 0 => StopReason::MaxSteps,
+                (Mode::Ramped, _) => StopReason::Ramped,
+                _ => StopReason::Converged,
+            };
+        }
+        s
+    };
+    let mut prev_p = protocol.schedule[0];
+    for (k, &p_l0) in protocol.schedule.iter().enumerate() {
+        if let Some(b) = r.burst_check(p_l0) {
+            summary.stop = b;
+            summary.failed_at_p_l0 = Some(p_l0);
+            return Ok(finish(&r, summary));
+        }
+        let (stop, steps) = if protocol.mode == Mode::Ramped && k > 0 {
+            r.ramp(prev_p, p_l0, protocol.rate)
+        } else {
+            r.set_pressure(p_l0);
+            r.relax_here(p_l0)
+        };
+        prev_p = p_l0;
+        if stop.is_fatal() {
+            summary.stop = stop;
+            summary.failed_at_p_l0 = Some(p_l0);
+            return Ok(finish(&r, summary));
+        }
+        emit(&mut r, Stage::Inflate, p_l0, stop, steps, &mut summary);
+    }
+    if let Some(dl) = protocol.compress {
+        let p_l0 = *protocol.schedule.last().expect("validated non-empty");
+        r.set_pressure(p_l0);
+        if protocol.mode == Mode::Ramped {
+            let (stop, _) = r.relax_here(p_l0);
+            if stop.is_fatal() {
+                summary.stop = stop;
+                summary.failed_at_p_l0 = Some(p_l0);
+                return Ok(finish(&r, summary));
+            }
+        }
+        let base = r.pack.clone();
+        let l = scene.box_size;
+        let mut pw = [0.0; 2];
+        for (i, sign) in [-1.0, 1.0].into_iter().enumerate() {
+            r.pack = base.clone();
+            r.pack.rescale_box(l * (1.0 + sign * dl));
+            r.ff.params.box_size = r.pack.box_size;
+            let (stop, steps) = r.relax_here(p_l0);
+            if stop.is_fatal() {
+                summary.stop = stop;
+                summary.failed_at_p_l0 = Some(p_l0);
+                return Ok(finish(&r, summary));
+            }
+            pw[i] = emit(&mut r, Stage::Compress, p_l0, stop, steps, &mut summary);
+        }
+        let (lm, lp) = (l * (1.0 - dl), l * (1.0 + dl));
+        let (vm, vp) = (lm * lm, lp * lp);
+        summary.bulk_modulus = Some(-(l * l) * (pw[1] - pw[0]) / (vp - vm));
+        r.pack = base;
+        r.ff.params.box_size = l;
+    }
+    let _ = PressureLaw::L0;
+    Ok(finish(&r, summary))
+}
