@@ -1,0 +1,511 @@
+//! Physics checks a physicist would trust: exact discrete equilibria, force = -grad E by finite
+//! differences, momentum balance, the pressure law's net force, wall balance, bursts, tangles.
+
+mod common;
+
+use common::*;
+use softgrain::forces::{ForceField, ForceParams, inflation_net_force, segment_term};
+use softgrain::math::polygon_centroid;
+use softgrain::protocol::{Mode, ProtocolParams, run_replica};
+use softgrain::relax::{Method, RelaxParams, StopReason};
+use softgrain::theory::equilibrium_radius;
+use softgrain::{Friction, Packing, PressureLaw, Real, SceneParams, Vec2};
+
+fn run_collect(
+    scene: &SceneParams,
+    proto: &ProtocolParams,
+    rp: &RelaxParams,
+) -> (
+    Vec<softgrain::StepRecord>,
+    softgrain::ReplicaSummary,
+    Option<Packing>,
+) {
+    let mut recs = Vec::new();
+    let mut last = None;
+    let s = run_replica(scene, proto, rp, |r, p| {
+        recs.push(r.clone());
+        last = Some(p.clone());
+    })
+    .unwrap();
+    (recs, s, last)
+}
+
+fn one_pressure(p: Real) -> ProtocolParams {
+    ProtocolParams {
+        schedule: vec![p],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn isolated_membrane_reaches_exact_radius_both_laws() {
+    for law in [PressureLaw::L0, PressureLaw::Area] {
+        for n in [8usize, 64, 256] {
+            let mut scene = SceneParams {
+                n_membranes: 1,
+                n_points: n,
+                box_size: 12.0,
+                pressure_law: law,
+                ..Default::default()
+            };
+            let p_l0 = match law {
+                PressureLaw::L0 => 20.0,
+                PressureLaw::Area => 0.3 * scene.burst_p_l0().unwrap(),
+            };
+            scene.seed = 7;
+            // 1e-10 of P*l0 pins r to ~1e-9 relative (radial stiffness ~ 2 eps sin^2(pi/n));
+            // 1e-12 is below the rounding floor of forces built from tensions ~ 1e2.
+            let rp = RelaxParams {
+                tol: 1e-10,
+                ..Default::default()
+            };
+            let (recs, sum, pack) = run_collect(&scene, &one_pressure(p_l0), &rp);
+            assert_eq!(sum.stop, StopReason::Converged, "{law} n={n}");
+            assert_eq!(recs.len(), 1);
+            let pack = pack.unwrap();
+            let c = polygon_centroid(pack.membrane(0));
+            let re = equilibrium_radius(&scene, p_l0).unwrap();
+            for p in pack.membrane(0) {
+                let r = (*p - c).norm();
+                assert!(
+                    ((r - re) / re).abs() < 1e-8,
+                    "{law} n={n}: r = {r}, exact {re}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn area_law_bursts_just_above_limit_and_holds_just_below() {
+    let scene = SceneParams {
+        n_membranes: 1,
+        n_points: 16,
+        box_size: 400.0,
+        pressure_law: PressureLaw::Area,
+        ..Default::default()
+    };
+    let pb = scene.burst_p_l0().unwrap();
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 0.5 * pb, 1.01 * pb],
+        ..Default::default()
+    };
+    let (recs, sum, _) = run_collect(&scene, &proto, &RelaxParams::default());
+    assert!(matches!(sum.stop, StopReason::Burst(_)), "{:?}", sum.stop);
+    assert_eq!(recs.len(), 2);
+    assert_eq!(sum.failed_at_p_l0, Some(1.01 * pb));
+    for r in &recs {
+        let j = softgrain::cli::record_json(r);
+        for (k, v) in j.as_object().unwrap() {
+            if let Some(x) = v.as_f64() {
+                assert!(x.is_finite(), "{k} = {x}");
+            }
+        }
+    }
+    // 1% below: an equilibrium exists (r_e = 100 r0 fits the box) and is reached.
+    let rp = RelaxParams {
+        tol: 1e-9,
+        ..Default::default()
+    };
+    let (recs, sum, pack) = run_collect(&scene, &one_pressure(0.99 * pb), &rp);
+    assert_eq!(sum.stop, StopReason::Converged);
+    let re = equilibrium_radius(&scene, 0.99 * pb).unwrap();
+    let pack = pack.unwrap();
+    let c = polygon_centroid(pack.membrane(0));
+    assert!((((pack.pos[0] - c).norm() - re) / re).abs() < 1e-6);
+    assert!(recs[0].obs.residual.is_finite());
+}
+
+/// Central finite differences of `energy` against `compute` at every coordinate.
+fn check_gradient(fp: ForceParams, pos: Vec<Vec2>, what: &str) {
+    let mut ff = ForceField::new(fp, 0.5 * fp.dc);
+    let mut force = vec![Vec2::ZERO; pos.len()];
+    ff.compute(&pos, &mut force);
+    let e0 = ff.energy(&pos).total();
+    let scale = force.iter().map(|f| f.norm()).fold(0.0, Real::max);
+    assert!(
+        scale > 0.0,
+        "{what}: no force at all; the test would prove nothing"
+    );
+    let h = 1e-6 * fp.l0;
+    let mut worst: Real = 0.0;
+    for i in 0..pos.len() {
+        for axis in 0..2 {
+            let mut p = pos.clone();
+            let bump =
+                |p: &mut Vec<Vec2>, d: Real| if axis == 0 { p[i].x += d } else { p[i].y += d };
+            bump(&mut p, h);
+            let ep = ff.energy(&p).total();
+            bump(&mut p, -2.0 * h);
+            let em = ff.energy(&p).total();
+            let fd = -(ep - em) / (2.0 * h);
+            let an = if axis == 0 { force[i].x } else { force[i].y };
+            worst = worst.max((fd - an).abs() / scale);
+        }
+    }
+    assert!(
+        worst < 1e-6,
+        "{what}: worst |F + dE/dx| / max|F| = {worst:e} (E = {e0})"
+    );
+}
+
+fn params(
+    friction: Friction,
+    law: PressureLaw,
+    p_l0: Real,
+    n: usize,
+    box_size: Real,
+) -> ForceParams {
+    let scene = SceneParams {
+        n_points: n,
+        friction,
+        pressure_law: law,
+        box_size,
+        contact_range: 1.5,
+        ..Default::default()
+    };
+    ForceParams::new(&scene, p_l0)
+}
+
+#[test]
+fn force_is_minus_gradient_for_every_conservative_part() {
+    let mut g = rng(11);
+    let n = 16;
+    // Springs alone (P = 0, far from walls, one membrane).
+    let fp = params(Friction::High, PressureLaw::Area, 0.0, n, 50.0);
+    check_gradient(
+        fp,
+        wobbly_ring(Vec2::new(25.0, 25.0), 1.1, n, 0.05, &mut g),
+        "springs",
+    );
+    // Law area (hydrostatic pressure) with springs.
+    let fp = params(Friction::High, PressureLaw::Area, 40.0, n, 50.0);
+    check_gradient(
+        fp,
+        wobbly_ring(Vec2::new(25.0, 25.0), 1.1, n, 0.05, &mut g),
+        "pressure (law area)",
+    );
+    // Contacts, both friction types: two overlapping wobbly rings (surfaces within d_c).
+    for friction in [Friction::High, Friction::Zero] {
+        let fp = params(friction, PressureLaw::Area, 0.0, n, 50.0);
+        let mut pos = wobbly_ring(Vec2::new(25.0, 25.0), 1.0, n, 0.03, &mut g);
+        pos.extend(wobbly_ring(Vec2::new(27.05, 25.1), 1.0, n, 0.03, &mut g));
+        pos.extend(wobbly_ring(Vec2::new(26.0, 26.85), 1.0, n, 0.03, &mut g));
+        check_gradient(fp, pos, &format!("contacts {friction}"));
+    }
+    // Walls: a ring pushed into the lower-left corner.
+    let fp = params(Friction::High, PressureLaw::Area, 0.0, n, 5.0);
+    check_gradient(
+        fp,
+        wobbly_ring(Vec2::new(1.0, 1.02), 1.0, n, 0.02, &mut g),
+        "walls",
+    );
+}
+
+#[test]
+fn internal_forces_balance_for_both_frictions() {
+    let mut g = rng(5);
+    let n = 24;
+    for friction in [Friction::High, Friction::Zero] {
+        for law in [PressureLaw::Area, PressureLaw::L0] {
+            let fp = params(friction, law, 25.0, n, 100.0);
+            let mut pos = wobbly_ring(Vec2::new(50.0, 50.0), 1.1, n, 0.04, &mut g);
+            pos.extend(wobbly_ring(Vec2::new(52.15, 50.1), 1.1, n, 0.04, &mut g));
+            let mut ff = ForceField::new(fp, 0.5 * fp.dc);
+            let mut f = vec![Vec2::ZERO; pos.len()];
+            ff.compute(&pos, &mut f);
+            assert!(!ff.pair_forces(&pos).is_empty(), "rings must be in contact");
+            let mut sum = Vec2::ZERO;
+            let mut scale: Real = 0.0;
+            for x in &f {
+                sum += *x;
+                scale = scale.max(x.norm());
+            }
+            // Under law l0 the pressure forces have a net push (MODEL.md section 2).
+            let net = inflation_net_force(&fp, &pos);
+            if law == PressureLaw::Area {
+                assert!(
+                    net.norm() < 1e-12 * scale * pos.len() as Real,
+                    "area-law inflation must sum to 0: {net:?}"
+                );
+            } else {
+                assert!(
+                    net.norm() > 1e-6 * fp.p * fp.l0,
+                    "uneven membranes must feel a net l0-law push"
+                );
+            }
+            let resid = sum - net;
+            assert!(
+                resid.norm() < 1e-11 * scale * pos.len() as Real,
+                "{friction} {law}: net internal force {resid:?}"
+            );
+            // Action = reaction between the two membranes: F_AB is the force B exerts on A;
+            // A's total force minus its own internal forces equals it.
+            let pf = ff.pair_forces(&pos)[&(0, 1)].force;
+            let mut fa = Vec2::ZERO;
+            for x in &f[..n] {
+                fa += *x;
+            }
+            let net_a = inflation_net_force(&fp, &pos[..n]);
+            assert!(
+                (fa - net_a - pf).norm() < 1e-9 * scale,
+                "{friction}: pair force {pf:?} vs membrane total {:?}",
+                fa - net_a
+            );
+        }
+    }
+}
+
+#[test]
+fn zero_friction_force_has_no_tangential_component() {
+    // A point above the interior of segment [p, q] feels a force along the segment normal only,
+    // and the same holds for a point against a whole (nearly flat) membrane.
+    let (p, q) = (Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.2));
+    let a = Vec2::new(0.4, 0.3);
+    let (f, t, _) = segment_term(a, p, q, 0.5, 1000.0).unwrap();
+    assert!(t > 0.0 && t < 1.0);
+    let tangent = (q - p) * (1.0 / (q - p).norm());
+    assert!(f.dot(tangent).abs() < 1e-12 * f.norm());
+    // A point of A near the flat bottom of a big many-sided B (one way: A's point against B).
+    let n = 400;
+    let big = ring(Vec2::new(0.0, 0.0), 20.0, n, 0.0);
+    let scene = SceneParams {
+        n_points: n,
+        friction: Friction::Zero,
+        box_size: 1e3,
+        ..Default::default()
+    };
+    let fp = ForceParams::new(&scene, 0.0);
+    let a = Vec2::new(20.0 + 0.5 * fp.dc, 0.013);
+    // sum over B's segments minus points, exactly the model's energy of a against B.
+    let mut fa = Vec2::ZERO;
+    for s in 0..n {
+        if let Some((f, _, _)) = segment_term(a, big[s], big[(s + 1) % n], fp.dc, fp.kc) {
+            fa += f;
+        }
+        if let Some((f, _)) = softgrain::forces::point_term(a, big[s], fp.dc, fp.kc) {
+            fa -= f;
+        }
+    }
+    // the segment whose interior is nearest to a
+    let s = (0..n)
+        .filter(|&i| {
+            segment_term(a, big[i], big[(i + 1) % n], 1.0, 1.0)
+                .is_some_and(|(_, t, _)| t > 0.0 && t < 1.0)
+        })
+        .min_by(|&i, &j| {
+            let d = |k: usize| {
+                segment_term(a, big[k], big[(k + 1) % n], 1.0, 1.0)
+                    .unwrap()
+                    .2
+            };
+            d(j).total_cmp(&d(i))
+        })
+        .unwrap();
+    let e = big[(s + 1) % n] - big[s];
+    let tang = e * (1.0 / e.norm());
+    assert!(fa.norm() > 0.0);
+    assert!(
+        fa.dot(tang).abs() < 1e-9 * fa.norm(),
+        "tangential part {} of {}",
+        fa.dot(tang),
+        fa.norm()
+    );
+}
+
+fn dense_scene(friction: Friction, law: PressureLaw) -> SceneParams {
+    SceneParams {
+        n_membranes: 8,
+        n_points: 24,
+        box_size: 7.5,
+        eps_l0: 300.0,
+        friction,
+        pressure_law: law,
+        seed: 4,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn relaxed_packing_balances_walls() {
+    for friction in [Friction::High, Friction::Zero] {
+        for law in [PressureLaw::Area, PressureLaw::L0] {
+            let scene = dense_scene(friction, law);
+            let proto = ProtocolParams {
+                schedule: (0..=7).map(|k| 5.0 * k as Real).collect(),
+                ..Default::default()
+            };
+            let rp = RelaxParams {
+                tol: 1e-9,
+                ..Default::default()
+            };
+            let (recs, sum, _) = run_collect(&scene, &proto, &rp);
+            assert_eq!(sum.stop, StopReason::Converged, "{friction} {law}");
+            let last = recs.last().unwrap();
+            let o = &last.obs;
+            assert!(o.f_wall > 0.0, "{friction} {law}: packing must touch walls");
+            // Sum of all point forces is at most (points * tolerance).
+            let slack = (scene.n_total() as Real) * rp.tol * last.p_l0;
+            let (dx, dy) = (
+                o.f_wall_right - o.f_wall_left,
+                o.f_wall_top - o.f_wall_bottom,
+            );
+            match law {
+                PressureLaw::Area => {
+                    assert!(
+                        dx.abs() < slack && dy.abs() < slack,
+                        "{friction}: {dx} {dy} > {slack}"
+                    );
+                    assert!(o.f_inflation_net_x.abs() < 1e-9 && o.f_inflation_net_y.abs() < 1e-9);
+                }
+                PressureLaw::L0 => {
+                    assert!(
+                        (dx - o.f_inflation_net_x).abs() < slack,
+                        "{friction}: {dx} vs net {}",
+                        o.f_inflation_net_x
+                    );
+                    assert!(
+                        (dy - o.f_inflation_net_y).abs() < slack,
+                        "{friction}: {dy} vs net {}",
+                        o.f_inflation_net_y
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn fire_and_damped_verlet_agree_on_a_small_packing() {
+    let scene = SceneParams {
+        n_membranes: 4,
+        n_points: 16,
+        box_size: 5.0,
+        eps_l0: 300.0,
+        friction: Friction::Zero,
+        pressure_law: PressureLaw::Area,
+        seed: 2,
+        ..Default::default()
+    };
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 25.0, 50.0],
+        ..Default::default()
+    };
+    let tol = 1e-8;
+    let fire = RelaxParams {
+        tol,
+        ..Default::default()
+    };
+    let damped = RelaxParams {
+        tol,
+        method: Method::Damped,
+        ..Default::default()
+    };
+    let (a, sa, _) = run_collect(&scene, &proto, &fire);
+    let (b, sb, _) = run_collect(&scene, &proto, &damped);
+    assert_eq!(sa.stop, StopReason::Converged);
+    assert_eq!(sb.stop, StopReason::Converged);
+    let (oa, ob) = (&a[2].obs, &b[2].obs);
+    assert!(oa.f_wall > 0.0 && oa.z > 0.0);
+    let rel = |x: Real, y: Real| (x - y).abs() / x.abs().max(y.abs()).max(1e-300);
+    assert!(
+        rel(oa.f_wall, ob.f_wall) < 1e-5,
+        "{} vs {}",
+        oa.f_wall,
+        ob.f_wall
+    );
+    assert!(rel(oa.area_mean, ob.area_mean) < 1e-6);
+    assert!(rel(oa.energy.unwrap(), ob.energy.unwrap()) < 1e-6);
+    assert!((oa.z - ob.z).abs() < 1e-12);
+}
+
+#[test]
+fn reruns_are_bitwise_identical() {
+    let scene = dense_scene(Friction::High, PressureLaw::L0);
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 10.0, 25.0],
+        compress: Some(0.01),
+        ..Default::default()
+    };
+    let rp = RelaxParams::default();
+    let (a, sa, pa) = run_collect(&scene, &proto, &rp);
+    let (b, sb, pb) = run_collect(&scene, &proto, &rp);
+    assert_eq!(sa, sb);
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        let (jx, jy) = (
+            softgrain::cli::record_json(x).to_string(),
+            softgrain::cli::record_json(y).to_string(),
+        );
+        assert_eq!(jx, jy, "record {} differs", x.step);
+        for (cx, cy) in x.obs.contacts.iter().zip(&y.obs.contacts) {
+            assert_eq!((bits(cx.fx), bits(cx.fy)), (bits(cy.fx), bits(cy.fy)));
+        }
+    }
+    let (pa, pb) = (pa.unwrap(), pb.unwrap());
+    assert!(
+        pa.pos
+            .iter()
+            .zip(&pb.pos)
+            .all(|(p, q)| bits(p.x) == bits(q.x) && bits(p.y) == bits(q.y))
+    );
+    assert!(sa.bulk_modulus.unwrap().is_finite());
+}
+
+#[test]
+fn membrane_forced_through_another_stops_as_tangled() {
+    // Contact range far below the stretched spacing: springs reach ~3 l0 while d_c = 0.1 l0,
+    // so points slip between the other membrane's points.
+    let scene = SceneParams {
+        n_membranes: 4,
+        n_points: 16,
+        box_size: 4.5,
+        eps_l0: 50.0,
+        contact_range: 0.1,
+        seed: 3,
+        ..Default::default()
+    };
+    let proto = ProtocolParams {
+        schedule: (0..=40).map(|k| k as Real).collect(),
+        ..Default::default()
+    };
+    let rp = RelaxParams {
+        max_steps: 200_000,
+        ..Default::default()
+    };
+    let (recs, sum, _) = run_collect(&scene, &proto, &rp);
+    assert!(matches!(sum.stop, StopReason::Tangled(_)), "{:?}", sum.stop);
+    assert!(sum.failed_at_p_l0.is_some());
+    for r in &recs {
+        assert!(r.obs.f_wall.is_finite() && r.obs.porosity.is_finite());
+    }
+}
+
+#[test]
+fn ramped_protocol_records_at_schedule_and_is_near_quasistatic_when_slow() {
+    let scene = SceneParams {
+        n_membranes: 1,
+        n_points: 16,
+        box_size: 10.0,
+        ..Default::default()
+    };
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 5.0, 10.0],
+        mode: Mode::Ramped,
+        rate: 2.0,
+        ..Default::default()
+    };
+    let (recs, sum, pack) = run_collect(&scene, &proto, &RelaxParams::default());
+    assert_eq!(sum.stop, StopReason::Ramped);
+    assert_eq!(
+        recs.iter().map(|r| r.p_l0).collect::<Vec<_>>(),
+        vec![0.0, 5.0, 10.0]
+    );
+    assert_eq!(recs[2].stop, StopReason::Ramped);
+    let pack = pack.unwrap();
+    let c = polygon_centroid(pack.membrane(0));
+    let re = equilibrium_radius(&scene, 10.0).unwrap();
+    let r = (pack.pos[0] - c).norm();
+    // Damped dynamics lags the ramp a little; it must be close to equilibrium, not at it.
+    assert!(((r - re) / (re - 1.0)).abs() < 0.05, "r = {r}, r_e = {re}");
+}
