@@ -1,1 +1,173 @@
-fn main() {}
+//! Engine benchmark (issue 2): prints a table. Run with `cargo bench --bench engine`.
+//!
+//! Bench scene: N = 50, n = 64, E = 1000, L = 18, friction high, law l0, d_c = 2 l0, k_c = 10 eps,
+//! dense at P*l0 = 60. Measures, single-threaded:
+//! 1. point-steps/s of FIRE steps (one force evaluation plus one integration step each);
+//! 2. wall time and steps for FIRE to take the packing from P*l0 = 50 to 60 at tol 1e-6;
+//! 3. point-steps/s at N = 50, 200, 800, 3200 at equal area fraction (the relaxed N = 50 packing
+//!    tiled k x k in a box of side k L), so that cost per point can be compared across N.
+
+use softgrain::forces::{ForceField, ForceParams};
+use softgrain::protocol::{ProtocolParams, run_replica};
+use softgrain::relax::{RelaxContext, RelaxParams, damping_rate, md_step, relax};
+use softgrain::{Friction, Packing, PressureLaw, Real, SceneParams, Vec2};
+use std::time::Instant;
+
+fn bench_scene() -> SceneParams {
+    SceneParams {
+        n_membranes: 50,
+        n_points: 64,
+        r0: 1.0,
+        eps_l0: 1000.0,
+        box_size: 18.0,
+        friction: Friction::High,
+        pressure_law: PressureLaw::L0,
+        contact_range: 2.0,
+        contact_stiffness: 10.0,
+        wall_stiffness: 10.0,
+        mass: 1.0,
+        seed: 1,
+    }
+}
+
+fn ctx(scene: &SceneParams, rp: &RelaxParams, p_l0: Real) -> RelaxContext {
+    RelaxContext {
+        mass: scene.mass,
+        dt_md: md_step(rp.dt_frac, scene.mass, scene.k_max()),
+        tol_abs: rp.tol * p_l0,
+        gamma: damping_rate(rp, scene.mass, scene.k_max()),
+    }
+}
+
+/// Relaxed packing at each pressure of `schedule`; returns the last state.
+fn prepare(scene: &SceneParams, schedule: Vec<Real>) -> Packing {
+    let proto = ProtocolParams {
+        schedule,
+        ..Default::default()
+    };
+    let mut last = None;
+    let s = run_replica(scene, &proto, &RelaxParams::default(), |_, p| {
+        last = Some(p.clone())
+    })
+    .unwrap();
+    assert!(!s.stop.is_fatal(), "bench preparation failed: {}", s.stop);
+    last.unwrap()
+}
+
+fn tile(p: &Packing, k: usize) -> Packing {
+    let l = p.box_size;
+    let mut pos = Vec::with_capacity(p.len() * k * k);
+    for i in 0..k {
+        for j in 0..k {
+            let off = Vec2::new(i as Real * l, j as Real * l);
+            pos.extend(p.pos.iter().map(|x| *x + off));
+        }
+    }
+    Packing::from_positions(p.n_points, l * k as Real, pos)
+}
+
+/// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s.
+fn throughput(scene: &SceneParams, start: &Packing, p_l0: Real, steps: u64) -> (Real, u64) {
+    let rp = RelaxParams {
+        tol: 1e-15,
+        max_steps: steps,
+        ..Default::default()
+    };
+    let mut pack = start.clone();
+    let mut ff = ForceField::new(
+        ForceParams {
+            box_size: pack.box_size,
+            ..ForceParams::new(scene, p_l0)
+        },
+        rp.skin * scene.dc(),
+    );
+    let c = RelaxContext {
+        tol_abs: 0.0,
+        ..ctx(scene, &rp, p_l0)
+    };
+    let t = Instant::now();
+    let out = relax(&mut pack, &mut ff, &rp, c);
+    let dt = t.elapsed().as_secs_f64();
+    assert_eq!(out.steps, steps, "{}", out.stop);
+    ((steps as Real * pack.len() as Real) / dt, ff.nl.builds)
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let scene = bench_scene();
+    let t = Instant::now();
+    let at50 = prepare(&scene, (0..=10).map(|k| 5.0 * k as Real).collect());
+    eprintln!(
+        "prepared the packing at P*l0 = 50 in {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+
+    // 2. FIRE from 50 to 60 at tol 1e-6.
+    let rp = RelaxParams::default();
+    let mut best = Real::INFINITY;
+    let mut steps = 0;
+    let mut at60 = at50.clone();
+    let mut ffres = 0.0;
+    for _ in 0..if quick { 1 } else { 5 } {
+        let mut pack = at50.clone();
+        let mut ff = ForceField::new(ForceParams::new(&scene, 60.0), rp.skin * scene.dc());
+        let t = Instant::now();
+        let out = relax(&mut pack, &mut ff, &rp, ctx(&scene, &rp, 60.0));
+        let el = t.elapsed().as_secs_f64();
+        assert_eq!(out.stop, softgrain::StopReason::Converged);
+        best = best.min(el);
+        steps = out.steps;
+        ffres = out.residual;
+        at60 = pack;
+    }
+    let largest_component = at60
+        .force
+        .iter()
+        .map(|f| f.x.abs().max(f.y.abs()))
+        .fold(0.0, Real::max);
+    println!("| measurement | value |");
+    println!("|---|---|");
+    println!("| FIRE P*l0 50 -> 60, tol 1e-6 (largest |F| < 6e-5): steps | {steps} |");
+    println!(
+        "| FIRE P*l0 50 -> 60: wall time (best of {}) | {:.3} s |",
+        if quick { 1 } else { 5 },
+        best
+    );
+    println!(
+        "| FIRE P*l0 50 -> 60: final largest |F| / largest component | {ffres:.3e} / {largest_component:.3e} |"
+    );
+    println!(
+        "| FIRE P*l0 50 -> 60: point-steps/s | {:.3e} |",
+        steps as Real * at50.len() as Real / best
+    );
+
+    // 1. throughput on the dense state (perturbed by starting at 50 with P*l0 = 60: moving).
+    let n_steps = if quick { 2000 } else { 10_000 };
+    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps);
+    println!(
+        "| FIRE steps on the bench scene (N = 50): point-steps/s | {tp:.3e} ({builds} list builds in {n_steps} steps) |"
+    );
+
+    // 3. scaling with N at equal area fraction.
+    println!();
+    println!("| N | points | point-steps/s | ns per point-step | list builds |");
+    println!("|---|---|---|---|---|");
+    for k in [1usize, 2, 4, 8] {
+        let big = tile(&at60, k);
+        let s = SceneParams {
+            n_membranes: 50 * k * k,
+            box_size: scene.box_size * k as Real,
+            ..scene.clone()
+        };
+        let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
+        let (tp, builds) = throughput(&s, &big, 60.0, steps);
+        println!(
+            "| {} | {} | {:.3e} | {:.2} | {} |",
+            s.n_membranes,
+            big.len(),
+            tp,
+            1e9 / tp,
+            builds
+        );
+    }
+}

@@ -185,6 +185,43 @@ fn escaped(pack: &Packing) -> Option<String> {
     None
 }
 
+/// F.v, sum |F|^2, sum |v|^2 and max |F|^2 in one pass with independent lanes, so that the
+/// compiler can vectorise it; a NaN anywhere makes the sums NaN (checked by the caller).
+fn fire_stats(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
+    const L: usize = 4;
+    let mut fv = [0.0; L];
+    let mut ff = [0.0; L];
+    let mut vv = [0.0; L];
+    let mut fm = [0.0 as Real; L];
+    let fc = force.chunks_exact(L);
+    let vc = vel.chunks_exact(L);
+    let (fr, vr) = (fc.remainder(), vc.remainder());
+    for (f, v) in fc.zip(vc) {
+        for k in 0..L {
+            let f2 = f[k].norm2();
+            fv[k] += f[k].dot(v[k]);
+            ff[k] += f2;
+            vv[k] += v[k].norm2();
+            fm[k] = fm[k].max(f2);
+        }
+    }
+    for (k, (f, v)) in fr.iter().zip(vr).enumerate() {
+        let f2 = f.norm2();
+        fv[k] += f.dot(*v);
+        ff[k] += f2;
+        vv[k] += v.norm2();
+        fm[k] = fm[k].max(f2);
+    }
+    let sum = |a: [Real; L]| (a[0] + a[1]) + (a[2] + a[3]);
+    let f2sum = sum(ff);
+    let fmax2 = if f2sum.is_finite() {
+        fm[0].max(fm[1]).max(fm[2].max(fm[3]))
+    } else {
+        Real::NAN
+    };
+    (sum(fv), f2sum, sum(vv), fmax2)
+}
+
 /// Everything a relaxation needs besides the state.
 #[derive(Clone, Copy, Debug)]
 pub struct RelaxContext {
@@ -254,18 +291,7 @@ fn fire(
     ff.compute(&pack.pos, &mut pack.force);
     let mut steps: u64 = 0;
     loop {
-        // One pass of statistics: power, norms, largest force.
-        let (mut fv, mut f2sum, mut v2sum, mut fmax2): (Real, Real, Real, Real) =
-            (0.0, 0.0, 0.0, 0.0);
-        for (f, v) in pack.force.iter().zip(&pack.vel) {
-            let f2 = f.norm2();
-            fv += f.dot(*v);
-            f2sum += f2;
-            v2sum += v.norm2();
-            if !(f2 <= fmax2) {
-                fmax2 = f2;
-            }
-        }
+        let (fv, f2sum, v2sum, fmax2) = fire_stats(&pack.force, &pack.vel);
         let fmax = fmax2.sqrt();
         if let Some(out) = check(pack, steps, fmax) {
             return out;

@@ -29,8 +29,11 @@ pub fn equilibrium_radius(scene: &SceneParams, p_l0: Real) -> Option<Real> {
     match scene.pressure_law {
         PressureLaw::L0 => Some(r0 + p_l0 * r0 / (2.0 * e * (PI / n).tan())),
         PressureLaw::Area => {
+            if p >= burst_pressure(scene) {
+                return None;
+            }
             let x = p * (PI / n).cos() / (2.0 * scene.eps() * (PI / n).sin());
-            if x < 1.0 { Some(r0 / (1.0 - x)) } else { None }
+            Some(r0 / (1.0 - x))
         }
     }
 }

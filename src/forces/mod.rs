@@ -202,16 +202,26 @@ impl ForceField {
     }
 
     /// Forces on all points (overwrites `force`); updates [`ForceField::walls`] and
-    /// [`ForceField::lmax`]. Cost O(points + candidate pairs).
+    /// [`ForceField::lmax`]. Cost O(points + candidate pairs): one fused pass over the rings
+    /// (springs, pressure, walls, and the displacement check of the Verlet list), then one pass
+    /// over the candidate pairs.
     pub fn compute(&mut self, pos: &[Vec2], force: &mut [Vec2]) {
         debug_assert_eq!(pos.len(), force.len());
-        let lmax = match self.params.law {
-            PressureLaw::L0 => springs::<false>(&self.params, pos, force),
-            PressureLaw::Area => springs::<true>(&self.params, pos, force),
+        let r = match self.params.law {
+            PressureLaw::L0 => ring_pass::<false>(&self.params, pos, force, self.nl.ref_pos()),
+            PressureLaw::Area => ring_pass::<true>(&self.params, pos, force, self.nl.ref_pos()),
         };
-        self.lmax = lmax;
-        self.walls = walls(&self.params, pos, force);
-        self.update_list(pos, lmax);
+        self.lmax = r.lmax;
+        self.walls = r.walls;
+        let zero = self.params.friction == Friction::Zero;
+        if self
+            .nl
+            .needs_rebuild_after(pos.len(), r.disp2, r.lmax, zero)
+        {
+            let reach = self.reach(r.lmax);
+            self.nl
+                .build(pos, self.params.n_points, reach, self.skin, r.lmax);
+        }
         match self.params.friction {
             Friction::High => contacts_high(&self.params, &self.nl.pairs, pos, force),
             Friction::Zero => contacts_zero(&self.params, &self.nl.pairs, pos, force),
@@ -322,15 +332,35 @@ impl ForceField {
     }
 }
 
-/// Springs and pressure; overwrites `force`. Returns the longest spring.
-fn springs<const AREA: bool>(fp: &ForceParams, pos: &[Vec2], force: &mut [Vec2]) -> Real {
+struct RingPass {
+    lmax: Real,
+    walls: WallForces,
+    /// Largest squared displacement from the list's reference positions (infinite when the list
+    /// has none).
+    disp2: Real,
+}
+
+/// Springs, pressure and walls (overwrites `force`), the longest spring, and the largest
+/// displacement since the Verlet list was built, in one pass over memory.
+fn ring_pass<const AREA: bool>(
+    fp: &ForceParams,
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    ref_pos: &[Vec2],
+) -> RingPass {
     let n = fp.n_points;
     let (eps, l0) = (fp.eps, fp.l0);
     let half_p = 0.5 * fp.p;
     let half_pl0 = 0.5 * fp.p * fp.l0;
+    let h = 0.5 * fp.dc;
+    let hi = fp.box_size - h;
+    let kw = fp.kw;
+    let mut w = WallForces::default();
     let mut lmax: Real = 0.0;
+    let mut disp2: Real = 0.0;
+    let have_ref = ref_pos.len() == pos.len();
     // Per spring s: a_s = sigma_s eta_s (pulls x_s forward), w_s = pressure push on both ends.
-    // Force on point i: a_i + w_i - a_{i-1} + w_{i-1}.
+    // Force on point i: a_i + w_i - a_{i-1} + w_{i-1}, plus the walls.
     let spring = |d: Vec2| -> (Vec2, Vec2, Real) {
         let l = d.norm();
         let inv = 1.0 / l;
@@ -338,40 +368,42 @@ fn springs<const AREA: bool>(fp: &ForceParams, pos: &[Vec2], force: &mut [Vec2])
         let w = d.perp_right() * if AREA { half_p } else { half_pl0 * inv };
         (a, w, l)
     };
-    for (ring, fring) in pos.chunks_exact(n).zip(force.chunks_exact_mut(n)) {
+    for (k, (ring, fring)) in pos
+        .chunks_exact(n)
+        .zip(force.chunks_exact_mut(n))
+        .enumerate()
+    {
+        let rring = if have_ref {
+            &ref_pos[k * n..(k + 1) * n]
+        } else {
+            ring
+        };
         let (mut pa, mut pw, l) = spring(ring[0] - ring[n - 1]);
         lmax = lmax.max(l);
         for s in 0..n {
+            let p = ring[s];
             let q = if s + 1 < n { ring[s + 1] } else { ring[0] };
-            let (a, w, l) = spring(q - ring[s]);
+            let (a, sw, l) = spring(q - p);
             lmax = lmax.max(l);
-            fring[s] = a + w - pa + pw;
+            let wl = kw * (h - p.x).max(0.0);
+            let wr = kw * (p.x - hi).max(0.0);
+            let wb = kw * (h - p.y).max(0.0);
+            let wt = kw * (p.y - hi).max(0.0);
+            w.left += wl;
+            w.right += wr;
+            w.bottom += wb;
+            w.top += wt;
+            fring[s] = a + sw - pa + pw + Vec2::new(wl - wr, wb - wt);
+            disp2 = disp2.max((p - rring[s]).norm2());
             pa = a;
-            pw = w;
+            pw = sw;
         }
     }
-    lmax
-}
-
-/// Walls; adds to `force`.
-fn walls(fp: &ForceParams, pos: &[Vec2], force: &mut [Vec2]) -> WallForces {
-    let h = 0.5 * fp.dc;
-    let hi = fp.box_size - h;
-    let kw = fp.kw;
-    let mut w = WallForces::default();
-    for (p, f) in pos.iter().zip(force.iter_mut()) {
-        let l = kw * (h - p.x).max(0.0);
-        let r = kw * (p.x - hi).max(0.0);
-        let b = kw * (h - p.y).max(0.0);
-        let t = kw * (p.y - hi).max(0.0);
-        f.x += l - r;
-        f.y += b - t;
-        w.left += l;
-        w.right += r;
-        w.bottom += b;
-        w.top += t;
+    RingPass {
+        lmax,
+        walls: w,
+        disp2: if have_ref { disp2 } else { Real::INFINITY },
     }
-    w
 }
 
 /// Friction `high`: central point-point repulsion over the candidate pairs.

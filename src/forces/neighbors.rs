@@ -47,12 +47,33 @@ impl NeighborList {
         for (p, q) in pos.iter().zip(&self.ref_pos) {
             d2max = d2max.max((*p - *q).norm2());
         }
+        self.needs_rebuild_after(pos.len(), d2max, lmax, lmax_matters)
+    }
+
+    /// [`NeighborList::needs_rebuild`] from a largest squared displacement since the build that
+    /// the caller measured against [`NeighborList::ref_pos`] (the force pass fuses it with the
+    /// spring loop, saving a pass over memory).
+    pub fn needs_rebuild_after(
+        &self,
+        n_pos: usize,
+        d2max: Real,
+        lmax: Real,
+        lmax_matters: bool,
+    ) -> bool {
+        if self.ref_pos.len() != n_pos || !d2max.is_finite() {
+            return true;
+        }
         let grow = if lmax_matters {
             (lmax - self.ref_lmax).max(0.0)
         } else {
             0.0
         };
         2.0 * d2max.sqrt() + grow >= self.skin
+    }
+
+    /// Positions at the last build (empty before the first).
+    pub fn ref_pos(&self) -> &[Vec2] {
+        &self.ref_pos
     }
 
     /// Rebuilds the list: pairs of points of different membranes (membrane = index / `n_points`)

@@ -214,12 +214,13 @@ mod tests {
     #[test]
     fn dense_scene_falls_back_to_lattice_without_overlap() {
         let scene = SceneParams {
-            n_points: 16,
+            n_points: 32,
             contact_range: 2.0,
             ..Default::default()
         };
+        // exclusion discs cover 69% of the box: beyond RSA jamming, so the lattice is used
         let p = place(&scene).unwrap();
-        assert_eq!(p.len(), 50 * 16);
+        assert_eq!(p.len(), 50 * 32);
         assert!(min_gap(&p, &scene) >= scene.dc() * (1.0 - 1e-9));
         for x in &p.pos {
             assert!(
