@@ -95,51 +95,65 @@ fn throughput(scene: &SceneParams, start: &Packing, p_l0: Real, steps: u64) -> (
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let scene = bench_scene();
-    let t = Instant::now();
-    let at50 = prepare(&scene, (0..=10).map(|k| 5.0 * k as Real).collect());
-    eprintln!(
-        "prepared the packing at P*l0 = 50 in {:.1} s",
-        t.elapsed().as_secs_f64()
-    );
-
-    // 2. FIRE from 50 to 60 at tol 1e-6.
+    // 2. FIRE from 50 to 60 at tol 1e-6, on packings prepared from several seeds (the step count
+    // depends on the packing's history: report each and the mean).
     let rp = RelaxParams::default();
-    let mut best = Real::INFINITY;
-    let mut steps = 0;
-    let mut at60 = at50.clone();
-    let mut ffres = 0.0;
-    for _ in 0..if quick { 1 } else { 5 } {
-        let mut pack = at50.clone();
-        let mut ff = ForceField::new(ForceParams::new(&scene, 60.0), rp.skin * scene.dc());
+    let seeds: &[u64] = if quick { &[1] } else { &[1, 2, 3] };
+    let mut rows = Vec::new();
+    let mut at50 = None;
+    let mut at60 = None;
+    for &seed in seeds {
+        let sc = SceneParams {
+            seed,
+            ..scene.clone()
+        };
         let t = Instant::now();
-        let out = relax(&mut pack, &mut ff, &rp, ctx(&scene, &rp, 60.0));
-        let el = t.elapsed().as_secs_f64();
-        assert_eq!(out.stop, softgrain::StopReason::Converged);
-        best = best.min(el);
-        steps = out.steps;
-        ffres = out.residual;
-        at60 = pack;
+        let p50 = prepare(&sc, (0..=10).map(|k| 5.0 * k as Real).collect());
+        eprintln!(
+            "seed {seed}: prepared the packing at P*l0 = 50 in {:.1} s",
+            t.elapsed().as_secs_f64()
+        );
+        let mut best = Real::INFINITY;
+        let mut steps = 0;
+        let mut fin = p50.clone();
+        for _ in 0..if quick { 1 } else { 3 } {
+            let mut pack = p50.clone();
+            let mut ff = ForceField::new(ForceParams::new(&sc, 60.0), rp.skin * sc.dc());
+            let t = Instant::now();
+            let out = relax(&mut pack, &mut ff, &rp, ctx(&sc, &rp, 60.0));
+            best = best.min(t.elapsed().as_secs_f64());
+            assert_eq!(out.stop, softgrain::StopReason::Converged);
+            steps = out.steps;
+            fin = pack;
+        }
+        let comp = fin
+            .force
+            .iter()
+            .map(|f| f.x.abs().max(f.y.abs()))
+            .fold(0.0, Real::max);
+        rows.push((seed, steps, best, comp));
+        if at50.is_none() {
+            at50 = Some(p50);
+            at60 = Some(fin);
+        }
     }
-    let largest_component = at60
-        .force
-        .iter()
-        .map(|f| f.x.abs().max(f.y.abs()))
-        .fold(0.0, Real::max);
+    let (at50, at60) = (at50.unwrap(), at60.unwrap());
+    println!(
+        "| FIRE P*l0 50 -> 60, tol 1e-6 | steps | wall time (best of runs) | largest force component |"
+    );
+    println!("|---|---|---|---|");
+    for (seed, steps, t, comp) in &rows {
+        println!("| seed {seed} | {steps} | {t:.3} s | {comp:.2e} |");
+    }
+    let k = rows.len() as Real;
+    println!(
+        "| mean | {:.0} | {:.3} s | |",
+        rows.iter().map(|r| r.1 as Real).sum::<Real>() / k,
+        rows.iter().map(|r| r.2).sum::<Real>() / k
+    );
+    println!();
     println!("| measurement | value |");
     println!("|---|---|");
-    println!("| FIRE P*l0 50 -> 60, tol 1e-6 (largest |F| < 6e-5): steps | {steps} |");
-    println!(
-        "| FIRE P*l0 50 -> 60: wall time (best of {}) | {:.3} s |",
-        if quick { 1 } else { 5 },
-        best
-    );
-    println!(
-        "| FIRE P*l0 50 -> 60: final largest |F| / largest component | {ffres:.3e} / {largest_component:.3e} |"
-    );
-    println!(
-        "| FIRE P*l0 50 -> 60: point-steps/s | {:.3e} |",
-        steps as Real * at50.len() as Real / best
-    );
 
     // 1. throughput on the dense state (perturbed by starting at 50 with P*l0 = 60: moving).
     let n_steps = if quick { 2000 } else { 10_000 };

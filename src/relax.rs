@@ -340,21 +340,24 @@ fn fire(
             0.0
         };
         let keep = 1.0 - alpha;
-        for ((x, v), f) in pack
-            .pos
-            .iter_mut()
-            .zip(pack.vel.iter_mut())
-            .zip(&pack.force)
-        {
-            if reset {
-                *x -= *v * (0.5 * dt);
-                *v = Vec2::ZERO;
-            }
-            let vn = (*v + *f * h) * keep + *f * mix;
-            *v = vn;
-            *x += vn * dt;
+        let c = h * keep + mix;
+        let Packing {
+            pos, vel, force, ..
+        } = pack;
+        if reset {
+            // FIRE 2.0: step back half a step and stop (x -= dt v / 2, v = 0), then the MD step.
+            ff.advance_and_compute(pos, vel, force, |x, v, f| {
+                let vn = f * c;
+                *x += *v * (-0.5 * dt) + vn * dt;
+                *v = vn;
+            });
+        } else {
+            ff.advance_and_compute(pos, vel, force, |x, v, f| {
+                let vn = *v * keep + f * c;
+                *v = vn;
+                *x += vn * dt;
+            });
         }
-        ff.compute(&pack.pos, &mut pack.force);
         steps += 1;
     }
 }
@@ -397,16 +400,13 @@ fn damped(
 pub fn damped_step(pack: &mut Packing, ff: &mut ForceField, dt: Real, gamma: Real, mass: Real) {
     let h = 0.5 * dt / mass;
     let shrink = 1.0 - 0.5 * dt * gamma;
-    for ((x, v), f) in pack
-        .pos
-        .iter_mut()
-        .zip(pack.vel.iter_mut())
-        .zip(&pack.force)
-    {
-        *v = *v * shrink + *f * h;
+    let Packing {
+        pos, vel, force, ..
+    } = pack;
+    ff.advance_and_compute(pos, vel, force, |x, v, f| {
+        *v = *v * shrink + f * h;
         *x += *v * dt;
-    }
-    ff.compute(&pack.pos, &mut pack.force);
+    });
     let grow = 1.0 / (1.0 + 0.5 * dt * gamma);
     for (v, f) in pack.vel.iter_mut().zip(&pack.force) {
         *v = (*v + *f * h) * grow;

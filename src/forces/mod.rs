@@ -207,20 +207,73 @@ impl ForceField {
     /// over the candidate pairs.
     pub fn compute(&mut self, pos: &[Vec2], force: &mut [Vec2]) {
         debug_assert_eq!(pos.len(), force.len());
-        let r = match self.params.law {
-            PressureLaw::L0 => ring_pass::<false>(&self.params, pos, force, self.nl.ref_pos()),
-            PressureLaw::Area => ring_pass::<true>(&self.params, pos, force, self.nl.ref_pos()),
-        };
-        self.lmax = r.lmax;
-        self.walls = r.walls;
-        let zero = self.params.friction == Friction::Zero;
-        if self
-            .nl
-            .needs_rebuild_after(pos.len(), r.disp2, r.lmax, zero)
+        let n = self.params.n_points;
+        let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
+        for (k, (ring, fring)) in pos
+            .chunks_exact(n)
+            .zip(force.chunks_exact_mut(n))
+            .enumerate()
         {
-            let reach = self.reach(r.lmax);
+            self.ring(k, ring, fring, &mut acc);
+        }
+        self.finish(pos, force, acc);
+    }
+
+    /// Moves every point with `kick(x, v, f)` (f: the force from the last evaluation), then
+    /// computes the new forces, fused ring by ring so that each ring is updated and re-evaluated
+    /// while it is in cache. Equivalent to a loop of `kick` followed by [`ForceField::compute`],
+    /// bit for bit.
+    pub fn advance_and_compute(
+        &mut self,
+        pos: &mut [Vec2],
+        vel: &mut [Vec2],
+        force: &mut [Vec2],
+        mut kick: impl FnMut(&mut Vec2, &mut Vec2, Vec2),
+    ) {
+        let n = self.params.n_points;
+        let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
+        for (k, ((ring, vring), fring)) in pos
+            .chunks_exact_mut(n)
+            .zip(vel.chunks_exact_mut(n))
+            .zip(force.chunks_exact_mut(n))
+            .enumerate()
+        {
+            for ((x, v), f) in ring.iter_mut().zip(vring.iter_mut()).zip(fring.iter()) {
+                kick(x, v, *f);
+            }
+            self.ring(k, ring, fring, &mut acc);
+        }
+        self.finish(pos, force, acc);
+    }
+
+    #[inline(always)]
+    fn ring(&self, k: usize, ring: &[Vec2], fring: &mut [Vec2], acc: &mut RingAcc) {
+        let n = self.params.n_points;
+        let rring = if acc.have_ref {
+            &self.nl.ref_pos()[k * n..(k + 1) * n]
+        } else {
+            ring
+        };
+        match self.params.law {
+            PressureLaw::L0 => ring_forces::<false>(&self.params, ring, rring, fring, acc),
+            PressureLaw::Area => ring_forces::<true>(&self.params, ring, rring, fring, acc),
+        }
+    }
+
+    fn finish(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: RingAcc) {
+        let lmax = acc.l2max.sqrt();
+        self.lmax = lmax;
+        self.walls = acc.walls;
+        let disp2 = if acc.have_ref {
+            acc.disp2
+        } else {
+            Real::INFINITY
+        };
+        let zero = self.params.friction == Friction::Zero;
+        if self.nl.needs_rebuild_after(pos.len(), disp2, lmax, zero) {
+            let reach = self.reach(lmax);
             self.nl
-                .build(pos, self.params.n_points, reach, self.skin, r.lmax);
+                .build(pos, self.params.n_points, reach, self.skin, lmax);
         }
         match self.params.friction {
             Friction::High => contacts_high(&self.params, &self.nl.pairs, pos, force),
@@ -332,78 +385,89 @@ impl ForceField {
     }
 }
 
-struct RingPass {
-    lmax: Real,
+/// What the ring pass accumulates across rings.
+struct RingAcc {
+    l2max: Real,
     walls: WallForces,
-    /// Largest squared displacement from the list's reference positions (infinite when the list
-    /// has none).
+    /// Largest squared displacement from the list's reference positions.
     disp2: Real,
+    have_ref: bool,
 }
 
-/// Springs, pressure and walls (overwrites `force`), the longest spring, and the largest
-/// displacement since the Verlet list was built, in one pass over memory.
-fn ring_pass<const AREA: bool>(
+impl RingAcc {
+    fn new(have_ref: bool) -> Self {
+        RingAcc {
+            l2max: 0.0,
+            walls: WallForces::default(),
+            disp2: 0.0,
+            have_ref,
+        }
+    }
+}
+
+/// Springs, pressure and walls of one ring (overwrites `fring`), the longest spring, and the
+/// largest displacement since the Verlet list was built (`rring`: reference positions).
+#[inline(always)]
+fn ring_forces<const AREA: bool>(
     fp: &ForceParams,
-    pos: &[Vec2],
-    force: &mut [Vec2],
-    ref_pos: &[Vec2],
-) -> RingPass {
-    let n = fp.n_points;
+    ring: &[Vec2],
+    rring: &[Vec2],
+    fring: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    let n = ring.len();
     let (eps, l0) = (fp.eps, fp.l0);
     let half_p = 0.5 * fp.p;
     let half_pl0 = 0.5 * fp.p * fp.l0;
     let h = 0.5 * fp.dc;
     let hi = fp.box_size - h;
     let kw = fp.kw;
-    let mut w = WallForces::default();
-    let mut lmax: Real = 0.0;
-    let mut disp2: Real = 0.0;
-    let have_ref = ref_pos.len() == pos.len();
     // Per spring s: a_s = sigma_s eta_s (pulls x_s forward), w_s = pressure push on both ends.
-    // Force on point i: a_i + w_i - a_{i-1} + w_{i-1}, plus the walls.
+    // Force on point i: a_i + w_i - a_{i-1} + w_{i-1}, plus the walls. Maxima use a plain
+    // compare-select (NaN is caught by the relaxers' finiteness check on forces).
+    #[inline(always)]
+    fn bigger(m: Real, x: Real) -> Real {
+        if x > m { x } else { m }
+    }
     let spring = |d: Vec2| -> (Vec2, Vec2, Real) {
-        let l = d.norm();
+        let l2 = d.norm2();
+        let l = l2.sqrt();
         let inv = 1.0 / l;
         let a = d * (eps * (1.0 - l0 * inv));
         let w = d.perp_right() * if AREA { half_p } else { half_pl0 * inv };
-        (a, w, l)
+        (a, w, l2)
     };
-    for (k, (ring, fring)) in pos
-        .chunks_exact(n)
-        .zip(force.chunks_exact_mut(n))
-        .enumerate()
-    {
-        let rring = if have_ref {
-            &ref_pos[k * n..(k + 1) * n]
-        } else {
-            ring
-        };
-        let (mut pa, mut pw, l) = spring(ring[0] - ring[n - 1]);
-        lmax = lmax.max(l);
-        for s in 0..n {
-            let p = ring[s];
-            let q = if s + 1 < n { ring[s + 1] } else { ring[0] };
-            let (a, sw, l) = spring(q - p);
-            lmax = lmax.max(l);
-            let wl = kw * (h - p.x).max(0.0);
-            let wr = kw * (p.x - hi).max(0.0);
-            let wb = kw * (h - p.y).max(0.0);
-            let wt = kw * (p.y - hi).max(0.0);
-            w.left += wl;
-            w.right += wr;
-            w.bottom += wb;
-            w.top += wt;
-            fring[s] = a + sw - pa + pw + Vec2::new(wl - wr, wb - wt);
-            disp2 = disp2.max((p - rring[s]).norm2());
-            pa = a;
-            pw = sw;
-        }
+    let mut w = acc.walls;
+    let mut disp2 = acc.disp2;
+    let mut l2max = acc.l2max;
+    let mut point = |p: Vec2, r: Vec2, a: Vec2, sw: Vec2, pa: Vec2, pw: Vec2| -> Vec2 {
+        let wl = kw * (h - p.x).max(0.0);
+        let wr = kw * (p.x - hi).max(0.0);
+        let wb = kw * (h - p.y).max(0.0);
+        let wt = kw * (p.y - hi).max(0.0);
+        w.left += wl;
+        w.right += wr;
+        w.bottom += wb;
+        w.top += wt;
+        disp2 = bigger(disp2, (p - r).norm2());
+        a + sw - pa + pw + Vec2::new(wl - wr, wb - wt)
+    };
+    let (first_a, first_w, l2) = spring(ring[0] - ring[n - 1]);
+    l2max = bigger(l2max, l2);
+    let (mut pa, mut pw) = (first_a, first_w);
+    for s in 0..n - 1 {
+        let p = ring[s];
+        let (a, sw, l2) = spring(ring[s + 1] - p);
+        l2max = bigger(l2max, l2);
+        fring[s] = point(p, rring[s], a, sw, pa, pw);
+        pa = a;
+        pw = sw;
     }
-    RingPass {
-        lmax,
-        walls: w,
-        disp2: if have_ref { disp2 } else { Real::INFINITY },
-    }
+    // the closing spring (n-1 -> 0) is the one computed first
+    fring[n - 1] = point(ring[n - 1], rring[n - 1], first_a, first_w, pa, pw);
+    acc.walls = w;
+    acc.disp2 = disp2;
+    acc.l2max = l2max;
 }
 
 /// Friction `high`: central point-point repulsion over the candidate pairs.

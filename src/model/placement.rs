@@ -45,7 +45,12 @@ pub fn placement_rng(seed: u64) -> Pcg64Mcg {
 /// Places `scene.n_membranes` unstretched membranes; see the module docs.
 pub fn place(scene: &SceneParams) -> Result<Packing, PlacementError> {
     let mut rng = placement_rng(scene.seed);
-    let centres = centres(scene, &mut rng)?;
+    let mut centres = centres(scene, &mut rng)?;
+    // Membranes that are neighbours in space become neighbours in memory (Morton order of their
+    // cells): contact loops then touch nearby cache lines, which keeps the cost per point flat
+    // as N grows.
+    let cell = 2.0 * scene.r0 + scene.dc();
+    centres.sort_by_key(|c| morton((c.x / cell) as u32, (c.y / cell) as u32));
     let n = scene.n_points;
     let mut pos = Vec::with_capacity(scene.n_total());
     for c in centres {
@@ -56,6 +61,20 @@ pub fn place(scene: &SceneParams) -> Result<Packing, PlacementError> {
         }
     }
     Ok(Packing::from_positions(n, scene.box_size, pos))
+}
+
+/// Interleaves the bits of x and y (Z-order curve).
+fn morton(x: u32, y: u32) -> u64 {
+    fn spread(v: u32) -> u64 {
+        let mut v = v as u64 & 0xFFFF_FFFF;
+        v = (v | (v << 16)) & 0x0000_FFFF_0000_FFFF;
+        v = (v | (v << 8)) & 0x00FF_00FF_00FF_00FF;
+        v = (v | (v << 4)) & 0x0F0F_0F0F_0F0F_0F0F;
+        v = (v | (v << 2)) & 0x3333_3333_3333_3333;
+        v = (v | (v << 1)) & 0x5555_5555_5555_5555;
+        v
+    }
+    spread(x) | (spread(y) << 1)
 }
 
 fn centres(scene: &SceneParams, rng: &mut Pcg64Mcg) -> Result<Vec<Vec2>, PlacementError> {
