@@ -5,7 +5,9 @@
 //! `main` with `{:#}`.
 
 use crate::protocol::{StepRecord, run_replica};
+use crate::runner::{self, Progress, RunOptions, run_plan};
 use crate::spec::Scenario;
+use crate::sweep::Plan;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::{Map, Value, json};
@@ -24,6 +26,46 @@ pub struct Cli {
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Expand a sweep and show its replicas, axes and estimated cost (no simulation).
+    Plan {
+        /// Sweep file (default: the built-in demo sweep, sweeps/demo.toml).
+        sweep: Option<PathBuf>,
+        /// List every replica.
+        #[arg(long)]
+        list: bool,
+    },
+    /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped).
+    Run {
+        /// Sweep file (default: the built-in demo sweep, sweeps/demo.toml).
+        sweep: Option<PathBuf>,
+        /// Dataset directory (default: results/<sweep name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Run shard I of N (0-based): replicas whose plan index is I mod N. Defaults to
+        /// SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT when those are set.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+        /// Redo replicas that are already written.
+        #[arg(long)]
+        force: bool,
+        /// Log lines instead of a progress bar, every this many seconds.
+        #[arg(long, value_name = "SECONDS")]
+        log_every: Option<f64>,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        /// Test hook: exit abruptly after writing this many replicas (simulates a kill).
+        #[arg(long, hide = true)]
+        stop_after: Option<usize>,
+    },
+    /// Done, failed and pending replicas of a dataset.
+    Status {
+        /// Dataset directory (as written by `run`).
+        dir: PathBuf,
+    },
     /// Run one replica of a scene file and print one record per recorded pressure.
     Scene {
         /// Scene file (TOML with [scene], [protocol], [relax]).
@@ -115,7 +157,231 @@ fn table_row(r: &StepRecord) -> String {
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Scene { file, format } => scene(&file, format),
+        Command::Plan { sweep, list } => plan_cmd(sweep.as_deref(), list),
+        Command::Run {
+            sweep,
+            out,
+            threads,
+            shard,
+            force,
+            log_every,
+            quiet,
+            stop_after,
+        } => run_cmd(
+            sweep.as_deref(),
+            out,
+            threads,
+            shard,
+            force,
+            log_every,
+            quiet,
+            stop_after,
+        ),
+        Command::Status { dir } => status_cmd(&dir),
     }
+}
+
+fn load_plan(sweep: Option<&std::path::Path>) -> Result<Plan> {
+    Ok(match sweep {
+        Some(p) => Plan::from_file(p)?,
+        None => Plan::demo(),
+    })
+}
+
+fn plan_cmd(sweep: Option<&std::path::Path>, list: bool) -> Result<()> {
+    let plan = load_plan(sweep)?;
+    println!("sweep '{}': {}", plan.name, plan.description);
+    println!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
+    for a in &plan.axes {
+        let vals: Vec<String> = a.values.iter().map(|r| r.join("/")).collect();
+        println!(
+            "  axis {} ({} values): {}",
+            a.keys.join(" + "),
+            a.len,
+            vals.join(", ")
+        );
+    }
+    let pts: u64 = plan.replicas.iter().map(|j| j.scene.n_total() as u64).sum();
+    println!(
+        "{} grid points x {} seeds = {} replicas, {} points in all",
+        plan.n_points,
+        plan.seeds_per_point,
+        plan.replicas.len(),
+        pts
+    );
+    let cost = plan.estimated_point_steps();
+    println!(
+        "estimated cost: {:.2e} point-steps (~{} on one core at 5e7 point-steps/s; a rough estimate, {:.0e} steps per relaxation)",
+        cost,
+        human_secs(cost / 5e7),
+        crate::sweep::plan::STEPS_PER_RELAXATION
+    );
+    println!(
+        "records: steps, replicas{}{}{}",
+        if plan.record.membranes {
+            ", membranes"
+        } else {
+            ""
+        },
+        if plan.record.contacts {
+            ", contacts"
+        } else {
+            ""
+        },
+        if plan.record.snapshots_every > 0 {
+            format!(
+                ", snapshots every {} records for {} replicas",
+                plan.record.snapshots_every,
+                plan.replicas.iter().filter(|j| j.snapshots).count()
+            )
+        } else {
+            String::new()
+        }
+    );
+    for w in &plan.warnings {
+        println!("warning: {w}");
+    }
+    if list {
+        for j in &plan.replicas {
+            let axes: Vec<String> = j
+                .axis_values
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            println!(
+                "  {:>5} {} seed {:>20} {}",
+                j.index,
+                j.id,
+                j.scene.seed,
+                axes.join(" ")
+            );
+        }
+    }
+    Ok(())
+}
+
+fn human_secs(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (a, b) = s
+        .split_once('/')
+        .with_context(|| format!("--shard '{s}': expected I/N, e.g. 0/4"))?;
+    let i: usize = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard '{s}': I must be a non-negative integer"))?;
+    let n: usize = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard '{s}': N must be a positive integer"))?;
+    if n == 0 || i >= n {
+        bail!("--shard '{s}': need 0 <= I < N");
+    }
+    Ok((i, n))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_cmd(
+    sweep: Option<&std::path::Path>,
+    out: Option<PathBuf>,
+    threads: usize,
+    shard: Option<String>,
+    force: bool,
+    log_every: Option<f64>,
+    quiet: bool,
+    stop_after: Option<usize>,
+) -> Result<()> {
+    let plan = load_plan(sweep)?;
+    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+    let shard = match shard {
+        Some(s) => Some(parse_shard(&s)?),
+        None => match (
+            std::env::var("SLURM_ARRAY_TASK_ID"),
+            std::env::var("SLURM_ARRAY_TASK_COUNT"),
+        ) {
+            (Ok(i), Ok(n)) => Some(
+                parse_shard(&format!("{i}/{n}"))
+                    .context("from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT")?,
+            ),
+            _ => None,
+        },
+    };
+    for w in &plan.warnings {
+        eprintln!("warning: {w}");
+    }
+    let mut opts = RunOptions::new(&out);
+    opts.threads = threads;
+    opts.shard = shard;
+    opts.force = force;
+    opts.stop_after = stop_after;
+    if quiet {
+        opts.progress = Progress::Quiet;
+    } else if let Some(s) = log_every {
+        if !(s.is_finite() && s > 0.0) {
+            bail!("--log-every must be a positive number of seconds, got {s}");
+        }
+        opts.progress = Progress::Log;
+        opts.log_interval = std::time::Duration::from_secs_f64(s);
+    }
+    let r = run_plan(&plan, &opts)?;
+    eprintln!(
+        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in this shard; {:.1} s wall, {:.2e} point-steps ({:.2e}/s); parquet {:.1}% of replica time{}",
+        out.display(),
+        r.done,
+        r.failed,
+        r.skipped,
+        r.selected,
+        r.wall_s,
+        r.point_steps as f64,
+        r.point_steps as f64 / r.wall_s.max(1e-9),
+        100.0 * r.write_s / (r.sim_s + r.write_s).max(1e-12),
+        if r.orphans > 0 {
+            format!(
+                "; {} part files of replicas not in this plan (older sweeps) remain in the dataset",
+                r.orphans
+            )
+        } else {
+            String::new()
+        }
+    );
+    Ok(())
+}
+
+fn status_cmd(dir: &std::path::Path) -> Result<()> {
+    let s = runner::status(dir)?;
+    println!(
+        "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending",
+        s.sweep,
+        dir.display(),
+        s.planned,
+        s.done,
+        s.failed,
+        s.pending
+    );
+    for (id, stop) in &s.failures {
+        println!("  failed {id}: {stop}");
+    }
+    if s.orphans > 0 {
+        println!(
+            "  {} part files belong to replicas not in the plan",
+            s.orphans
+        );
+    }
+    if s.temporaries > 0 {
+        println!(
+            "  {} temporary files of interrupted writes (ignored by readers; safe to delete)",
+            s.temporaries
+        );
+    }
+    Ok(())
 }
 
 fn scene(file: &std::path::Path, format: Format) -> Result<()> {

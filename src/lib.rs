@@ -27,12 +27,15 @@
 
 pub mod cli;
 pub mod forces;
+pub mod io;
 pub mod math;
 pub mod model;
 pub mod observables;
 pub mod protocol;
 pub mod relax;
+pub mod runner;
 pub mod spec;
+pub mod sweep;
 pub mod theory;
 pub mod topology;
 

@@ -164,6 +164,28 @@ impl<'a> Positions<'a> {
         }
     }
 
+    /// An `Invalid` error at an explicit byte span.
+    pub fn invalid_span(
+        &self,
+        span: &Range<usize>,
+        key: &str,
+        message: impl Into<String>,
+    ) -> SpecError {
+        let (line, col) = self.line_col(span.start);
+        SpecError::Invalid {
+            path: self.path.to_path_buf(),
+            line,
+            col,
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+
+    /// Records (or overrides) the span of `key`, e.g. when an axis value replaces a base value.
+    pub fn set_span(&mut self, key: &'static str, span: Range<usize>) {
+        self.spans.insert(key, span);
+    }
+
     /// Converts a [`ParamError`] from validation, attaching the position of its key.
     pub fn from_param(&self, e: ParamError) -> SpecError {
         self.invalid(e.key, e.message)

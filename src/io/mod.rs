@@ -1,0 +1,132 @@
+//! Data on disk: Parquet tables of a replica ([`tables`]), atomic writes and provenance.
+//!
+//! Layout: `<out>/data/<table>/part-<replica_id>.parquet` for the tables `replicas`, `steps`,
+//! `membranes`, `contacts`, `snapshots`; `<out>/_plan.json` (the expanded plan) and
+//! `<out>/_manifest.json` (plan hash and the status of every replica). Every file is written to a
+//! dot-prefixed temporary name in the same directory, synced, renamed, and the directory synced:
+//! a crash leaves either the old state or the complete new file, never a partial one. Readers
+//! (pandas, Polars, DuckDB, and [`read`]) ignore dot- and underscore-prefixed names.
+
+pub mod read;
+pub mod tables;
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// A data-layer failure, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum IoError {
+    /// Creating, writing, syncing or renaming a file failed.
+    #[error("{}: {source}", path.display())]
+    Write {
+        /// The file or directory.
+        path: PathBuf,
+        /// Cause (a full disk shows up here as "No space left on device").
+        source: std::io::Error,
+    },
+    /// Reading a file failed.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Encoding or decoding Parquet failed.
+    #[error("{}: parquet: {message}", path.display())]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// Cause.
+        message: String,
+    },
+    /// A file does not have the expected shape.
+    #[error("{}: {message}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Writes `bytes` to `path` atomically: temporary dot-file, fsync, rename, fsync of the directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let werr = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| IoError::Write { path: p, source }
+    };
+    let res = (|| {
+        let mut f = File::create(&tmp).map_err(werr(&tmp))?;
+        f.write_all(bytes).map_err(werr(&tmp))?;
+        f.sync_all().map_err(werr(&tmp))?;
+        drop(f);
+        fs::rename(&tmp, path).map_err(werr(path))?;
+        // Make the rename durable; not every filesystem supports syncing a directory.
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if res.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    res
+}
+
+/// Checks that `dir` can be created and written, by writing and removing a probe file.
+pub fn check_writable(dir: &Path) -> Result<(), IoError> {
+    fs::create_dir_all(dir).map_err(|source| IoError::Write {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let probe = dir.join(format!(".write-probe.{}", std::process::id()));
+    let r = File::create(&probe)
+        .and_then(|mut f| f.write_all(&[0u8; 4096]).and_then(|_| f.sync_all()))
+        .map_err(|source| IoError::Write {
+            path: dir.to_path_buf(),
+            source,
+        });
+    let _ = fs::remove_file(&probe);
+    r
+}
+
+/// The git commit of the source tree this binary was built from, if it is still there
+/// (`<commit>` or `<commit>-dirty`), else `"unknown"`.
+pub fn git_commit() -> String {
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let run = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(dir)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match run(&["rev-parse", "HEAD"]) {
+        Some(c) if !c.is_empty() => {
+            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{c}-dirty") } else { c }
+        }
+        _ => "unknown".into(),
+    }
+}
+
+/// Names of the per-replica tables, in the order they are written (replicas last: its file marks
+/// the replica as done).
+pub const TABLES: &[&str] = &["snapshots", "contacts", "membranes", "steps", "replicas"];
+
+/// Path of a replica's part file in `table`.
+pub fn part_path(out: &Path, table: &str, replica_id: &str) -> PathBuf {
+    out.join("data")
+        .join(table)
+        .join(format!("part-{replica_id}.parquet"))
+}

@@ -1,0 +1,86 @@
+//! Reading the dataset back: list part files (ignoring dot- and underscore-prefixed names) and
+//! read them as Arrow record batches.
+
+use super::IoError;
+use arrow_array::RecordBatch;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// Part files of `table` under `out`, sorted by name.
+pub fn part_files(out: &Path, table: &str) -> Result<Vec<PathBuf>, IoError> {
+    let dir = out.join("data").join(table);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let rd = std::fs::read_dir(&dir).map_err(|source| IoError::Read {
+        path: dir.clone(),
+        source,
+    })?;
+    let mut v = Vec::new();
+    for e in rd {
+        let e = e.map_err(|source| IoError::Read {
+            path: dir.clone(),
+            source,
+        })?;
+        let name = e.file_name().to_string_lossy().to_string();
+        if name.starts_with('.') || name.starts_with('_') || !name.ends_with(".parquet") {
+            continue;
+        }
+        v.push(e.path());
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Replica id of a part file name (`part-<id>.parquet`).
+pub fn part_id(p: &Path) -> Option<String> {
+    let n = p.file_name()?.to_str()?;
+    Some(
+        n.strip_prefix("part-")?
+            .strip_suffix(".parquet")?
+            .to_string(),
+    )
+}
+
+/// All batches of one file.
+pub fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, IoError> {
+    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let f = File::open(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
+        .map_err(perr)?
+        .with_batch_size(65_536)
+        .build()
+        .map_err(perr)?;
+    reader
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| IoError::Parquet {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+/// The key-value metadata `key` of a file.
+pub fn file_metadata(path: &Path, key: &str) -> Result<Option<String>, IoError> {
+    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let f = File::open(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let b = ParquetRecordBatchReaderBuilder::try_new(f).map_err(perr)?;
+    let kv = b.metadata().file_metadata().key_value_metadata();
+    Ok(kv.and_then(|kv| {
+        kv.iter()
+            .find(|k| k.key == key)
+            .and_then(|k| k.value.clone())
+    }))
+}

@@ -1,0 +1,585 @@
+//! The sweep runner: rayon across replicas, each replica single-threaded and deterministic.
+//!
+//! For each selected replica (its shard, not yet done unless `force`): simulate, build its tables,
+//! write them atomically (`replicas` last: its file marks the replica as done), and report
+//! progress. A replica that bursts, tangles, diverges or cannot be placed is written with
+//! `status = failed` and its stop reason, and the sweep goes on. A write error (full disk,
+//! permissions) stops the run at once with the path and cause; everything written before it
+//! stays. An interrupted run loses only the replicas in flight: rerunning skips what is done.
+
+use crate::io::tables::{ReplicaOutput, batch, encode, provenance};
+use crate::io::{IoError, TABLES, check_writable, git_commit, part_path, read, write_atomic};
+use crate::protocol::run_replica;
+use crate::sweep::{Plan, RecordParams, ReplicaJob};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+/// How progress is shown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// A bar on a terminal, log lines otherwise.
+    Auto,
+    /// Log lines on stderr every `interval`.
+    Log,
+    /// Nothing.
+    Quiet,
+}
+
+/// Options of one run.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Dataset directory.
+    pub out: PathBuf,
+    /// Worker threads (0: one per core).
+    pub threads: usize,
+    /// Shard `(i, n)`: replicas whose plan index is `i` modulo `n`.
+    pub shard: Option<(usize, usize)>,
+    /// Redo replicas that are already written.
+    pub force: bool,
+    /// Progress display.
+    pub progress: Progress,
+    /// Seconds between log lines when not on a terminal.
+    pub log_interval: Duration,
+    /// Test hook: exit the process abruptly after this many replicas were written (simulates a
+    /// kill; no manifest update).
+    pub stop_after: Option<usize>,
+}
+
+impl RunOptions {
+    /// Defaults for `out`.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        RunOptions {
+            out: out.into(),
+            threads: 0,
+            shard: None,
+            force: false,
+            progress: Progress::Auto,
+            log_interval: Duration::from_secs(30),
+            stop_after: None,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunReport {
+    /// Replicas in the plan.
+    pub planned: usize,
+    /// Replicas in this shard.
+    pub selected: usize,
+    /// Skipped because already written.
+    pub skipped: usize,
+    /// Simulated and written with status done.
+    pub done: usize,
+    /// Simulated and written with status failed.
+    pub failed: usize,
+    /// Wall-clock seconds of the run.
+    pub wall_s: f64,
+    /// Sum over replicas of simulation seconds.
+    pub sim_s: f64,
+    /// Sum over replicas of table building, encoding and writing seconds.
+    pub write_s: f64,
+    /// Point-steps simulated.
+    pub point_steps: u64,
+    /// Part files in the dataset whose replica is not in this plan.
+    pub orphans: usize,
+}
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The output directory cannot be used.
+    #[error("output directory {}: not writable ({source}); nothing was run", dir.display())]
+    Unwritable {
+        /// The directory.
+        dir: PathBuf,
+        /// Cause.
+        source: IoError,
+    },
+    /// Writing a replica failed.
+    #[error(
+        "stopped after a write error ({written} replicas written this run are complete and kept; rerun to resume): {source}"
+    )]
+    Write {
+        /// Replicas written by this run before the error.
+        written: usize,
+        /// Cause.
+        source: IoError,
+    },
+    /// Another data-layer failure.
+    #[error(transparent)]
+    Io(#[from] IoError),
+    /// The thread pool could not start.
+    #[error("cannot start {threads} worker threads: {message}")]
+    Pool {
+        /// Threads asked for.
+        threads: usize,
+        /// Cause.
+        message: String,
+    },
+    /// A bad `--shard`.
+    #[error("--shard {i}/{n}: need 0 <= i < n")]
+    Shard {
+        /// Index.
+        i: usize,
+        /// Count.
+        n: usize,
+    },
+}
+
+/// Runs one replica and collects everything its tables need.
+pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> ReplicaOutput {
+    let t = Instant::now();
+    let mut records = Vec::new();
+    let mut snapshots = Vec::new();
+    let every = record.snapshots_every.max(1);
+    let mut last: Option<(u32, f64, Vec<crate::Vec2>)> = None;
+    let summary = run_replica(&job.scene, &job.protocol, &job.relax, |rec, pack| {
+        let mut rec = rec.clone();
+        if !record.contacts {
+            rec.obs.contacts.clear();
+        }
+        if !record.membranes {
+            rec.obs.membranes.clear();
+        }
+        if job.snapshots {
+            if rec.step % every == 0 {
+                snapshots.push((rec.step, rec.p_l0, pack.pos.clone()));
+                last = None;
+            } else {
+                last = Some((rec.step, rec.p_l0, pack.pos.clone()));
+            }
+        }
+        records.push(rec);
+    })
+    .map_err(|e| e.to_string());
+    if let Some(l) = last {
+        snapshots.push(l);
+    }
+    let wall = t.elapsed().as_secs_f64();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as i64)
+        .unwrap_or(0);
+    ReplicaOutput {
+        job: job.clone(),
+        sweep: sweep.to_string(),
+        records,
+        snapshots,
+        summary,
+        wall_time_s: wall,
+        finished_at_us: now,
+    }
+}
+
+/// Tables a job writes.
+pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<&'static str> {
+    TABLES
+        .iter()
+        .copied()
+        .filter(|t| match *t {
+            "snapshots" => job.snapshots,
+            "contacts" => record.contacts,
+            "membranes" => record.membranes,
+            _ => true,
+        })
+        .collect()
+}
+
+/// True when every table the job needs is on disk (the replicas file is written last).
+pub fn is_done(out: &Path, job: &ReplicaJob, record: &RecordParams) -> bool {
+    tables_for(job, record)
+        .iter()
+        .all(|t| part_path(out, t, &job.id).exists())
+}
+
+/// Writes a replica's tables atomically, `replicas` last.
+pub fn write_replica(
+    out: &Path,
+    o: &ReplicaOutput,
+    record: &RecordParams,
+    plan_hash: &str,
+    git: &str,
+) -> Result<(), IoError> {
+    let prov = provenance(o, plan_hash, git);
+    for t in tables_for(&o.job, record) {
+        let path = part_path(out, t, &o.job.id);
+        let bytes = encode(&batch(t, o), &prov, &path)?;
+        write_atomic(&path, &bytes)?;
+    }
+    Ok(())
+}
+
+/// Status of every replica of `plan` in `out`, read from the replicas table.
+pub fn replica_statuses(
+    out: &Path,
+    plan: &Plan,
+) -> Result<BTreeMap<String, (String, String)>, IoError> {
+    let mut m = BTreeMap::new();
+    let wanted: std::collections::BTreeSet<&str> =
+        plan.replicas.iter().map(|j| j.id.as_str()).collect();
+    for p in read::part_files(out, "replicas")? {
+        let Some(id) = read::part_id(&p) else {
+            continue;
+        };
+        if !wanted.contains(id.as_str()) {
+            continue;
+        }
+        let b = read::read_batches(&p)?;
+        let get = |name: &str| -> String {
+            b.first()
+                .and_then(|b| b.column_by_name(name))
+                .and_then(|c| arrow_cast_string(c, 0))
+                .unwrap_or_else(|| "?".into())
+        };
+        m.insert(id, (get("status"), get("stop")));
+    }
+    Ok(m)
+}
+
+/// Text of a dictionary or string cell.
+pub fn arrow_cast_string(c: &arrow_array::ArrayRef, row: usize) -> Option<String> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Int32Type;
+    use arrow_schema::DataType;
+    match c.data_type() {
+        DataType::Utf8 => Some(c.as_string::<i32>().value(row).to_string()),
+        DataType::Dictionary(_, _) => {
+            let d = c.as_dictionary::<Int32Type>();
+            let k = d.keys().value(row) as usize;
+            Some(d.values().as_string::<i32>().value(k).to_string())
+        }
+        _ => None,
+    }
+}
+
+/// Writes `_plan.json` (the expanded plan) and `_manifest.json` (status of every replica).
+pub fn write_plan_and_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
+    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
+    write_atomic(&out.join("_plan.json"), &plan_json)?;
+    write_manifest(out, plan, git)
+}
+
+/// Rewrites `_manifest.json` from the files on disk.
+pub fn write_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
+    let st = replica_statuses(out, plan)?;
+    let reps: Vec<_> = plan
+        .replicas
+        .iter()
+        .map(|j| {
+            let (status, stop) = match st.get(&j.id) {
+                Some((s, p)) if is_done(out, j, &plan.record) => (s.clone(), p.clone()),
+                _ => ("pending".to_string(), String::new()),
+            };
+            json!({ "index": j.index, "id": j.id, "point": j.point, "seed_index": j.seed_index, "seed": j.scene.seed, "status": status, "stop": stop, "axes": j.axis_values })
+        })
+        .collect();
+    let count = |s: &str| reps.iter().filter(|r| r["status"] == s).count();
+    let doc = json!({
+        "sweep": plan.name,
+        "plan_hash": plan.hash,
+        "engine_version": env!("CARGO_PKG_VERSION"),
+        "physics_version": crate::PHYSICS_VERSION,
+        "git_commit": git,
+        "n_replicas": plan.replicas.len(),
+        "done": count("done"),
+        "failed": count("failed"),
+        "pending": count("pending"),
+        "replicas": reps,
+    });
+    write_atomic(
+        &out.join("_manifest.json"),
+        serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
+    )
+}
+
+/// Part files under `out` whose replica is not in `plan`.
+pub fn orphans(out: &Path, plan: &Plan) -> Result<Vec<PathBuf>, IoError> {
+    let ids: std::collections::BTreeSet<&str> =
+        plan.replicas.iter().map(|j| j.id.as_str()).collect();
+    let mut v = Vec::new();
+    for t in TABLES {
+        for p in read::part_files(out, t)? {
+            if read::part_id(&p).is_none_or(|id| !ids.contains(id.as_str())) {
+                v.push(p);
+            }
+        }
+    }
+    Ok(v)
+}
+
+fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    if s >= 3600 {
+        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
+    } else if s >= 60 {
+        format!("{}m{:02}s", s / 60, s % 60)
+    } else {
+        format!("{s}s")
+    }
+}
+
+/// Runs the plan into `opts.out`.
+pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
+    let t0 = Instant::now();
+    if let Some((i, n)) = opts.shard {
+        if n == 0 || i >= n {
+            return Err(RunError::Shard { i, n });
+        }
+    }
+    let out = &opts.out;
+    for t in TABLES {
+        check_writable(&out.join("data").join(t)).map_err(|source| RunError::Unwritable {
+            dir: out.clone(),
+            source,
+        })?;
+    }
+    let git = git_commit();
+    write_plan_and_manifest(out, plan, &git)?;
+    let (si, sn) = opts.shard.unwrap_or((0, 1));
+    let selected: Vec<&ReplicaJob> = plan.shard(si, sn).collect();
+    let todo: Vec<&ReplicaJob> = selected
+        .iter()
+        .copied()
+        .filter(|j| opts.force || !is_done(out, j, &plan.record))
+        .collect();
+    let mut report = RunReport {
+        planned: plan.replicas.len(),
+        selected: selected.len(),
+        skipped: selected.len() - todo.len(),
+        orphans: orphans(out, plan)?.len(),
+        ..Default::default()
+    };
+    let threads = if opts.threads == 0 {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    } else {
+        opts.threads
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RunError::Pool {
+            threads,
+            message: e.to_string(),
+        })?;
+    let tty = std::io::stderr().is_terminal();
+    let bar = match opts.progress {
+        Progress::Auto if tty => {
+            let b = ProgressBar::new(todo.len() as u64);
+            b.set_style(
+                ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} replicas {msg} ETA {eta}",
+                )
+                .expect("valid template")
+                .progress_chars("=> "),
+            );
+            Some(b)
+        }
+        _ => None,
+    };
+    let log = matches!(opts.progress, Progress::Log) || (opts.progress == Progress::Auto && !tty);
+    if opts.progress != Progress::Quiet {
+        eprintln!(
+            "[softgrain] sweep '{}': {} replicas planned, {} in this shard, {} already written, {} to run on {} threads -> {}",
+            plan.name,
+            report.planned,
+            report.selected,
+            report.skipped,
+            todo.len(),
+            threads,
+            out.display()
+        );
+    }
+    let done = AtomicUsize::new(0);
+    let failed = AtomicUsize::new(0);
+    let written = AtomicUsize::new(0);
+    let point_steps = AtomicU64::new(0);
+    let abort = AtomicBool::new(false);
+    let first_error: Mutex<Option<IoError>> = Mutex::new(None);
+    let times = Mutex::new((0.0f64, 0.0f64));
+    let last_log = Mutex::new(Instant::now());
+    let total = todo.len();
+    let progress_line = |n_done: usize, n_failed: usize, ps: u64| {
+        let el = t0.elapsed().as_secs_f64();
+        let k = n_done + n_failed;
+        let eta = if k > 0 {
+            el / k as f64 * (total - k) as f64
+        } else {
+            f64::NAN
+        };
+        format!(
+            "{k}/{total} replicas ({n_failed} failed), {:.2e} point-steps/s, elapsed {}, eta {}",
+            ps as f64 / el.max(1e-9),
+            fmt_duration(el),
+            if eta.is_finite() {
+                fmt_duration(eta)
+            } else {
+                "?".into()
+            }
+        )
+    };
+    pool.install(|| {
+        todo.par_iter().with_max_len(1).for_each(|job| {
+            if abort.load(Ordering::SeqCst) {
+                return;
+            }
+            let o = simulate(job, &plan.name, &plan.record);
+            let tw = Instant::now();
+            if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
+                abort.store(true, Ordering::SeqCst);
+                first_error.lock().expect("lock").get_or_insert(e);
+                return;
+            }
+            let wsec = tw.elapsed().as_secs_f64();
+            {
+                let mut t = times.lock().expect("lock");
+                t.0 += o.wall_time_s;
+                t.1 += wsec;
+            }
+            let ps = o.summary.as_ref().map_or(0, |s| s.point_steps);
+            let ps_total = point_steps.fetch_add(ps, Ordering::SeqCst) + ps;
+            let (nd, nf) = if o.status() == "done" {
+                (
+                    done.fetch_add(1, Ordering::SeqCst) + 1,
+                    failed.load(Ordering::SeqCst),
+                )
+            } else {
+                let nf = failed.fetch_add(1, Ordering::SeqCst) + 1;
+                if opts.progress != Progress::Quiet {
+                    let msg = format!(
+                        "[softgrain] replica {} ({}) failed: {}",
+                        job.id,
+                        job.index,
+                        o.stop_message()
+                    );
+                    match &bar {
+                        Some(b) => b.println(msg),
+                        None => eprintln!("{msg}"),
+                    }
+                }
+                (done.load(Ordering::SeqCst), nf)
+            };
+            if let Some(b) = &bar {
+                b.set_message(format!(
+                    "({nf} failed, {:.2e} pt-steps/s)",
+                    ps_total as f64 / t0.elapsed().as_secs_f64().max(1e-9)
+                ));
+                b.inc(1);
+            } else if log {
+                let mut l = last_log.lock().expect("lock");
+                if l.elapsed() >= opts.log_interval || nd + nf == total {
+                    *l = Instant::now();
+                    eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
+                }
+            }
+            let w = written.fetch_add(1, Ordering::SeqCst) + 1;
+            if opts.stop_after.is_some_and(|k| w >= k) {
+                // test hook: die like a killed process, without finishing anything else
+                std::process::exit(3);
+            }
+        });
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (sim_s, write_s) = *times.lock().expect("lock");
+    report.done = done.load(Ordering::SeqCst);
+    report.failed = failed.load(Ordering::SeqCst);
+    report.sim_s = sim_s;
+    report.write_s = write_s;
+    report.point_steps = point_steps.load(Ordering::SeqCst);
+    report.wall_s = t0.elapsed().as_secs_f64();
+    // The manifest reflects whatever is on disk, including other shards' work.
+    let manifest = write_manifest(out, plan, &git);
+    if let Some(e) = first_error.lock().expect("lock").take() {
+        return Err(RunError::Write {
+            written: written.load(Ordering::SeqCst),
+            source: e,
+        });
+    }
+    manifest?;
+    Ok(report)
+}
+
+/// Done, failed and pending replicas of the sweep in `out` (from `_plan.json` and the files).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StatusReport {
+    /// Sweep name.
+    pub sweep: String,
+    /// Replicas planned.
+    pub planned: usize,
+    /// Written, status done.
+    pub done: usize,
+    /// Written, status failed.
+    pub failed: usize,
+    /// Not written.
+    pub pending: usize,
+    /// Failed replicas: id and stop reason.
+    pub failures: Vec<(String, String)>,
+    /// Part files of replicas not in the plan.
+    pub orphans: usize,
+    /// Leftover temporary files of interrupted writes.
+    pub temporaries: usize,
+}
+
+/// Reads the plan of `out` back (written by `run`).
+pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
+    let p = out.join("_plan.json");
+    let text = std::fs::read_to_string(&p).map_err(|source| IoError::Read {
+        path: p.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| IoError::Format {
+        path: p,
+        message: e.to_string(),
+    })
+}
+
+/// The status of the dataset in `out`.
+pub fn status(out: &Path) -> Result<StatusReport, IoError> {
+    let plan = load_plan(out)?;
+    let st = replica_statuses(out, &plan)?;
+    let mut r = StatusReport {
+        sweep: plan.name.clone(),
+        planned: plan.replicas.len(),
+        done: 0,
+        failed: 0,
+        pending: 0,
+        failures: Vec::new(),
+        orphans: orphans(out, &plan)?.len(),
+        temporaries: 0,
+    };
+    for j in &plan.replicas {
+        match st.get(&j.id) {
+            Some((s, stop)) if is_done(out, j, &plan.record) => {
+                if s == "done" {
+                    r.done += 1;
+                } else {
+                    r.failed += 1;
+                    r.failures.push((j.id.clone(), stop.clone()));
+                }
+            }
+            _ => r.pending += 1,
+        }
+    }
+    for t in TABLES {
+        let d = out.join("data").join(t);
+        if let Ok(rd) = std::fs::read_dir(&d) {
+            r.temporaries += rd
+                .filter_map(Result::ok)
+                .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+                .count();
+        }
+    }
+    Ok(r)
+}

@@ -1,0 +1,618 @@
+//! Validation and expansion of a sweep file into a [`Plan`].
+//!
+//! The grid is the Cartesian product of the `[axes]` (sorted by key) and the `[[zip]]` groups
+//! (in file order, each one axis whose keys vary together), the last axis varying fastest, then
+//! the seeds of each grid point. Every combination is validated with the same checks as a scene
+//! file; an error names the file, line, key and allowed values of the value that caused it.
+
+use super::seed::{derive_seed, sha256_hex};
+use super::spec::{AxisSpec, SweepFile};
+use crate::model::{Friction, PressureLaw, SceneParams};
+use crate::protocol::{Mode, ProtocolParams};
+use crate::relax::{Method, RelaxParams};
+use crate::spec::{
+    Positions, SpecError, apply_protocol, apply_relax, apply_scene, parse_toml, scene_warnings,
+};
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+use std::path::Path;
+
+/// What each replica records besides the replicas and steps tables.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RecordParams {
+    /// Per-membrane table (default: `true`).
+    pub membranes: bool,
+    /// Per-contact table (default: `true`).
+    pub contacts: bool,
+    /// Point positions every k-th record and at the last one; 0 for none (default: `0`).
+    pub snapshots_every: u32,
+    /// Snapshots only for the first K seeds of each grid point (default: all).
+    pub snapshot_seeds: Option<u32>,
+}
+
+impl Default for RecordParams {
+    fn default() -> Self {
+        RecordParams {
+            membranes: true,
+            contacts: true,
+            snapshots_every: 0,
+            snapshot_seeds: None,
+        }
+    }
+}
+
+/// One replica of the plan.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplicaJob {
+    /// Position in the plan (its sort order).
+    pub index: usize,
+    /// Content id: hash of all parameters, the seed and the physics version (16 hex digits).
+    pub id: String,
+    /// Grid point index.
+    pub point: usize,
+    /// Which seed of its grid point (0, 1, ...).
+    pub seed_index: u32,
+    /// Physics.
+    pub scene: SceneParams,
+    /// Protocol.
+    pub protocol: ProtocolParams,
+    /// Numerics.
+    pub relax: RelaxParams,
+    /// The axis values of its grid point, `key = value`.
+    pub axis_values: Vec<(String, String)>,
+    /// Whether this replica records snapshots.
+    pub snapshots: bool,
+}
+
+/// A summary of one axis (or zip group) for display.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AxisSummary {
+    /// Keys varied together (one for a plain axis).
+    pub keys: Vec<String>,
+    /// Number of values.
+    pub len: usize,
+    /// Values as text, one row per value.
+    pub values: Vec<Vec<String>>,
+}
+
+/// A validated, expanded sweep.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// Sweep name.
+    pub name: String,
+    /// Free text.
+    pub description: String,
+    /// Master seed.
+    pub master_seed: u64,
+    /// Seeds per grid point.
+    pub seeds_per_point: usize,
+    /// Axes.
+    pub axes: Vec<AxisSummary>,
+    /// Grid points.
+    pub n_points: usize,
+    /// What to record.
+    pub record: RecordParams,
+    /// Replicas in plan order.
+    pub replicas: Vec<ReplicaJob>,
+    /// Hash of the name, record settings and replica ids.
+    pub hash: String,
+    /// Physics warnings (stretch past the contact range, bursts).
+    pub warnings: Vec<String>,
+}
+
+const AXIS_KEYS: &[&str] = &[
+    "n_membranes",
+    "n_points",
+    "r0",
+    "eps_l0",
+    "box",
+    "friction",
+    "pressure_law",
+    "contact_range",
+    "contact_stiffness",
+    "wall_stiffness",
+    "mass",
+    "mode",
+    "rate",
+    "compress",
+    "method",
+    "tol",
+    "max_steps",
+    "dt_frac",
+    "fire_dt_max",
+    "damping",
+    "skin",
+];
+
+/// The dotted key validation uses for an axis key.
+fn dotted(key: &str) -> &'static str {
+    match key {
+        "n_membranes" => "scene.n_membranes",
+        "n_points" => "scene.n_points",
+        "r0" => "scene.r0",
+        "eps_l0" => "scene.eps_l0",
+        "box" => "scene.box",
+        "friction" => "scene.friction",
+        "pressure_law" => "scene.pressure_law",
+        "contact_range" => "scene.contact_range",
+        "contact_stiffness" => "scene.contact_stiffness",
+        "wall_stiffness" => "scene.wall_stiffness",
+        "mass" => "scene.mass",
+        "mode" => "protocol.mode",
+        "rate" => "protocol.rate",
+        "compress" => "protocol.compress",
+        "method" => "relax.method",
+        "tol" => "relax.tol",
+        "max_steps" => "relax.max_steps",
+        "dt_frac" => "relax.dt_frac",
+        "fire_dt_max" => "relax.fire_dt_max",
+        "damping" => "relax.damping",
+        "skin" => "relax.skin",
+        _ => "axes",
+    }
+}
+
+fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+/// Sets one parameter from an axis value; the error says what the key accepts.
+fn set_key(
+    s: &mut SceneParams,
+    p: &mut ProtocolParams,
+    r: &mut RelaxParams,
+    key: &str,
+    v: &toml::Value,
+) -> Result<(), String> {
+    let real = || {
+        v.as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .ok_or_else(|| format!("must be a number, got {v}"))
+    };
+    let int = |lo: i64, hi: i64| match v.as_integer() {
+        Some(i) if i >= lo && i <= hi => Ok(i),
+        Some(i) => Err(format!("must be an integer in [{lo}, {hi}], got {i}")),
+        None => Err(format!("must be an integer, got {v}")),
+    };
+    let choice = |names: &[&str]| match v.as_str() {
+        Some(x) if names.contains(&x) => Ok(x.to_string()),
+        _ => Err(format!(
+            "must be one of {}, got {v}",
+            names
+                .iter()
+                .map(|n| format!("\"{n}\""))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+    };
+    match key {
+        "n_membranes" => s.n_membranes = int(1, 1_000_000)? as usize,
+        "n_points" => s.n_points = int(3, 65_536)? as usize,
+        "max_steps" => r.max_steps = int(1, 1_000_000_000_000)? as u64,
+        "r0" => s.r0 = real()?,
+        "eps_l0" => s.eps_l0 = real()?,
+        "box" => s.box_size = real()?,
+        "contact_range" => s.contact_range = real()?,
+        "contact_stiffness" => s.contact_stiffness = real()?,
+        "wall_stiffness" => s.wall_stiffness = real()?,
+        "mass" => s.mass = real()?,
+        "rate" => p.rate = real()?,
+        "compress" => p.compress = Some(real()?),
+        "tol" => r.tol = real()?,
+        "dt_frac" => r.dt_frac = real()?,
+        "fire_dt_max" => r.fire_dt_max = real()?,
+        "damping" => r.damping = real()?,
+        "skin" => r.skin = real()?,
+        "friction" => {
+            s.friction = if choice(&["high", "zero"])? == "high" {
+                Friction::High
+            } else {
+                Friction::Zero
+            }
+        }
+        "pressure_law" => {
+            s.pressure_law = if choice(&["l0", "area"])? == "l0" {
+                PressureLaw::L0
+            } else {
+                PressureLaw::Area
+            }
+        }
+        "mode" => {
+            p.mode = if choice(&["quasistatic", "ramped"])? == "quasistatic" {
+                Mode::Quasistatic
+            } else {
+                Mode::Ramped
+            }
+        }
+        "method" => {
+            r.method = if choice(&["fire", "damped"])? == "fire" {
+                Method::Fire
+            } else {
+                Method::Damped
+            }
+        }
+        "seed" => {
+            return Err("cannot be an axis: use the top-level 'seeds' (a count or a list)".into());
+        }
+        "p_l0" => return Err("cannot be an axis: the schedule is part of [protocol]".into()),
+        other => {
+            return Err(format!(
+                "unknown parameter '{other}'; axes can vary: {}",
+                AXIS_KEYS.join(", ")
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// One axis of the product: keys, their spans and their values (rows).
+struct Axis {
+    keys: Vec<String>,
+    key_spans: Vec<Range<usize>>,
+    rows: Vec<Vec<(toml::Value, Range<usize>)>>,
+}
+
+fn axis_from(
+    pos: &Positions,
+    group: &[(&String, &AxisSpec)],
+    what: &str,
+) -> Result<Axis, SpecError> {
+    let mut keys = Vec::new();
+    let mut key_spans = Vec::new();
+    let mut len = None;
+    for (k, v) in group {
+        if !AXIS_KEYS.contains(&k.as_str()) {
+            let mut s0 = SceneParams::default();
+            let mut p0 = ProtocolParams::default();
+            let mut r0 = RelaxParams::default();
+            let msg = set_key(&mut s0, &mut p0, &mut r0, k, &toml::Value::Integer(0))
+                .err()
+                .unwrap_or_default();
+            return Err(pos.invalid_span(&v.span(), &format!("{what}.{k}"), msg));
+        }
+        if v.get_ref().is_empty() {
+            return Err(pos.invalid_span(
+                &v.span(),
+                &format!("{what}.{k}"),
+                "needs at least one value",
+            ));
+        }
+        match len {
+            None => len = Some(v.get_ref().len()),
+            Some(l) if l != v.get_ref().len() => {
+                return Err(pos.invalid_span(
+                    &v.span(),
+                    &format!("{what}.{k}"),
+                    format!(
+                        "zip group lists must have equal lengths: {l} and {}",
+                        v.get_ref().len()
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        keys.push(k.to_string());
+        key_spans.push(v.span());
+    }
+    let len = len.unwrap_or(0);
+    let rows = (0..len)
+        .map(|i| {
+            group
+                .iter()
+                .map(|(_, v)| (v.get_ref()[i].get_ref().clone(), v.get_ref()[i].span()))
+                .collect()
+        })
+        .collect();
+    Ok(Axis {
+        keys,
+        key_spans,
+        rows,
+    })
+}
+
+impl Plan {
+    /// Parses, validates and expands sweep-file text.
+    pub fn from_str(text: &str, path: &Path) -> Result<Plan, SpecError> {
+        let raw: SweepFile = parse_toml(text, path)?;
+        let mut pos = Positions::new(text, path);
+        let name = match &raw.name {
+            Some(n) => {
+                let v = n.get_ref();
+                if v.is_empty()
+                    || v.len() > 100
+                    || !v
+                        .chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+                {
+                    return Err(pos.invalid_span(&n.span(), "name", format!("must be 1-100 characters of [A-Za-z0-9_-] (it names a directory), got \"{v}\"")));
+                }
+                v.clone()
+            }
+            None => {
+                return Err(pos.invalid("name", "a sweep needs a 'name' (it names results/<name>/)"));
+            }
+        };
+        let master_seed = match &raw.seed {
+            Some(s) if *s.get_ref() < 0 => {
+                return Err(pos.invalid_span(
+                    &s.span(),
+                    "seed",
+                    format!("must be a non-negative integer, got {}", s.get_ref()),
+                ));
+            }
+            Some(s) => *s.get_ref() as u64,
+            None => 0,
+        };
+        // seeds: a count (derived seeds) or an explicit list of scene seeds
+        let explicit: Option<Vec<u64>>;
+        let per_point: usize;
+        match &raw.seeds {
+            None => {
+                explicit = None;
+                per_point = 1;
+            }
+            Some(sv) => match sv.get_ref() {
+                toml::Value::Integer(k) if (1..=1_000_000).contains(k) => {
+                    explicit = None;
+                    per_point = *k as usize;
+                }
+                toml::Value::Array(a) if !a.is_empty() => {
+                    let mut v = Vec::new();
+                    for x in a {
+                        match x.as_integer() {
+                            Some(i) if i >= 0 => v.push(i as u64),
+                            _ => return Err(pos.invalid_span(&sv.span(), "seeds", format!("list entries must be non-negative integers, got {x}"))),
+                        }
+                    }
+                    per_point = v.len();
+                    explicit = Some(v);
+                }
+                other => return Err(pos.invalid_span(&sv.span(), "seeds", format!("must be a count in [1, 1000000] or a non-empty list of integers, got {other}"))),
+            },
+        }
+        let base_scene = apply_scene(&mut pos, &raw.scene, &SceneParams::default())?;
+        let base_proto = apply_protocol(&mut pos, &raw.protocol, &ProtocolParams::default())?;
+        let base_relax = apply_relax(&mut pos, &raw.relax, &RelaxParams::default())?;
+        if raw.scene.seed.is_some() {
+            return Err(pos.invalid(
+                "scene.seed",
+                "a sweep derives scene seeds: use the top-level 'seed' (master) and 'seeds'",
+            ));
+        }
+        let record = {
+            let r = &raw.record;
+            let every = match &r.snapshots_every {
+                Some(v) if !(0..=1_000_000).contains(v.get_ref()) => {
+                    return Err(pos.invalid_span(
+                        &v.span(),
+                        "record.snapshots_every",
+                        format!("must be an integer in [0, 1000000], got {}", v.get_ref()),
+                    ));
+                }
+                Some(v) => *v.get_ref() as u32,
+                None => 0,
+            };
+            let sseeds = match &r.snapshot_seeds {
+                Some(v) if !(1..=1_000_000).contains(v.get_ref()) => {
+                    return Err(pos.invalid_span(
+                        &v.span(),
+                        "record.snapshot_seeds",
+                        format!("must be an integer in [1, 1000000], got {}", v.get_ref()),
+                    ));
+                }
+                Some(v) => Some(*v.get_ref() as u32),
+                None => None,
+            };
+            RecordParams {
+                membranes: r.membranes.unwrap_or(true),
+                contacts: r.contacts.unwrap_or(true),
+                snapshots_every: every,
+                snapshot_seeds: sseeds,
+            }
+        };
+        // axes: sorted keys, then zip groups in order
+        let mut axes: Vec<Axis> = Vec::new();
+        let mut seen: Vec<String> = Vec::new();
+        for (k, v) in &raw.axes {
+            axes.push(axis_from(&pos, &[(k, v)], "axes")?);
+        }
+        for (gi, g) in raw.zip.iter().enumerate() {
+            let group: Vec<(&String, &AxisSpec)> = g.iter().collect();
+            if group.is_empty() {
+                return Err(pos.invalid("zip", format!("zip group {} is empty", gi + 1)));
+            }
+            axes.push(axis_from(&pos, &group, "zip")?);
+        }
+        for a in &axes {
+            for (k, sp) in a.keys.iter().zip(&a.key_spans) {
+                if seen.contains(k) {
+                    return Err(pos.invalid_span(
+                        sp,
+                        k,
+                        "appears in more than one axis or zip group",
+                    ));
+                }
+                seen.push(k.clone());
+            }
+        }
+        let n_points: usize = axes.iter().map(|a| a.rows.len()).product();
+        let total = n_points.checked_mul(per_point).filter(|&t| t <= 10_000_000);
+        let Some(total) = total else {
+            return Err(pos.invalid("axes", format!("the grid has {n_points} points x {per_point} seeds, more than the 1e7 replicas allowed")));
+        };
+        let mut replicas = Vec::with_capacity(total);
+        let mut warnings = Vec::new();
+        for point in 0..n_points {
+            // mixed-radix digits, last axis fastest
+            let mut digits = vec![0usize; axes.len()];
+            let mut rem = point;
+            for (d, a) in digits.iter_mut().zip(&axes).rev() {
+                *d = rem % a.rows.len();
+                rem /= a.rows.len();
+            }
+            let (mut s, mut p, mut r) =
+                (base_scene.clone(), base_proto.clone(), base_relax.clone());
+            let mut axis_values = Vec::new();
+            let mut vpos = Positions::new(text, path);
+            for (a, &d) in axes.iter().zip(&digits) {
+                for (k, (v, sp)) in a.keys.iter().zip(&a.rows[d]) {
+                    set_key(&mut s, &mut p, &mut r, k, v)
+                        .map_err(|m| pos.invalid_span(sp, k, m))?;
+                    vpos.set_span(dotted(k), sp.clone());
+                    axis_values.push((k.clone(), value_text(v)));
+                }
+            }
+            s.validate().map_err(|e| vpos.from_param(e))?;
+            p.validate().map_err(|e| vpos.from_param(e))?;
+            r.validate().map_err(|e| vpos.from_param(e))?;
+            for w in scene_warnings(&s, &p) {
+                let label = if axis_values.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        " ({})",
+                        axis_values
+                            .iter()
+                            .map(|(k, v)| format!("{k} = {v}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                };
+                let w = format!("{w}{label}");
+                if !warnings.contains(&w) {
+                    warnings.push(w);
+                }
+            }
+            let point_hash = canonical_hash(&s, &p, &r, None);
+            for k in 0..per_point {
+                let seed = match &explicit {
+                    Some(v) => v[k],
+                    None => derive_seed(master_seed, &point_hash, k as u64),
+                };
+                let scene = SceneParams { seed, ..s.clone() };
+                let id = canonical_hash(&scene, &p, &r, Some(seed))[..16].to_string();
+                let snapshots = record.snapshots_every > 0
+                    && record.snapshot_seeds.is_none_or(|m| (k as u32) < m);
+                replicas.push(ReplicaJob {
+                    index: replicas.len(),
+                    id,
+                    point,
+                    seed_index: k as u32,
+                    scene,
+                    protocol: p.clone(),
+                    relax: r.clone(),
+                    axis_values: axis_values.clone(),
+                    snapshots,
+                });
+            }
+        }
+        {
+            let mut ids: Vec<&str> = replicas.iter().map(|j| j.id.as_str()).collect();
+            ids.sort_unstable();
+            if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+                return Err(pos.invalid("seeds", format!("two replicas have identical parameters and seed (id {}): repeated axis values or seeds?", w[0])));
+            }
+        }
+        let hash = {
+            let ids: Vec<&str> = replicas.iter().map(|j| j.id.as_str()).collect();
+            let doc = serde_json::json!({ "name": name, "record": record, "ids": ids });
+            sha256_hex(doc.to_string().as_bytes())[..16].to_string()
+        };
+        let summaries = axes
+            .iter()
+            .map(|a| AxisSummary {
+                keys: a.keys.clone(),
+                len: a.rows.len(),
+                values: a
+                    .rows
+                    .iter()
+                    .map(|row| row.iter().map(|(v, _)| value_text(v)).collect())
+                    .collect(),
+            })
+            .collect();
+        Ok(Plan {
+            name,
+            description: raw.description.clone().unwrap_or_default(),
+            master_seed,
+            seeds_per_point: per_point,
+            axes: summaries,
+            n_points,
+            record,
+            replicas,
+            hash,
+            warnings,
+        })
+    }
+
+    /// Reads, parses, validates and expands a sweep file.
+    pub fn from_file(path: &Path) -> Result<Plan, SpecError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SpecError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_str(&text, path)
+    }
+
+    /// The built-in demo sweep.
+    pub fn demo() -> Plan {
+        Self::from_str(super::DEMO_SWEEP, Path::new("sweeps/demo.toml"))
+            .expect("the built-in demo sweep is valid")
+    }
+
+    /// Rough cost in point-steps (no simulation): quasi-static relaxations at
+    /// [`STEPS_PER_RELAXATION`] each, ramps at their exact step count.
+    pub fn estimated_point_steps(&self) -> f64 {
+        self.replicas.iter().map(estimated_point_steps).sum()
+    }
+
+    /// The replicas of shard `i` of `n` (plan index modulo n).
+    pub fn shard(&self, i: usize, n: usize) -> impl Iterator<Item = &ReplicaJob> {
+        self.replicas.iter().filter(move |j| j.index % n == i)
+    }
+}
+
+/// Mean integration steps of one quasi-static relaxation, measured on the demo and bench scenes
+/// (used only for cost estimates).
+pub const STEPS_PER_RELAXATION: f64 = 2.0e4;
+
+/// Rough cost of one replica in point-steps.
+pub fn estimated_point_steps(j: &ReplicaJob) -> f64 {
+    let pts = j.scene.n_total() as f64;
+    let sch = &j.protocol.schedule;
+    let relaxations = match j.protocol.mode {
+        Mode::Quasistatic => sch.len() as f64,
+        Mode::Ramped => {
+            let dt = crate::relax::md_step(j.relax.dt_frac, j.scene.mass, j.scene.k_max());
+            1.0 + (sch[sch.len() - 1] - sch[0]) / (j.protocol.rate * dt) / STEPS_PER_RELAXATION
+        }
+    };
+    let compress = if j.protocol.compress.is_some() {
+        2.0
+    } else {
+        0.0
+    };
+    pts * STEPS_PER_RELAXATION * (relaxations + compress)
+}
+
+/// Canonical hash of a replica's parameters (seed excluded when `seed` is `None`).
+pub fn canonical_hash(
+    s: &SceneParams,
+    p: &ProtocolParams,
+    r: &RelaxParams,
+    seed: Option<u64>,
+) -> String {
+    let mut scene = serde_json::to_value(s).expect("serialisable");
+    if seed.is_none() {
+        scene.as_object_mut().expect("object").remove("seed");
+    }
+    let doc = serde_json::json!({
+        "physics_version": crate::PHYSICS_VERSION,
+        "scene": scene,
+        "protocol": p,
+        "relax": r,
+    });
+    sha256_hex(doc.to_string().as_bytes())
+}
