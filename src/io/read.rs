@@ -66,6 +66,33 @@ pub fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, IoError> {
         })
 }
 
+/// A whole file as one batch (an empty batch with the file's schema when it has no rows).
+pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
+    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let f = File::open(path).map_err(|source| IoError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(perr)?;
+    let schema = builder.schema().clone();
+    let batches = builder
+        .with_batch_size(65_536)
+        .build()
+        .map_err(perr)?
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| IoError::Parquet {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| IoError::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
 /// The key-value metadata `key` of a file.
 pub fn file_metadata(path: &Path, key: &str) -> Result<Option<String>, IoError> {
     let perr = |e: parquet::errors::ParquetError| IoError::Parquet {

@@ -332,7 +332,9 @@ impl Plan {
                 v.clone()
             }
             None => {
-                return Err(pos.invalid("name", "a sweep needs a 'name' (it names results/<name>/)"));
+                return Err(
+                    pos.invalid("name", "a sweep needs a 'name' (it names results/<name>/)")
+                );
             }
         };
         let master_seed = match &raw.seed {
