@@ -1,0 +1,930 @@
+//! Tail fits of a force distribution (FITS.md): truncated `exp`, `halfnorm`, `truncnorm` and
+//! `cexp` on `x >= a`, by maximum likelihood on the raw samples, with standard errors from the
+//! observed Fisher information, Vuong and nested likelihood-ratio tests, AIC/BIC, the KS distance
+//! with a parametric-bootstrap p-value, a cluster bootstrap over replicas for intervals, and
+//! per-replica fits.
+//!
+//! Parse, validate, fit: [`FitSpec`] -> [`FitSpec::check`] -> [`ValidFitSpec::fit`]. Every random
+//! draw comes from a generator seeded by the caller, so a rerun gives identical numbers.
+//!
+//! ## References
+//! * A. Clauset, C. R. Shalizi, M. E. J. Newman, *Power-law distributions in empirical data*,
+//!   SIAM Review 51, 661 (2009), doi:10.1137/070710111 (tail cuts by KS, bootstrap p-values).
+//! * Q. H. Vuong, *Likelihood ratio tests for model selection and non-nested hypotheses*,
+//!   Econometrica 57, 307 (1989), doi:10.2307/1912557.
+//! * B. P. van Eerd et al., PRE 75, 060302 (2007): P(f) ~ exp(-c f^alpha) in 2D packings.
+
+use super::special::{inv_ln_q, inv_ln_upper_gamma, ln_q, ln_upper_gamma, mills};
+use rand::RngExt;
+use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
+use statrs::function::erf::erfc;
+use std::fmt;
+
+/// A tail model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Model {
+    /// `lambda exp(-lambda (x - a))`.
+    Exp,
+    /// Gaussian centred at 0, truncated to `x >= a`.
+    HalfNorm,
+    /// Gaussian with free mean and width, truncated to `x >= a`.
+    TruncNorm,
+    /// Compressed/stretched exponential `exp(-(x/f0)^beta)`, truncated to `x >= a`.
+    CExp,
+}
+
+impl Model {
+    /// All models in output order.
+    pub const ALL: [Model; 4] = [Model::Exp, Model::HalfNorm, Model::TruncNorm, Model::CExp];
+    /// Output name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Model::Exp => "exp",
+            Model::HalfNorm => "halfnorm",
+            Model::TruncNorm => "truncnorm",
+            Model::CExp => "cexp",
+        }
+    }
+    /// Number of free parameters.
+    pub fn k(self) -> usize {
+        match self {
+            Model::Exp | Model::HalfNorm => 1,
+            Model::TruncNorm | Model::CExp => 2,
+        }
+    }
+    /// Parameter names.
+    pub fn params(self) -> [&'static str; 2] {
+        match self {
+            Model::Exp => ["lambda", ""],
+            Model::HalfNorm => ["sigma", ""],
+            Model::TruncNorm => ["mu", "sigma"],
+            Model::CExp => ["f0", "beta"],
+        }
+    }
+}
+
+impl fmt::Display for Model {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Why a fit cannot be trusted (or `Ok`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitStatus {
+    /// A proper maximum.
+    Ok,
+    /// Fewer tail samples than the minimum.
+    TooFew,
+    /// The maximum lies on a parameter bound (truncnorm's mu, cexp's beta).
+    BoundHit,
+    /// The optimiser did not converge.
+    NoConverge,
+}
+
+impl FitStatus {
+    /// Output name.
+    pub fn name(self) -> &'static str {
+        match self {
+            FitStatus::Ok => "ok",
+            FitStatus::TooFew => "too_few",
+            FitStatus::BoundHit => "bound_hit",
+            FitStatus::NoConverge => "no_converge",
+        }
+    }
+}
+
+/// cexp's bounds on beta (FITS.md).
+pub const BETA_RANGE: (f64, f64) = (0.3, 4.0);
+
+/// A fitted model on `x >= a`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fitted {
+    /// Model.
+    pub model: Model,
+    /// Cut.
+    pub a: f64,
+    /// Parameters (see [`Model::params`]; the second is unused for one-parameter models).
+    pub theta: [f64; 2],
+    /// Standard errors from the observed Fisher information.
+    pub se: [f64; 2],
+    /// Log-likelihood of the sample.
+    pub loglik: f64,
+    /// Sample size.
+    pub n: usize,
+    /// Reason code.
+    pub status: FitStatus,
+}
+
+const LN_SQRT_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// Log density of `model` with parameters `t` at `x >= a`.
+pub fn logpdf(model: Model, a: f64, t: [f64; 2], x: f64) -> f64 {
+    match model {
+        Model::Exp => t[0].ln() - t[0] * (x - a),
+        Model::HalfNorm => -0.5 * (x / t[0]).powi(2) - t[0].ln() - LN_SQRT_2PI - ln_q(a / t[0]),
+        Model::TruncNorm => {
+            -0.5 * ((x - t[0]) / t[1]).powi(2) - t[1].ln() - LN_SQRT_2PI - ln_q((a - t[0]) / t[1])
+        }
+        Model::CExp => -(x / t[0]).powf(t[1]) - ln_z_cexp(a, t),
+    }
+}
+
+fn ln_z_cexp(a: f64, t: [f64; 2]) -> f64 {
+    let (f0, b) = (t[0], t[1]);
+    f0.ln() - b.ln() + ln_upper_gamma(1.0 / b, (a / f0).powf(b))
+}
+
+/// Tail CDF `P(X <= x | X >= a)`.
+pub fn cdf(model: Model, a: f64, t: [f64; 2], x: f64) -> f64 {
+    if x <= a {
+        return 0.0;
+    }
+    let lsurv = match model {
+        Model::Exp => -t[0] * (x - a),
+        Model::HalfNorm => ln_q(x / t[0]) - ln_q(a / t[0]),
+        Model::TruncNorm => ln_q((x - t[0]) / t[1]) - ln_q((a - t[0]) / t[1]),
+        Model::CExp => {
+            let s = 1.0 / t[1];
+            ln_upper_gamma(s, (x / t[0]).powf(t[1])) - ln_upper_gamma(s, (a / t[0]).powf(t[1]))
+        }
+    };
+    -lsurv.exp_m1()
+}
+
+/// Draws `n` samples from the truncated model (inverse transform).
+pub fn sample(model: Model, a: f64, t: [f64; 2], n: usize, rng: &mut Pcg64Mcg) -> Vec<f64> {
+    let mut u = || 1.0 - rng.random::<f64>(); // (0, 1]
+    match model {
+        Model::Exp => (0..n).map(|_| a - u().ln() / t[0]).collect(),
+        Model::HalfNorm => {
+            let lq = ln_q(a / t[0]);
+            (0..n)
+                .map(|_| (t[0] * inv_ln_q(u().ln() + lq)).max(a))
+                .collect()
+        }
+        Model::TruncNorm => {
+            let lq = ln_q((a - t[0]) / t[1]);
+            (0..n)
+                .map(|_| (t[0] + t[1] * inv_ln_q(u().ln() + lq)).max(a))
+                .collect()
+        }
+        Model::CExp => {
+            let s = 1.0 / t[1];
+            let g = ln_upper_gamma(s, (a / t[0]).powf(t[1]));
+            (0..n)
+                .map(|_| (t[0] * inv_ln_upper_gamma(s, u().ln() + g).powf(s)).max(a))
+                .collect()
+        }
+    }
+}
+
+fn total_loglik(model: Model, a: f64, t: [f64; 2], xs: &[f64], st: &Suff) -> f64 {
+    let n = xs.len() as f64;
+    match model {
+        Model::Exp => n * t[0].ln() - t[0] * (st.s1 - n * a),
+        Model::HalfNorm => {
+            -0.5 * st.s2 / (t[0] * t[0]) - n * (t[0].ln() + LN_SQRT_2PI + ln_q(a / t[0]))
+        }
+        Model::TruncNorm => {
+            let (m, s) = (t[0], t[1]);
+            -0.5 * (st.s2 - 2.0 * m * st.s1 + n * m * m) / (s * s)
+                - n * (s.ln() + LN_SQRT_2PI + ln_q((a - m) / s))
+        }
+        Model::CExp => {
+            let sum: f64 = xs.iter().map(|x| (x / t[0]).powf(t[1])).sum();
+            -sum - n * ln_z_cexp(a, t)
+        }
+    }
+}
+
+struct Suff {
+    s1: f64,
+    s2: f64,
+    mean: f64,
+    sd: f64,
+    max: f64,
+}
+
+fn suff(xs: &[f64]) -> Suff {
+    let n = xs.len() as f64;
+    let s1: f64 = xs.iter().sum();
+    let s2: f64 = xs.iter().map(|x| x * x).sum();
+    let mean = s1 / n;
+    let var = (s2 / n - mean * mean).max(0.0);
+    Suff {
+        s1,
+        s2,
+        mean,
+        sd: var.sqrt(),
+        max: xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+    }
+}
+
+/// Minimises `f` over 2 variables from `x0` (Nelder-Mead, with restarts); returns the point, the
+/// value and whether the simplex converged.
+fn nelder_mead(
+    f: &dyn Fn([f64; 2]) -> f64,
+    x0: [f64; 2],
+    step: [f64; 2],
+    max_iter: usize,
+) -> ([f64; 2], f64, bool) {
+    let mut best = (x0, f(x0));
+    let mut converged = false;
+    for restart in 0..3 {
+        let s = if restart == 0 {
+            step
+        } else {
+            [step[0] * 0.1, step[1] * 0.1]
+        };
+        let mut p = [
+            best.0,
+            [best.0[0] + s[0], best.0[1]],
+            [best.0[0], best.0[1] + s[1]],
+        ];
+        let mut v = [f(p[0]), f(p[1]), f(p[2])];
+        converged = false;
+        for _ in 0..max_iter {
+            let mut idx = [0usize, 1, 2];
+            idx.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+            let (b, m, w) = (idx[0], idx[1], idx[2]);
+            let spread = (v[w] - v[b]).abs();
+            let size = ((p[w][0] - p[b][0]).abs() + (p[w][1] - p[b][1]).abs())
+                .max((p[m][0] - p[b][0]).abs() + (p[m][1] - p[b][1]).abs());
+            if spread <= 1e-12 * (1.0 + v[b].abs()) && size < 1e-9 {
+                converged = true;
+                break;
+            }
+            let c = [(p[b][0] + p[m][0]) / 2.0, (p[b][1] + p[m][1]) / 2.0];
+            let at = |k: f64| [c[0] + k * (p[w][0] - c[0]), c[1] + k * (p[w][1] - c[1])];
+            let r = at(-1.0);
+            let fr = f(r);
+            if fr < v[b] {
+                let e = at(-2.0);
+                let fe = f(e);
+                if fe < fr {
+                    p[w] = e;
+                    v[w] = fe;
+                } else {
+                    p[w] = r;
+                    v[w] = fr;
+                }
+            } else if fr < v[m] {
+                p[w] = r;
+                v[w] = fr;
+            } else {
+                let (k, fk) = if fr < v[w] {
+                    let q = at(-0.5);
+                    (q, f(q))
+                } else {
+                    let q = at(0.5);
+                    (q, f(q))
+                };
+                if fk < v[w].min(fr) {
+                    p[w] = k;
+                    v[w] = fk;
+                } else {
+                    for i in [m, w] {
+                        p[i] = [(p[i][0] + p[b][0]) / 2.0, (p[i][1] + p[b][1]) / 2.0];
+                        v[i] = f(p[i]);
+                    }
+                }
+            }
+        }
+        let (ib, _) = v
+            .iter()
+            .enumerate()
+            .min_by(|x, y| x.1.total_cmp(y.1))
+            .expect("3 points");
+        if v[ib] <= best.1 {
+            best = (p[ib], v[ib]);
+        }
+    }
+    (best.0, best.1, converged)
+}
+
+/// Maximum-likelihood fit of `model` to `xs` (all `>= a`), without checks of sample size.
+pub fn fit_model(model: Model, a: f64, xs: &[f64]) -> Fitted {
+    let n = xs.len();
+    let st = suff(xs);
+    let nf = n as f64;
+    let mut status = FitStatus::Ok;
+    let theta: [f64; 2] = match model {
+        Model::Exp => [1.0 / (st.mean - a).max(1e-300), 0.0],
+        Model::HalfNorm => {
+            // fixed point sigma^2 = m2 / (1 + z mills(z)), z = a / sigma, from sigma0 = sqrt(m2)
+            let m2 = st.s2 / nf;
+            let mut s = m2.sqrt();
+            let mut ok = false;
+            for _ in 0..10_000 {
+                let z = a / s;
+                let next = (m2 / (1.0 + z * mills(z))).sqrt();
+                if (next - s).abs() < 1e-13 * s {
+                    s = next;
+                    ok = true;
+                    break;
+                }
+                s = next;
+            }
+            if !ok || !s.is_finite() {
+                status = FitStatus::NoConverge;
+            }
+            [s, 0.0]
+        }
+        Model::TruncNorm => {
+            let sd = st.sd.max(1e-12);
+            let (mu_lo, mu_hi) = (a - 50.0 * sd, st.max);
+            let f = |p: [f64; 2]| {
+                let mu = p[0].clamp(mu_lo, mu_hi);
+                let pen = (p[0] - mu).abs() * 1e6;
+                -total_loglik(Model::TruncNorm, a, [mu, p[1].exp()], xs, &st) + pen
+            };
+            let (p, _, conv) = nelder_mead(&f, [st.mean, sd.ln()], [0.5 * sd, 0.3], 4000);
+            let mu = p[0].clamp(mu_lo, mu_hi);
+            if !conv {
+                status = FitStatus::NoConverge;
+            }
+            if (mu - mu_lo).abs() < 1e-6 * sd || (mu - mu_hi).abs() < 1e-6 * sd {
+                status = FitStatus::BoundHit;
+            }
+            [mu, p[1].exp()]
+        }
+        Model::CExp => {
+            let (bl, bh) = (BETA_RANGE.0.ln(), BETA_RANGE.1.ln());
+            let f = |p: [f64; 2]| {
+                let lb = p[1].clamp(bl, bh);
+                let pen = (p[1] - lb).abs() * 1e6;
+                let v = -total_loglik(Model::CExp, a, [p[0].exp(), lb.exp()], xs, &st);
+                if v.is_finite() {
+                    v + pen
+                } else {
+                    f64::MAX / 4.0
+                }
+            };
+            // start from the better of beta = 1 (exp) and beta = 2 (halfnorm)
+            let e = fit_model(Model::Exp, a, xs);
+            let h = fit_model(Model::HalfNorm, a, xs);
+            let starts = [
+                [(1.0 / e.theta[0]).max(1e-12).ln(), 0.0],
+                [(2f64.sqrt() * h.theta[0]).max(1e-12).ln(), 2f64.ln()],
+            ];
+            let x0 = if f(starts[0]) <= f(starts[1]) {
+                starts[0]
+            } else {
+                starts[1]
+            };
+            let (p, _, conv) = nelder_mead(&f, x0, [0.2, 0.2], 4000);
+            let lb = p[1].clamp(bl, bh);
+            if !conv {
+                status = FitStatus::NoConverge;
+            }
+            if (lb - bl).abs() < 1e-6 || (lb - bh).abs() < 1e-6 {
+                status = FitStatus::BoundHit;
+            }
+            [p[0].exp(), lb.exp()]
+        }
+    };
+    let loglik = total_loglik(model, a, theta, xs, &st);
+    let se = standard_errors(model, a, theta, xs, &st);
+    Fitted {
+        model,
+        a,
+        theta,
+        se,
+        loglik,
+        n,
+        status,
+    }
+}
+
+/// Standard errors from the observed Fisher information (numerical Hessian of the
+/// log-likelihood in the natural parameters; exact for `exp`).
+fn standard_errors(model: Model, a: f64, t: [f64; 2], xs: &[f64], st: &Suff) -> [f64; 2] {
+    let n = xs.len() as f64;
+    let ll = |p: [f64; 2]| total_loglik(model, a, p, xs, st);
+    match model {
+        Model::Exp => [t[0] / n.sqrt(), f64::NAN],
+        Model::HalfNorm => {
+            let h = 1e-4 * t[0];
+            let d2 = (ll([t[0] + h, 0.0]) - 2.0 * ll(t) + ll([t[0] - h, 0.0])) / (h * h);
+            [
+                if d2 < 0.0 {
+                    (-1.0 / d2).sqrt()
+                } else {
+                    f64::NAN
+                },
+                f64::NAN,
+            ]
+        }
+        _ => {
+            let h = [1e-4 * t[0].abs().max(1e-3), 1e-4 * t[1].abs().max(1e-3)];
+            let e = |i: usize, s: f64| {
+                if i == 0 {
+                    [h[0] * s, 0.0]
+                } else {
+                    [0.0, h[1] * s]
+                }
+            };
+            let add = |p: [f64; 2], d: [f64; 2]| [p[0] + d[0], p[1] + d[1]];
+            let f0 = ll(t);
+            let mut hess = [[0.0; 2]; 2];
+            for i in 0..2 {
+                hess[i][i] =
+                    (ll(add(t, e(i, 1.0))) - 2.0 * f0 + ll(add(t, e(i, -1.0)))) / (h[i] * h[i]);
+            }
+            let pp = ll(add(add(t, e(0, 1.0)), e(1, 1.0)));
+            let pm = ll(add(add(t, e(0, 1.0)), e(1, -1.0)));
+            let mp = ll(add(add(t, e(0, -1.0)), e(1, 1.0)));
+            let mm = ll(add(add(t, e(0, -1.0)), e(1, -1.0)));
+            hess[0][1] = (pp - pm - mp + mm) / (4.0 * h[0] * h[1]);
+            hess[1][0] = hess[0][1];
+            // covariance = inverse of the observed information (-Hessian)
+            let (i00, i01, i11) = (-hess[0][0], -hess[0][1], -hess[1][1]);
+            let det = i00 * i11 - i01 * i01;
+            if det > 0.0 && i00 > 0.0 {
+                [(i11 / det).sqrt(), (i00 / det).sqrt()]
+            } else {
+                [f64::NAN, f64::NAN]
+            }
+        }
+    }
+}
+
+/// KS distance of a sorted sample against the fitted tail CDF.
+pub fn ks_distance(f: &Fitted, sorted: &[f64]) -> f64 {
+    let n = sorted.len() as f64;
+    let mut d: f64 = 0.0;
+    for (i, &x) in sorted.iter().enumerate() {
+        let c = cdf(f.model, f.a, f.theta, x);
+        d = d.max((i as f64 + 1.0) / n - c).max(c - i as f64 / n);
+    }
+    d
+}
+
+/// Vuong's test of model 1 against model 2 on one sample: `(R, R / (sigma sqrt n), p)`, two-sided
+/// `p = erfc(|R| / sqrt(2 n sigma^2))`.
+pub fn vuong(f1: &Fitted, f2: &Fitted, xs: &[f64]) -> (f64, f64, f64) {
+    let n = xs.len() as f64;
+    let d: Vec<f64> = xs
+        .iter()
+        .map(|&x| logpdf(f1.model, f1.a, f1.theta, x) - logpdf(f2.model, f2.a, f2.theta, x))
+        .collect();
+    let r: f64 = d.iter().sum();
+    let mean = r / n;
+    let var = d.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+    if var <= 0.0 {
+        return (r, 0.0, 1.0);
+    }
+    let norm = r / (var.sqrt() * n.sqrt());
+    (r, norm, erfc(r.abs() / (2.0 * n * var).sqrt()))
+}
+
+/// p-value of the nested likelihood-ratio test `2 (l_big - l_small) ~ chi^2_1`.
+pub fn nested_lr_p(big: &Fitted, small: &Fitted) -> f64 {
+    erfc((big.loglik - small.loglik).max(0.0).sqrt())
+}
+
+/// What to fit (raw, as given by the user).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitSpec {
+    /// Fixed cuts f_min (in units of the force scale) (default: `0.5, 1, 1.5, 2`).
+    pub cuts: Vec<f64>,
+    /// Also choose the cut that minimises cexp's KS distance (default: `true`).
+    pub ks_min_cut: bool,
+    /// Minimum tail sample (default: `50`).
+    pub min_tail: usize,
+    /// Parametric-bootstrap draws for the KS p-value (default: `100`).
+    pub n_boot: usize,
+    /// Cluster-bootstrap resamples of replicas for intervals (default: `100`).
+    pub n_cluster_boot: usize,
+    /// Seed of every draw (default: `0`).
+    pub seed: u64,
+}
+
+impl Default for FitSpec {
+    fn default() -> Self {
+        FitSpec {
+            cuts: vec![0.5, 1.0, 1.5, 2.0],
+            ks_min_cut: true,
+            min_tail: 50,
+            n_boot: 100,
+            n_cluster_boot: 100,
+            seed: 0,
+        }
+    }
+}
+
+/// A bad fit specification.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum FitError {
+    /// A parameter out of range.
+    #[error("fit '{key}': {message}")]
+    Invalid {
+        /// Which setting.
+        key: &'static str,
+        /// What is allowed.
+        message: String,
+    },
+}
+
+impl FitSpec {
+    /// Validates the specification.
+    pub fn check(self) -> Result<ValidFitSpec, FitError> {
+        if self.cuts.is_empty() && !self.ks_min_cut {
+            return Err(FitError::Invalid {
+                key: "f_min",
+                message: "give at least one cut or enable the KS-minimising cut".into(),
+            });
+        }
+        if let Some(c) = self.cuts.iter().find(|c| !(c.is_finite() && **c >= 0.0)) {
+            return Err(FitError::Invalid {
+                key: "f_min",
+                message: format!("cuts must be finite and >= 0, got {c}"),
+            });
+        }
+        if !(5..=100_000_000).contains(&self.min_tail) {
+            return Err(FitError::Invalid {
+                key: "min_tail",
+                message: format!("must be in [5, 1e8], got {}", self.min_tail),
+            });
+        }
+        if self.n_boot > 100_000 || self.n_cluster_boot > 100_000 {
+            return Err(FitError::Invalid {
+                key: "n_boot",
+                message: "bootstrap counts must be at most 100000".into(),
+            });
+        }
+        Ok(ValidFitSpec(self))
+    }
+}
+
+/// A checked [`FitSpec`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidFitSpec(FitSpec);
+
+/// One output row: a model fitted at one cut, with its comparison.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[allow(missing_docs)] // columns of the tail_fits table, documented in the README
+pub struct FitRow {
+    pub f_min: f64,
+    pub f_min_rule: &'static str,
+    pub model: &'static str,
+    pub n_tail: usize,
+    pub n_replicas: usize,
+    pub p1_name: &'static str,
+    pub p1: Option<f64>,
+    pub p1_se: Option<f64>,
+    pub p1_lo: Option<f64>,
+    pub p1_hi: Option<f64>,
+    pub p2_name: &'static str,
+    pub p2: Option<f64>,
+    pub p2_se: Option<f64>,
+    pub p2_lo: Option<f64>,
+    pub p2_hi: Option<f64>,
+    pub loglik: Option<f64>,
+    pub aic: Option<f64>,
+    pub bic: Option<f64>,
+    pub d_aic: Option<f64>,
+    pub d_bic: Option<f64>,
+    pub ks_d: Option<f64>,
+    pub gof_p: Option<f64>,
+    pub n_boot: usize,
+    pub vs_model: &'static str,
+    pub vuong_r: Option<f64>,
+    pub vuong_r_norm: Option<f64>,
+    pub vuong_p: Option<f64>,
+    pub vuong_norm_lo: Option<f64>,
+    pub vuong_norm_hi: Option<f64>,
+    pub nested_lr_p: Option<f64>,
+    pub verdict: &'static str,
+    pub rep_p1_mean: Option<f64>,
+    pub rep_p1_sd: Option<f64>,
+    pub rep_n: usize,
+    pub status: &'static str,
+}
+
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+fn percentile(v: &mut [f64], q: f64) -> Option<f64> {
+    let mut w: Vec<f64> = v.iter().cloned().filter(|x| x.is_finite()).collect();
+    if w.len() < 2 {
+        return None;
+    }
+    w.sort_by(f64::total_cmp);
+    let pos = q * (w.len() - 1) as f64;
+    let (i, fr) = (pos.floor() as usize, pos - pos.floor());
+    Some(w[i] + fr * (w[(i + 1).min(w.len() - 1)] - w[i]))
+}
+
+fn comparison_partner(m: Model) -> Model {
+    match m {
+        Model::Exp => Model::HalfNorm,
+        _ => Model::Exp,
+    }
+}
+
+impl ValidFitSpec {
+    /// The specification.
+    pub fn spec(&self) -> &FitSpec {
+        &self.0
+    }
+
+    /// Fits every model at every cut. `xs` are samples (already normalised), `cluster` the
+    /// replica of each sample (for the cluster bootstrap and per-replica fits).
+    pub fn fit(&self, xs: &[f64], cluster: &[u32], rng: &mut Pcg64Mcg) -> Vec<FitRow> {
+        assert_eq!(xs.len(), cluster.len(), "one cluster id per sample");
+        let s = &self.0;
+        let mut cuts: Vec<(f64, &'static str)> = s.cuts.iter().map(|&c| (c, "fixed")).collect();
+        if s.ks_min_cut {
+            if let Some(c) = self.ks_min_cut(xs) {
+                cuts.push((c, "ks_min"));
+            }
+        }
+        let mut rows = Vec::new();
+        for (a, rule) in cuts {
+            rows.extend(self.fit_at(a, rule, xs, cluster, rng));
+        }
+        rows
+    }
+
+    /// The cut among the sample's 0-80% quantiles (every 5%) with at least `min_tail` samples
+    /// that minimises the KS distance of cexp (the model that contains both exp and halfnorm,
+    /// so the choice favours neither).
+    pub fn ks_min_cut(&self, xs: &[f64]) -> Option<f64> {
+        let mut sorted: Vec<f64> = xs.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let mut best: Option<(f64, f64)> = None;
+        for k in 0..=16 {
+            let i = (k as f64 * 0.05 * n as f64) as usize;
+            if n - i < self.0.min_tail {
+                break;
+            }
+            let a = sorted[i];
+            let tail = &sorted[i..];
+            let f = fit_model(Model::CExp, a, tail);
+            let d = ks_distance(&f, tail);
+            if best.is_none_or(|b| d < b.1) {
+                best = Some((a, d));
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    fn fit_at(
+        &self,
+        a: f64,
+        rule: &'static str,
+        xs: &[f64],
+        cluster: &[u32],
+        rng: &mut Pcg64Mcg,
+    ) -> Vec<FitRow> {
+        let s = &self.0;
+        let mut tail: Vec<(f64, u32)> = xs
+            .iter()
+            .zip(cluster)
+            .filter(|(x, _)| **x >= a)
+            .map(|(x, c)| (*x, *c))
+            .collect();
+        tail.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+        let tx: Vec<f64> = tail.iter().map(|t| t.0).collect();
+        let mut clusters: Vec<u32> = tail.iter().map(|t| t.1).collect();
+        clusters.sort_unstable();
+        clusters.dedup();
+        let n = tx.len();
+        let blank = |m: Model, status: FitStatus| FitRow {
+            f_min: a,
+            f_min_rule: rule,
+            model: m.name(),
+            n_tail: n,
+            n_replicas: clusters.len(),
+            p1_name: m.params()[0],
+            p1: None,
+            p1_se: None,
+            p1_lo: None,
+            p1_hi: None,
+            p2_name: m.params()[1],
+            p2: None,
+            p2_se: None,
+            p2_lo: None,
+            p2_hi: None,
+            loglik: None,
+            aic: None,
+            bic: None,
+            d_aic: None,
+            d_bic: None,
+            ks_d: None,
+            gof_p: None,
+            n_boot: 0,
+            vs_model: comparison_partner(m).name(),
+            vuong_r: None,
+            vuong_r_norm: None,
+            vuong_p: None,
+            vuong_norm_lo: None,
+            vuong_norm_hi: None,
+            nested_lr_p: None,
+            verdict: "",
+            rep_p1_mean: None,
+            rep_p1_sd: None,
+            rep_n: 0,
+            status: status.name(),
+        };
+        if n < s.min_tail {
+            return Model::ALL
+                .iter()
+                .map(|&m| blank(m, FitStatus::TooFew))
+                .collect();
+        }
+        let fits: Vec<Fitted> = Model::ALL.iter().map(|&m| fit_model(m, a, &tx)).collect();
+        let nf = n as f64;
+        let aic: Vec<f64> = fits
+            .iter()
+            .map(|f| 2.0 * f.model.k() as f64 - 2.0 * f.loglik)
+            .collect();
+        let bic: Vec<f64> = fits
+            .iter()
+            .map(|f| f.model.k() as f64 * nf.ln() - 2.0 * f.loglik)
+            .collect();
+        let amin = aic.iter().cloned().fold(f64::INFINITY, f64::min);
+        let bmin = bic.iter().cloned().fold(f64::INFINITY, f64::min);
+        // cluster bootstrap: resample replicas, refit, collect parameters and exp-vs-halfnorm Vuong
+        let by_cluster: Vec<Vec<f64>> = clusters
+            .iter()
+            .map(|c| tail.iter().filter(|t| t.1 == *c).map(|t| t.0).collect())
+            .collect();
+        let mut boot: Vec<[Vec<f64>; 2]> = (0..4).map(|_| [Vec::new(), Vec::new()]).collect();
+        let mut boot_vuong: Vec<f64> = Vec::new();
+        if clusters.len() >= 2 {
+            for _ in 0..s.n_cluster_boot {
+                let mut pooled = Vec::with_capacity(n);
+                for _ in 0..clusters.len() {
+                    let k = (rng.random::<f64>() * clusters.len() as f64) as usize;
+                    pooled.extend_from_slice(&by_cluster[k.min(clusters.len() - 1)]);
+                }
+                if pooled.len() < 5 {
+                    continue;
+                }
+                let bf: Vec<Fitted> = Model::ALL
+                    .iter()
+                    .map(|&m| fit_model(m, a, &pooled))
+                    .collect();
+                for (i, f) in bf.iter().enumerate() {
+                    boot[i][0].push(f.theta[0]);
+                    boot[i][1].push(f.theta[1]);
+                }
+                boot_vuong.push(vuong(&bf[0], &bf[1], &pooled).1);
+            }
+        }
+        let mut rows = Vec::new();
+        for (i, f) in fits.iter().enumerate() {
+            let m = f.model;
+            let mut sorted = tx.clone();
+            sorted.sort_by(f64::total_cmp);
+            let d = ks_distance(f, &sorted);
+            // parametric bootstrap of the KS distance with refits
+            let mut exceed = 0usize;
+            for _ in 0..s.n_boot {
+                let mut xb = sample(m, a, f.theta, n, rng);
+                xb.sort_by(f64::total_cmp);
+                let fb = fit_model(m, a, &xb);
+                if ks_distance(&fb, &xb) >= d {
+                    exceed += 1;
+                }
+            }
+            let gof_p = if s.n_boot > 0 {
+                Some((1 + exceed) as f64 / (s.n_boot + 1) as f64)
+            } else {
+                None
+            };
+            let partner = comparison_partner(m);
+            let pf = &fits[Model::ALL
+                .iter()
+                .position(|&x| x == partner)
+                .expect("in ALL")];
+            let (vr, vn, vp, nlr) = match m {
+                Model::CExp => (None, None, None, Some(nested_lr_p(f, pf))),
+                _ => {
+                    let (r, nrm, p) = vuong(f, pf, &tx);
+                    (finite(r), finite(nrm), finite(p), None)
+                }
+            };
+            let verdict = match (m, vn, vp) {
+                (Model::Exp | Model::HalfNorm | Model::TruncNorm, Some(z), Some(p)) => {
+                    if p >= 0.05 {
+                        "inconclusive"
+                    } else if z > 0.0 {
+                        m.name()
+                    } else {
+                        partner.name()
+                    }
+                }
+                (Model::CExp, _, _) => match nlr {
+                    Some(p) if p < 0.05 => "cexp",
+                    Some(_) => "exp",
+                    None => "",
+                },
+                _ => "",
+            };
+            let (vlo, vhi) = if m == Model::Exp {
+                (
+                    percentile(&mut boot_vuong.clone(), 0.025),
+                    percentile(&mut boot_vuong.clone(), 0.975),
+                )
+            } else if m == Model::HalfNorm {
+                (
+                    percentile(
+                        &mut boot_vuong.iter().map(|x| -x).collect::<Vec<_>>(),
+                        0.025,
+                    ),
+                    percentile(
+                        &mut boot_vuong.iter().map(|x| -x).collect::<Vec<_>>(),
+                        0.975,
+                    ),
+                )
+            } else {
+                (None, None)
+            };
+            // per-replica fits of the first parameter (replicas with at least 10 tail samples)
+            let reps: Vec<f64> = by_cluster
+                .iter()
+                .filter(|v| v.len() >= 10)
+                .map(|v| fit_model(m, a, v).theta[0])
+                .filter(|x| x.is_finite())
+                .collect();
+            let (rm, rsd) = if reps.len() >= 2 {
+                let mean = reps.iter().sum::<f64>() / reps.len() as f64;
+                let var =
+                    reps.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (reps.len() - 1) as f64;
+                (Some(mean), Some(var.sqrt()))
+            } else {
+                (reps.first().copied(), None)
+            };
+            let two = m.k() == 2;
+            rows.push(FitRow {
+                p1: finite(f.theta[0]),
+                p1_se: finite(f.se[0]),
+                p1_lo: percentile(&mut boot[i][0], 0.025),
+                p1_hi: percentile(&mut boot[i][0], 0.975),
+                p2: if two { finite(f.theta[1]) } else { None },
+                p2_se: if two { finite(f.se[1]) } else { None },
+                p2_lo: if two {
+                    percentile(&mut boot[i][1], 0.025)
+                } else {
+                    None
+                },
+                p2_hi: if two {
+                    percentile(&mut boot[i][1], 0.975)
+                } else {
+                    None
+                },
+                loglik: finite(f.loglik),
+                aic: finite(aic[i]),
+                bic: finite(bic[i]),
+                d_aic: finite(aic[i] - amin),
+                d_bic: finite(bic[i] - bmin),
+                ks_d: finite(d),
+                gof_p,
+                n_boot: s.n_boot,
+                vuong_r: vr,
+                vuong_r_norm: vn,
+                vuong_p: vp,
+                vuong_norm_lo: vlo,
+                vuong_norm_hi: vhi,
+                nested_lr_p: nlr,
+                verdict,
+                rep_p1_mean: rm,
+                rep_p1_sd: rsd,
+                rep_n: reps.len(),
+                ..blank(m, f.status)
+            });
+        }
+        rows
+    }
+}
+
+/// Maximum-likelihood Gaussian of a sample with its KS distance: `(mean, sd, ks_d)`.
+pub fn gaussian_fit(xs: &[f64]) -> (f64, f64, f64) {
+    let n = xs.len() as f64;
+    let mean = xs.iter().sum::<f64>() / n;
+    let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let mut s = xs.to_vec();
+    s.sort_by(f64::total_cmp);
+    let mut d: f64 = 0.0;
+    for (i, &x) in s.iter().enumerate() {
+        let c = if sd > 0.0 {
+            1.0 - (ln_q((x - mean) / sd)).exp()
+        } else if x >= mean {
+            1.0
+        } else {
+            0.0
+        };
+        d = d.max((i as f64 + 1.0) / n - c).max(c - i as f64 / n);
+    }
+    (mean, sd, d)
+}

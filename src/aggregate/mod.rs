@@ -1,0 +1,6 @@
+//! Aggregation: reads a dataset (never reruns a simulation) and writes the tables users fit and
+//! plot: force histograms, tail fits, area distributions, ensemble curves with theory, and bulk
+//! moduli. FITS.md is the method; [`fit`] implements it, [`special`] holds its special functions.
+
+pub mod fit;
+pub mod special;

@@ -1,0 +1,173 @@
+//! Tail fits on synthetic samples drawn (seeded) from each model: parameters recovered within
+//! their standard errors, exp vs halfnorm told apart at adequate n and "inconclusive" at very
+//! small n, cexp's beta near 1 for exponential and near 2 for Gaussian tails, bootstrap p-values
+//! sensible, reruns identical.
+
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+use softgrain::aggregate::fit::{FitSpec, Model, fit_model, ks_distance, sample, vuong};
+
+fn rng(s: u64) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(s)
+}
+
+#[test]
+fn each_model_recovers_its_parameters_within_errors() {
+    let a = 0.5;
+    let cases: [(Model, [f64; 2]); 4] = [
+        (Model::Exp, [1.3, 0.0]),
+        (Model::HalfNorm, [1.1, 0.0]),
+        (Model::TruncNorm, [0.8, 0.6]),
+        (Model::CExp, [1.2, 1.5]),
+    ];
+    for (m, t) in cases {
+        let mut hits = 0;
+        let trials = 20;
+        for s in 0..trials {
+            let xs = sample(m, a, t, 4000, &mut rng(100 + s));
+            assert!(xs.iter().all(|x| *x >= a));
+            let f = fit_model(m, a, &xs);
+            assert_eq!(f.status.name(), "ok", "{m}: {:?}", f);
+            let within = (0..m.k()).all(|i| (f.theta[i] - t[i]).abs() <= 2.0 * f.se[i]);
+            if within {
+                hits += 1;
+            }
+            for i in 0..m.k() {
+                assert!(
+                    (f.theta[i] - t[i]).abs() <= 5.0 * f.se[i],
+                    "{m} param {i}: {} vs {} (se {})",
+                    f.theta[i],
+                    t[i],
+                    f.se[i]
+                );
+            }
+        }
+        // 2-sigma coverage of a correct SE is ~95% (joint ~90% for two parameters)
+        assert!(
+            hits >= 14,
+            "{m}: only {hits}/{trials} fits within 2 SE: standard errors too small?"
+        );
+    }
+}
+
+#[test]
+fn model_comparison_picks_the_truth_and_admits_small_samples() {
+    let a = 0.5;
+    for (truth, t, expect_sign) in [
+        (Model::Exp, [1.0, 0.0], 1.0),
+        (Model::HalfNorm, [1.0, 0.0], -1.0),
+    ] {
+        let xs = sample(truth, a, t, 3000, &mut rng(7));
+        let e = fit_model(Model::Exp, a, &xs);
+        let h = fit_model(Model::HalfNorm, a, &xs);
+        let (_, z, p) = vuong(&e, &h, &xs);
+        assert!(
+            z * expect_sign > 0.0 && p < 1e-3,
+            "{truth}: z = {z}, p = {p}"
+        );
+        let c = fit_model(Model::CExp, a, &xs);
+        let beta_true = if truth == Model::Exp { 1.0 } else { 2.0 };
+        assert!(
+            (c.theta[1] - beta_true).abs() < 3.0 * c.se[1] + 0.05,
+            "{truth}: beta = {} +- {}",
+            c.theta[1],
+            c.se[1]
+        );
+    }
+    // 12 samples cannot tell the two apart
+    let mut inconclusive = 0;
+    for s in 0..20 {
+        let xs = sample(Model::Exp, 0.5, [1.0, 0.0], 12, &mut rng(1000 + s));
+        let (_, _, p) = vuong(
+            &fit_model(Model::Exp, 0.5, &xs),
+            &fit_model(Model::HalfNorm, 0.5, &xs),
+            &xs,
+        );
+        if p >= 0.05 {
+            inconclusive += 1;
+        }
+    }
+    assert!(
+        inconclusive >= 14,
+        "tiny samples reported conclusive too often: {inconclusive}/20 inconclusive"
+    );
+}
+
+#[test]
+fn spec_rows_verdicts_bootstrap_and_reruns() {
+    let xs = sample(Model::Exp, 0.0, [1.0, 0.0], 3000, &mut rng(3));
+    let cluster: Vec<u32> = (0..xs.len()).map(|i| (i % 10) as u32).collect();
+    let spec = FitSpec {
+        n_boot: 40,
+        n_cluster_boot: 40,
+        seed: 5,
+        ..Default::default()
+    }
+    .check()
+    .unwrap();
+    let rows = spec.fit(&xs, &cluster, &mut rng(5));
+    let again = spec.fit(&xs, &cluster, &mut rng(5));
+    assert_eq!(rows, again, "same seed, same rows");
+    assert_eq!(rows.len(), 4 * 5, "4 fixed cuts + ks_min, 4 models each");
+    let exp1 = rows
+        .iter()
+        .find(|r| r.model == "exp" && r.f_min_rule == "fixed" && r.f_min == 1.0)
+        .unwrap();
+    assert_eq!(exp1.verdict, "exp");
+    assert_eq!(exp1.n_replicas, 10);
+    let (lo, hi) = (exp1.p1_lo.unwrap(), exp1.p1_hi.unwrap());
+    assert!(
+        lo < 1.0 && hi > 1.0,
+        "cluster-bootstrap interval [{lo}, {hi}] must cover lambda = 1"
+    );
+    assert!(
+        exp1.gof_p.unwrap() > 0.01,
+        "true model rejected: {:?}",
+        exp1.gof_p
+    );
+    let hn1 = rows
+        .iter()
+        .find(|r| r.model == "halfnorm" && r.f_min == 1.0)
+        .unwrap();
+    assert!(
+        hn1.gof_p.unwrap() < 0.1,
+        "wrong model not rejected: {:?}",
+        hn1.gof_p
+    );
+    assert!(hn1.d_aic.unwrap() > 10.0);
+    assert_eq!(exp1.rep_n, 10);
+    // too few: a cut above every sample
+    let spec = FitSpec {
+        cuts: vec![1e9],
+        ks_min_cut: false,
+        ..Default::default()
+    }
+    .check()
+    .unwrap();
+    let rows = spec.fit(&xs, &cluster, &mut rng(1));
+    assert!(rows.iter().all(|r| r.status == "too_few" && r.n_tail == 0));
+    // bad specs are rejected with the key
+    let e = FitSpec {
+        cuts: vec![-1.0],
+        ..Default::default()
+    }
+    .check()
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "fit 'f_min': cuts must be finite and >= 0, got -1"
+    );
+}
+
+#[test]
+fn ks_distance_is_small_for_the_true_model() {
+    let xs = {
+        let mut v = sample(Model::HalfNorm, 1.0, [1.0, 0.0], 5000, &mut rng(9));
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let h = fit_model(Model::HalfNorm, 1.0, &xs);
+    let e = fit_model(Model::Exp, 1.0, &xs);
+    assert!(ks_distance(&h, &xs) < 0.03);
+    assert!(ks_distance(&e, &xs) > ks_distance(&h, &xs));
+}
