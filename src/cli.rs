@@ -61,6 +61,42 @@ pub enum Command {
         #[arg(long, hide = true)]
         stop_after: Option<usize>,
     },
+    /// Aggregate a dataset: force histograms, tail fits, area distributions, curves, bulk moduli
+    /// into <DIR>/agg/*.parquet (reads files only, never simulates).
+    Aggregate {
+        /// Dataset directory (as written by `run`).
+        dir: PathBuf,
+        /// Tail-fit settings.
+        #[command(flatten)]
+        fit: FitArgs,
+        /// Equal-width P*l0 bins per grid point.
+        #[arg(long, default_value_t = 4)]
+        p_bins: usize,
+        /// Width of the Z bins.
+        #[arg(long, default_value_t = 0.5)]
+        z_bin_width: f64,
+    },
+    /// Tail fits (exp, halfnorm, truncnorm, cexp) of any numeric column of any Parquet file.
+    Fit {
+        /// A Parquet file.
+        file: PathBuf,
+        /// The column to fit.
+        #[arg(long)]
+        column: String,
+        /// Column of cluster ids (e.g. replica_id) for the cluster bootstrap; default: each
+        /// sample is its own cluster.
+        #[arg(long)]
+        cluster: Option<String>,
+        /// Divide the column by its mean first (the f / <f> convention).
+        #[arg(long)]
+        normalize: bool,
+        /// Tail-fit settings.
+        #[command(flatten)]
+        fit: FitArgs,
+        /// Write the long-format table here (Parquet).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Done, failed and pending replicas of a dataset.
     Status {
         /// Dataset directory (as written by `run`).
@@ -74,6 +110,42 @@ pub enum Command {
         #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
     },
+}
+
+/// Tail-fit settings shared by `aggregate` and `fit`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FitArgs {
+    /// Cuts f_min of the tail (in units of the force scale), repeatable.
+    #[arg(long = "f-min", num_args = 1.., default_values_t = [0.5, 1.0, 1.5, 2.0])]
+    pub f_min: Vec<f64>,
+    /// Do not add the KS-minimising cut.
+    #[arg(long)]
+    pub no_ks_cut: bool,
+    /// Minimum tail sample for a fit.
+    #[arg(long, default_value_t = 50)]
+    pub min_tail: usize,
+    /// Parametric-bootstrap draws for the KS p-value.
+    #[arg(long, default_value_t = 100)]
+    pub n_boot: usize,
+    /// Cluster-bootstrap resamples (replicas) for intervals.
+    #[arg(long, default_value_t = 100)]
+    pub n_cluster_boot: usize,
+    /// Seed of the bootstrap draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+impl FitArgs {
+    fn spec(&self) -> crate::aggregate::fit::FitSpec {
+        crate::aggregate::fit::FitSpec {
+            cuts: self.f_min.clone(),
+            ks_min_cut: !self.no_ks_cut,
+            min_tail: self.min_tail,
+            n_boot: self.n_boot,
+            n_cluster_boot: self.n_cluster_boot,
+            seed: self.seed,
+        }
+    }
 }
 
 /// Record format of `scene`.
@@ -178,6 +250,27 @@ pub fn run(cli: Cli) -> Result<()> {
             stop_after,
         ),
         Command::Status { dir } => status_cmd(&dir),
+        Command::Aggregate {
+            dir,
+            fit,
+            p_bins,
+            z_bin_width,
+        } => aggregate_cmd(&dir, &fit, p_bins, z_bin_width),
+        Command::Fit {
+            file,
+            column,
+            cluster,
+            normalize,
+            fit,
+            out,
+        } => fit_cmd(
+            &file,
+            &column,
+            cluster.as_deref(),
+            normalize,
+            &fit,
+            out.as_deref(),
+        ),
     }
 }
 
@@ -432,6 +525,165 @@ fn scene(file: &std::path::Path, format: Format) -> Result<()> {
                 .unwrap_or_else(|| "?".into()),
             summary.stop
         );
+    }
+    Ok(())
+}
+
+fn aggregate_cmd(
+    dir: &std::path::Path,
+    fit: &FitArgs,
+    p_bins: usize,
+    z_bin_width: f64,
+) -> Result<()> {
+    if p_bins == 0 || p_bins > 1000 {
+        bail!("--p-bins must be in [1, 1000], got {p_bins}");
+    }
+    if !(z_bin_width.is_finite() && z_bin_width > 0.0) {
+        bail!("--z-bin-width must be > 0, got {z_bin_width}");
+    }
+    fit.spec().check()?;
+    let opts = crate::aggregate::AggregateOptions {
+        fit: fit.spec(),
+        p_bins,
+        z_bin_width,
+        ..Default::default()
+    };
+    let t = std::time::Instant::now();
+    let r = crate::aggregate::aggregate(dir, &opts)
+        .with_context(|| format!("aggregating {}", dir.display()))?;
+    eprintln!(
+        "[softgrain] aggregated {} replicas ({} skipped: failed or missing), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s",
+        r.replicas,
+        r.skipped,
+        r.contacts,
+        r.zero_contacts,
+        r.unconverged_records,
+        t.elapsed().as_secs_f64()
+    );
+    for f in &r.files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+fn fit_cmd(
+    file: &std::path::Path,
+    column: &str,
+    cluster: Option<&str>,
+    normalize: bool,
+    fit: &FitArgs,
+    out: Option<&std::path::Path>,
+) -> Result<()> {
+    use crate::aggregate::columns::{f64s, strings};
+    use rand::SeedableRng;
+    let spec = fit.spec().check()?;
+    let b = crate::io::read::read_table(file)?;
+    let mut xs = f64s(&b, column, file)?;
+    let cl_raw: Vec<String> = match cluster {
+        Some(c) => match strings(&b, c, file) {
+            Ok(v) => v,
+            Err(_) => f64s(&b, c, file)?.iter().map(|x| x.to_string()).collect(),
+        },
+        None => (0..xs.len()).map(|i| i.to_string()).collect(),
+    };
+    let mut ids: std::collections::BTreeMap<&str, u32> = std::collections::BTreeMap::new();
+    for c in &cl_raw {
+        let k = ids.len() as u32;
+        ids.entry(c.as_str()).or_insert(k);
+    }
+    let mut cl: Vec<u32> = cl_raw.iter().map(|c| ids[c.as_str()]).collect();
+    let keep: Vec<bool> = xs.iter().map(|x| x.is_finite()).collect();
+    let dropped = keep.iter().filter(|k| !**k).count();
+    xs = xs
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(x, _)| *x)
+        .collect();
+    cl = cl
+        .iter()
+        .zip(&keep)
+        .filter(|(_, k)| **k)
+        .map(|(c, _)| *c)
+        .collect();
+    if normalize {
+        let m = xs.iter().sum::<f64>() / xs.len().max(1) as f64;
+        if !(m > 0.0) {
+            bail!("--normalize: the mean of '{column}' is {m}, not positive");
+        }
+        for x in &mut xs {
+            *x /= m;
+        }
+    }
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(fit.seed);
+    let rows = spec.fit(&xs, &cl, &mut rng);
+    println!(
+        "{} samples of '{}' from {} ({} non-finite dropped), {} clusters",
+        xs.len(),
+        column,
+        file.display(),
+        dropped,
+        ids.len()
+    );
+    println!(
+        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+        "f_min",
+        "rule",
+        "model",
+        "n",
+        "p1",
+        "p1_se",
+        "p2",
+        "p2_se",
+        "loglik",
+        "d_aic",
+        "ks_d",
+        "gof_p",
+        "vs",
+        "vuong_z/lr_p",
+        "verdict"
+    );
+    let o = |x: Option<f64>| x.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+    for r in &rows {
+        let cmp = match (r.vuong_r_norm, r.nested_lr_p) {
+            (Some(z), _) => format!(
+                "z={z:.2} p={}",
+                r.vuong_p.map(|p| format!("{p:.2e}")).unwrap_or_default()
+            ),
+            (None, Some(p)) => format!("lr p={p:.2e}"),
+            _ => "-".into(),
+        };
+        println!(
+            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+            r.f_min,
+            r.f_min_rule,
+            r.model,
+            r.n_tail,
+            o(r.p1),
+            o(r.p1_se),
+            o(r.p2),
+            o(r.p2_se),
+            o(r.loglik),
+            o(r.d_aic),
+            o(r.ks_d),
+            o(r.gof_p),
+            r.vs_model,
+            cmp,
+            if r.status == "ok" {
+                r.verdict
+            } else {
+                r.status
+            }
+        );
+    }
+    if let Some(out) = out {
+        let mut c = crate::io::tables::Cols::new();
+        crate::aggregate::dataset::fit_cols(&mut c, &rows.iter().collect::<Vec<_>>());
+        let batch = c.finish();
+        let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": file.display().to_string(), "column": column, "normalize": normalize, "seed": fit.seed }).to_string();
+        let bytes = crate::io::tables::encode(&batch, &prov, out)?;
+        crate::io::write_atomic(out, &bytes)?;
+        eprintln!("wrote {}", out.display());
     }
     Ok(())
 }

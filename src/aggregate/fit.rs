@@ -195,13 +195,16 @@ fn total_loglik(model: Model, a: f64, t: [f64; 2], xs: &[f64], st: &Suff) -> f64
                 - n * (s.ln() + LN_SQRT_2PI + ln_q((a - m) / s))
         }
         Model::CExp => {
-            let sum: f64 = xs.iter().map(|x| (x / t[0]).powf(t[1])).sum();
+            // (x/f0)^beta = exp(beta (ln x - ln f0)), with ln x computed once per fit
+            let lf0 = t[0].ln();
+            let sum: f64 = st.lnx.iter().map(|lx| (t[1] * (lx - lf0)).exp()).sum();
             -sum - n * ln_z_cexp(a, t)
         }
     }
 }
 
 struct Suff {
+    lnx: Vec<f64>,
     s1: f64,
     s2: f64,
     mean: f64,
@@ -209,13 +212,19 @@ struct Suff {
     max: f64,
 }
 
-fn suff(xs: &[f64]) -> Suff {
+fn suff(xs: &[f64], model: Model) -> Suff {
     let n = xs.len() as f64;
+    let lnx = if model == Model::CExp {
+        xs.iter().map(|x| x.ln()).collect()
+    } else {
+        Vec::new()
+    };
     let s1: f64 = xs.iter().sum();
     let s2: f64 = xs.iter().map(|x| x * x).sum();
     let mean = s1 / n;
     let var = (s2 / n - mean * mean).max(0.0);
     Suff {
+        lnx,
         s1,
         s2,
         mean,
@@ -234,7 +243,7 @@ fn nelder_mead(
 ) -> ([f64; 2], f64, bool) {
     let mut best = (x0, f(x0));
     let mut converged = false;
-    for restart in 0..3 {
+    for restart in 0..2 {
         let s = if restart == 0 {
             step
         } else {
@@ -254,7 +263,7 @@ fn nelder_mead(
             let spread = (v[w] - v[b]).abs();
             let size = ((p[w][0] - p[b][0]).abs() + (p[w][1] - p[b][1]).abs())
                 .max((p[m][0] - p[b][0]).abs() + (p[m][1] - p[b][1]).abs());
-            if spread <= 1e-12 * (1.0 + v[b].abs()) && size < 1e-9 {
+            if spread <= 1e-10 * (1.0 + v[b].abs()) && size < 1e-7 {
                 converged = true;
                 break;
             }
@@ -309,7 +318,7 @@ fn nelder_mead(
 /// Maximum-likelihood fit of `model` to `xs` (all `>= a`), without checks of sample size.
 pub fn fit_model(model: Model, a: f64, xs: &[f64]) -> Fitted {
     let n = xs.len();
-    let st = suff(xs);
+    let st = suff(xs, model);
     let nf = n as f64;
     let mut status = FitStatus::Ok;
     let theta: [f64; 2] = match model {
@@ -387,6 +396,11 @@ pub fn fit_model(model: Model, a: f64, xs: &[f64]) -> Fitted {
             [p[0].exp(), lb.exp()]
         }
     };
+    let theta = if model.k() == 2 && status == FitStatus::Ok {
+        newton_polish(model, a, theta, xs, &st)
+    } else {
+        theta
+    };
     let loglik = total_loglik(model, a, theta, xs, &st);
     let se = standard_errors(model, a, theta, xs, &st);
     Fitted {
@@ -398,6 +412,53 @@ pub fn fit_model(model: Model, a: f64, xs: &[f64]) -> Fitted {
         n,
         status,
     }
+}
+
+/// Newton steps on the log-likelihood (finite-difference gradient and Hessian) from the simplex
+/// optimum, accepted only while the likelihood increases: brings interior maxima of the
+/// two-parameter models to ~1e-9 relative, where the simplex stops near 1e-7.
+fn newton_polish(model: Model, a: f64, mut t: [f64; 2], xs: &[f64], st: &Suff) -> [f64; 2] {
+    let ll = |p: [f64; 2]| total_loglik(model, a, p, xs, st);
+    let mut f = ll(t);
+    for _ in 0..20 {
+        let h = [1e-5 * t[0].abs().max(1e-3), 1e-5 * t[1].abs().max(1e-3)];
+        let at = |d0: f64, d1: f64| ll([t[0] + d0 * h[0], t[1] + d1 * h[1]]);
+        let g = [
+            (at(1.0, 0.0) - at(-1.0, 0.0)) / (2.0 * h[0]),
+            (at(0.0, 1.0) - at(0.0, -1.0)) / (2.0 * h[1]),
+        ];
+        let h00 = (at(1.0, 0.0) - 2.0 * f + at(-1.0, 0.0)) / (h[0] * h[0]);
+        let h11 = (at(0.0, 1.0) - 2.0 * f + at(0.0, -1.0)) / (h[1] * h[1]);
+        let h01 =
+            (at(1.0, 1.0) - at(1.0, -1.0) - at(-1.0, 1.0) + at(-1.0, -1.0)) / (4.0 * h[0] * h[1]);
+        let det = h00 * h11 - h01 * h01;
+        if !(det > 0.0 && h00 < 0.0) {
+            break; // not a maximum's neighbourhood: keep the simplex answer
+        }
+        let step = [
+            -(h11 * g[0] - h01 * g[1]) / det,
+            -(h00 * g[1] - h01 * g[0]) / det,
+        ];
+        let next = [t[0] + step[0], t[1] + step[1]];
+        if model == Model::CExp && !(next[1] > BETA_RANGE.0 && next[1] < BETA_RANGE.1)
+            || next[1] <= 0.0
+            || next[0] <= 0.0 && model == Model::CExp
+        {
+            break;
+        }
+        let fn_ = ll(next);
+        if !(fn_ >= f) {
+            break;
+        }
+        let small = step[0].abs() <= 1e-12 * t[0].abs().max(1e-9)
+            && step[1].abs() <= 1e-12 * t[1].abs().max(1e-9);
+        t = next;
+        f = fn_;
+        if small {
+            break;
+        }
+    }
+    t
 }
 
 /// Standard errors from the observed Fisher information (numerical Hessian of the

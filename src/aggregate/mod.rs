@@ -2,5 +2,9 @@
 //! plot: force histograms, tail fits, area distributions, ensemble curves with theory, and bulk
 //! moduli. FITS.md is the method; [`fit`] implements it, [`special`] holds its special functions.
 
+pub mod columns;
+pub mod dataset;
 pub mod fit;
 pub mod special;
+
+pub use dataset::{AggregateOptions, AggregateReport, aggregate};

@@ -70,7 +70,8 @@ impl ReplicaOutput {
     }
 }
 
-struct Cols {
+/// A table under construction: typed columns with units (shared by the aggregate tables).
+pub struct Cols {
     fields: Vec<Field>,
     arrays: Vec<ArrayRef>,
 }
@@ -79,41 +80,42 @@ fn meta(unit: &str) -> HashMap<String, String> {
     HashMap::from([("unit".to_string(), unit.to_string())])
 }
 
+#[allow(missing_docs)] // one method per column type
 impl Cols {
-    fn new() -> Self {
+    pub fn new() -> Self {
         Cols {
             fields: Vec::new(),
             arrays: Vec::new(),
         }
     }
-    fn push(&mut self, name: &str, unit: &str, nullable: bool, a: ArrayRef) {
+    pub fn push(&mut self, name: &str, unit: &str, nullable: bool, a: ArrayRef) {
         self.fields
             .push(Field::new(name, a.data_type().clone(), nullable).with_metadata(meta(unit)));
         self.arrays.push(a);
     }
-    fn f64(&mut self, name: &str, unit: &str, v: Vec<f64>) {
+    pub fn f64(&mut self, name: &str, unit: &str, v: Vec<f64>) {
         self.push(name, unit, false, Arc::new(Float64Array::from(v)));
     }
-    fn opt_f64(&mut self, name: &str, unit: &str, v: Vec<Option<f64>>) {
+    pub fn opt_f64(&mut self, name: &str, unit: &str, v: Vec<Option<f64>>) {
         self.push(name, unit, true, Arc::new(Float64Array::from(v)));
     }
-    fn u32(&mut self, name: &str, unit: &str, v: Vec<u32>) {
+    pub fn u32(&mut self, name: &str, unit: &str, v: Vec<u32>) {
         self.push(name, unit, false, Arc::new(UInt32Array::from(v)));
     }
-    fn u64(&mut self, name: &str, unit: &str, v: Vec<u64>) {
+    pub fn u64(&mut self, name: &str, unit: &str, v: Vec<u64>) {
         self.push(name, unit, false, Arc::new(UInt64Array::from(v)));
     }
-    fn bool(&mut self, name: &str, v: Vec<bool>) {
+    pub fn bool(&mut self, name: &str, v: Vec<bool>) {
         self.push(name, "1", false, Arc::new(BooleanArray::from(v)));
     }
-    fn dict(&mut self, name: &str, v: Vec<&str>) {
+    pub fn dict(&mut self, name: &str, v: Vec<&str>) {
         let a: DictionaryArray<Int32Type> = v.into_iter().collect();
         self.push(name, "category", false, Arc::new(a));
     }
-    fn string(&mut self, name: &str, v: Vec<String>) {
+    pub fn string(&mut self, name: &str, v: Vec<String>) {
         self.push(name, "text", false, Arc::new(StringArray::from(v)));
     }
-    fn timestamp(&mut self, name: &str, v: Vec<i64>) {
+    pub fn timestamp(&mut self, name: &str, v: Vec<i64>) {
         self.push(
             name,
             "UTC",
@@ -121,7 +123,7 @@ impl Cols {
             Arc::new(TimestampMicrosecondArray::from(v).with_timezone("UTC")),
         );
     }
-    fn finish(self) -> RecordBatch {
+    pub fn finish(self) -> RecordBatch {
         let schema = Arc::new(Schema::new(self.fields));
         RecordBatch::try_new(schema, self.arrays)
             .expect("columns of equal length and matching types")

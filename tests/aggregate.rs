@@ -1,0 +1,226 @@
+//! Aggregation on real datasets: aggregating twice gives identical files, aggregating a sharded
+//! run gives the same files as the unsharded run, histograms integrate to 1 and CCDFs are
+//! monotone, and the tables have the columns users rely on.
+
+use arrow_array::Array;
+use softgrain::aggregate::columns::{f64s, strings};
+use softgrain::aggregate::fit::FitSpec;
+use softgrain::aggregate::{AggregateOptions, aggregate};
+use softgrain::io::read::read_table;
+use softgrain::runner::{Progress, RunOptions, run_plan};
+use softgrain::sweep::Plan;
+use std::path::{Path, PathBuf};
+
+const SWEEP: &str = r#"
+name = "agg"
+seed = 11
+seeds = 3
+[scene]
+n_membranes = 9
+n_points = 16
+box = 7.5
+eps_l0 = 300.0
+[protocol]
+p_l0 = [0.0, 10.0, 20.0, 30.0]
+compress = 0.02
+[axes]
+friction = ["high", "zero"]
+"#;
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("softgrain-agg-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn opts() -> AggregateOptions {
+    AggregateOptions {
+        fit: FitSpec {
+            n_boot: 10,
+            n_cluster_boot: 10,
+            min_tail: 20,
+            ..Default::default()
+        },
+        p_bins: 2,
+        ..Default::default()
+    }
+}
+
+fn run(out: &Path, shard: Option<(usize, usize)>) {
+    let plan = Plan::from_str(SWEEP, Path::new("agg.toml")).unwrap();
+    let mut o = RunOptions::new(out);
+    o.shard = shard;
+    o.progress = Progress::Quiet;
+    run_plan(&plan, &o).unwrap();
+}
+
+fn agg_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir.join("agg"))
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (
+                p.file_name().unwrap().to_string_lossy().to_string(),
+                std::fs::read(&p).unwrap(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn aggregation_is_reproducible_and_shard_independent() {
+    let (a, b) = (tmp("full"), tmp("sharded"));
+    run(&a, None);
+    run(&b, Some((0, 2)));
+    run(&b, Some((1, 2)));
+    let ra = aggregate(&a, &opts()).unwrap();
+    assert_eq!(ra.replicas, 6);
+    assert!(
+        ra.contacts > 100,
+        "the test needs contacts: {}",
+        ra.contacts
+    );
+    let first = agg_bytes(&a);
+    aggregate(&a, &opts()).unwrap();
+    assert_eq!(
+        first,
+        agg_bytes(&a),
+        "aggregating twice must write identical files"
+    );
+    aggregate(&b, &opts()).unwrap();
+    let sharded = agg_bytes(&b);
+    assert_eq!(first.len(), 6);
+    for ((na, ba), (nb, bb)) in first.iter().zip(&sharded) {
+        assert_eq!(na, nb);
+        assert!(ba == bb, "{na}: sharded and unsharded aggregates differ");
+    }
+    check_tables(&a);
+    let _ = std::fs::remove_dir_all(a);
+    let _ = std::fs::remove_dir_all(b);
+}
+
+fn check_tables(dir: &Path) {
+    let agg = dir.join("agg");
+    // histograms: density integrates to 1 and the CCDF never increases, per group and scale
+    let p = agg.join("force_hist.parquet");
+    let h = read_table(&p).unwrap();
+    let key: Vec<String> = {
+        let cols = ["point", "bin_kind", "bin_index", "normalisation", "scale"];
+        let parts: Vec<Vec<String>> = cols
+            .iter()
+            .map(|c| {
+                strings(&h, c, &p)
+                    .or_else(|_| f64s(&h, c, &p).map(|v| v.iter().map(|x| x.to_string()).collect()))
+                    .unwrap()
+            })
+            .collect();
+        (0..h.num_rows())
+            .map(|i| {
+                parts
+                    .iter()
+                    .map(|v| v[i].clone())
+                    .collect::<Vec<_>>()
+                    .join("/")
+            })
+            .collect()
+    };
+    let (lo, hi, dens, ccdf) = (
+        f64s(&h, "x_lo", &p).unwrap(),
+        f64s(&h, "x_hi", &p).unwrap(),
+        f64s(&h, "density", &p).unwrap(),
+        f64s(&h, "ccdf", &p).unwrap(),
+    );
+    let mut i = 0;
+    let mut groups = 0;
+    while i < key.len() {
+        let mut j = i;
+        let mut integral = 0.0;
+        while j < key.len() && key[j] == key[i] {
+            integral += dens[j] * (hi[j] - lo[j]);
+            if j > i {
+                assert!(ccdf[j] <= ccdf[j - 1] + 1e-15, "{}: CCDF increases", key[i]);
+            }
+            j += 1;
+        }
+        assert!(
+            (integral - 1.0).abs() < 1e-9,
+            "{}: histogram integrates to {integral}",
+            key[i]
+        );
+        assert!(
+            (ccdf[i] - 1.0).abs() < 1e-12,
+            "{}: CCDF starts at {}",
+            key[i],
+            ccdf[i]
+        );
+        groups += 1;
+        i = j;
+    }
+    assert!(groups >= 8);
+    // tail fits: the four models for every group and cut, with the comparison columns
+    let p = agg.join("tail_fits.parquet");
+    let t = read_table(&p).unwrap();
+    let models = strings(&t, "model", &p).unwrap();
+    for m in ["exp", "halfnorm", "truncnorm", "cexp"] {
+        assert!(models.iter().any(|x| x == m));
+    }
+    for c in [
+        "f_min",
+        "f_min_rule",
+        "n_tail",
+        "n_replicas",
+        "p1",
+        "p1_se",
+        "p1_lo",
+        "p1_hi",
+        "loglik",
+        "aic",
+        "bic",
+        "ks_d",
+        "gof_p",
+        "vs_model",
+        "vuong_r",
+        "vuong_r_norm",
+        "vuong_p",
+        "nested_lr_p",
+        "verdict",
+        "status",
+        "normalisation",
+        "bin_kind",
+    ] {
+        assert!(t.column_by_name(c).is_some(), "tail_fits lacks {c}");
+    }
+    let status = strings(&t, "status", &p).unwrap();
+    assert!(status.iter().any(|s| s == "ok"));
+    // curves carry the theory beside the data; the bulk modulus its prediction
+    let p = agg.join("curves.parquet");
+    let c = read_table(&p).unwrap();
+    for col in [
+        "f_wall_mean",
+        "f_wall_se",
+        "porosity_mean",
+        "z_mean",
+        "f_contact_mean_mean",
+        "tau_d",
+        "p_tau_l",
+        "f_sq",
+        "f_a",
+        "n_replicas",
+    ] {
+        assert!(c.column_by_name(col).is_some(), "curves lacks {col}");
+    }
+    let n = f64s(&c, "n_replicas", &p).unwrap();
+    assert!(n.iter().all(|x| *x == 3.0), "3 seeds per point");
+    let p = agg.join("bulk_modulus.parquet");
+    let b = read_table(&p).unwrap();
+    assert_eq!(b.num_rows(), 2);
+    let k = f64s(&b, "k_mean", &p).unwrap();
+    assert!(k.iter().all(|x| x.is_finite() && *x > 0.0), "{k:?}");
+    assert!(b.column_by_name("k_theory").unwrap().null_count() == 0);
+    let p = agg.join("area_dist.parquet");
+    let a = read_table(&p).unwrap();
+    let sd = f64s(&a, "reduced_area_sd", &p).unwrap();
+    assert!(sd.iter().all(|x| x.is_finite() && *x >= 0.0));
+}
