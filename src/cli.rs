@@ -97,6 +97,48 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Draw a packing with its force-chain network (SVG and PNG) from the snapshots table.
+    Render {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Replica id (or a unique prefix); default: the first replica with snapshots.
+        #[arg(long)]
+        replica: Option<String>,
+        /// Record index to draw.
+        #[arg(long, conflicts_with = "p_l0")]
+        step: Option<u32>,
+        /// Draw the record nearest this pressure (default: the last inflation record).
+        #[arg(long)]
+        p_l0: Option<f64>,
+        /// What shades the membranes.
+        #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
+        color: crate::plot::render::Shade,
+        /// Output file stem (default: <DIR>/plots/packing-<replica>-<step>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// An animated GIF of a replica's inflation, one frame per recorded pressure.
+    Movie {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Replica id (or a unique prefix); default: the first replica with snapshots.
+        #[arg(long)]
+        replica: Option<String>,
+        /// What shades the membranes.
+        #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
+        color: crate::plot::render::Shade,
+        /// Milliseconds per frame.
+        #[arg(long, default_value_t = 250)]
+        delay: u32,
+        /// Output file (default: <DIR>/plots/inflation-<replica>.gif).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// The standard plots of an aggregated dataset into <DIR>/plots/ (SVG and PNG).
+    Plot {
+        /// Dataset directory (after `softgrain aggregate`).
+        dir: PathBuf,
+    },
     /// Done, failed and pending replicas of a dataset.
     Status {
         /// Dataset directory (as written by `run`).
@@ -250,6 +292,50 @@ pub fn run(cli: Cli) -> Result<()> {
             stop_after,
         ),
         Command::Status { dir } => status_cmd(&dir),
+        Command::Render {
+            dir,
+            replica,
+            step,
+            p_l0,
+            color,
+            out,
+        } => {
+            let (id, label, frames) = crate::plot::render::load_frames(&dir, replica.as_deref())?;
+            let f = crate::plot::render::pick(&frames, step, p_l0)?;
+            let base =
+                out.unwrap_or_else(|| dir.join("plots").join(format!("packing-{id}-{}", f.step)));
+            if let Some(d) = base.parent() {
+                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            }
+            for p in crate::plot::render::render(f, &label, color, &base)? {
+                println!("{}", p.display());
+            }
+            Ok(())
+        }
+        Command::Movie {
+            dir,
+            replica,
+            color,
+            delay,
+            out,
+        } => {
+            let (id, label, frames) = crate::plot::render::load_frames(&dir, replica.as_deref())?;
+            let path = out.unwrap_or_else(|| dir.join("plots").join(format!("inflation-{id}.gif")));
+            if let Some(d) = path.parent() {
+                std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+            }
+            println!(
+                "{}",
+                crate::plot::render::movie(&frames, &label, color, &path, delay)?.display()
+            );
+            Ok(())
+        }
+        Command::Plot { dir } => {
+            for p in crate::plot::charts::plot_dataset(&dir)? {
+                println!("{}", p.display());
+            }
+            Ok(())
+        }
         Command::Aggregate {
             dir,
             fit,

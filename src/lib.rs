@@ -32,6 +32,7 @@ pub mod io;
 pub mod math;
 pub mod model;
 pub mod observables;
+pub mod plot;
 pub mod protocol;
 pub mod relax;
 pub mod runner;

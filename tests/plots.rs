@@ -1,0 +1,176 @@
+//! Pictures of small real datasets: packings (SVG and PNG), the inflation movie (GIF) and the
+//! standard plots exist, have the expected size, are not blank, and SVGs parse; a sweep without
+//! snapshots gives a clear error.
+
+use softgrain::aggregate::fit::FitSpec;
+use softgrain::aggregate::{AggregateOptions, aggregate};
+use softgrain::plot::render::{Shade, load_frames, movie, pick, render};
+use softgrain::runner::{Progress, RunOptions, run_plan};
+use softgrain::sweep::Plan;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+const SWEEP: &str = r#"
+name = "pics"
+seed = 2
+seeds = 2
+[scene]
+n_membranes = 9
+n_points = 16
+box = 7.5
+eps_l0 = 300.0
+[protocol]
+p_l0 = [0.0, 10.0, 20.0, 30.0]
+compress = 0.02
+[axes]
+friction = ["high", "zero"]
+[record]
+snapshots_every = 1
+snapshot_seeds = 1
+"#;
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("softgrain-plots-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn dataset(text: &str, tag: &str) -> PathBuf {
+    let out = tmp(tag);
+    let plan = Plan::from_str(text, Path::new("pics.toml")).unwrap();
+    let mut o = RunOptions::new(&out);
+    o.progress = Progress::Quiet;
+    run_plan(&plan, &o).unwrap();
+    out
+}
+
+/// PNG width, height and number of distinct RGBA values.
+fn png_stats(p: &Path) -> (u32, u32, usize) {
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size().unwrap()];
+    let info = r.next_frame(&mut buf).unwrap();
+    let bpp = info.line_size / info.width as usize;
+    let distinct: BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(bpp).collect();
+    (info.width, info.height, distinct.len())
+}
+
+fn check_svg(p: &Path) {
+    let text = std::fs::read_to_string(p).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    assert_eq!(doc.root_element().tag_name().name(), "svg");
+    assert!(
+        doc.descendants().filter(|n| n.is_element()).count() > 50,
+        "{}: nearly empty",
+        p.display()
+    );
+}
+
+#[test]
+fn render_movie_and_plots_of_a_small_sweep() {
+    let dir = dataset(SWEEP, "ok");
+    let (id, label, frames) = load_frames(&dir, None).unwrap();
+    assert_eq!(frames.len(), 6, "4 inflation + 2 compression records");
+    assert!(label.contains("friction high"));
+    let f = pick(&frames, None, Some(28.0)).unwrap();
+    assert_eq!(f.p_l0, 30.0);
+    assert!(!f.contacts.is_empty());
+    let base = dir.join("plots").join("packing");
+    std::fs::create_dir_all(base.parent().unwrap()).unwrap();
+    let files = render(f, &label, Shade::Contacts, &base).unwrap();
+    let (w, h, distinct) = png_stats(&files[1]);
+    assert_eq!((w, h), (1000, 860));
+    assert!(
+        distinct > 200,
+        "PNG looks blank: {distinct} distinct colours"
+    );
+    check_svg(&files[0]);
+    let gif = movie(
+        &frames,
+        &label,
+        Shade::Area,
+        &dir.join("plots").join("movie.gif"),
+        200,
+    )
+    .unwrap();
+    let bytes = std::fs::read(&gif).unwrap();
+    assert_eq!(&bytes[..6], b"GIF89a");
+    // one image descriptor (0x2C after a graphic control extension) per frame
+    let frames_in_gif = bytes
+        .windows(2)
+        .filter(|w| w[0] == 0x00 && w[1] == 0x2C)
+        .count();
+    assert!(frames_in_gif >= 6, "{frames_in_gif} frames");
+    // by prefix
+    assert_eq!(load_frames(&dir, Some(&id[..6])).unwrap().0, id);
+    // the standard plots
+    let opts = AggregateOptions {
+        fit: FitSpec {
+            n_boot: 5,
+            n_cluster_boot: 5,
+            min_tail: 10,
+            ..Default::default()
+        },
+        p_bins: 2,
+        ..Default::default()
+    };
+    aggregate(&dir, &opts).unwrap();
+    let files = softgrain::plot::charts::plot_dataset(&dir).unwrap();
+    for name in [
+        "curves_f_wall",
+        "curves_porosity",
+        "curves_z",
+        "bulk_modulus",
+        "area_distribution",
+    ] {
+        assert!(
+            files.iter().any(|f| f.file_stem().unwrap() == name),
+            "{name} missing"
+        );
+    }
+    assert!(
+        files
+            .iter()
+            .any(|f| f.file_stem().unwrap().to_string_lossy().starts_with("pf_"))
+    );
+    for f in &files {
+        match f.extension().unwrap().to_str().unwrap() {
+            "png" => {
+                let (w, h, distinct) = png_stats(f);
+                assert_eq!((w, h), (900, 640), "{}", f.display());
+                assert!(distinct > 50, "{}: blank ({distinct} colours)", f.display());
+            }
+            "svg" => check_svg(f),
+            other => panic!("unexpected {other}"),
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn missing_snapshots_give_a_clear_error() {
+    let dir = dataset(
+        &SWEEP
+            .replace("snapshots_every = 1\nsnapshot_seeds = 1\n", "")
+            .replace("[record]\n", ""),
+        "nosnap",
+    );
+    let e = load_frames(&dir, None).unwrap_err().to_string();
+    assert!(
+        e.contains("recorded no snapshots") && e.contains("snapshots_every"),
+        "{e}"
+    );
+    let plan = softgrain::runner::load_plan(&dir).unwrap();
+    let e = load_frames(&dir, Some(&plan.replicas[0].id))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("has no snapshots table") && e.contains("did not record snapshots"),
+        "{e}"
+    );
+    let e = softgrain::plot::charts::plot_dataset(&dir)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("run `softgrain aggregate"), "{e}");
+    let _ = std::fs::remove_dir_all(dir);
+}
