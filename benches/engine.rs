@@ -162,6 +162,79 @@ fn main() {
         "| FIRE steps on the bench scene (N = 50): point-steps/s | {tp:.3e} ({builds} list builds in {n_steps} steps) |"
     );
 
+    // 4. time to tolerance against tolerance, for each relaxer (P*l0 50 -> 60, seed 1 packing)
+    println!();
+    println!("| relaxer | tol | steps | wall time | stop |");
+    println!("|---|---|---|---|---|");
+    let tols: &[f64] = if quick {
+        &[1e-4, 1e-6]
+    } else {
+        &[1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    };
+    for method in [softgrain::Method::Fire, softgrain::Method::Damped] {
+        for &tol in tols {
+            let rp = RelaxParams {
+                method,
+                tol,
+                max_steps: 2_000_000,
+                ..Default::default()
+            };
+            let mut pack = at50.clone();
+            let mut ff = ForceField::new(ForceParams::new(&scene, 60.0), rp.skin * scene.dc());
+            let t = Instant::now();
+            let out = relax(&mut pack, &mut ff, &rp, ctx(&scene, &rp, 60.0));
+            println!(
+                "| {method} | {tol:e} | {} | {:.3} s | {} |",
+                out.steps,
+                t.elapsed().as_secs_f64(),
+                out.stop.name()
+            );
+        }
+    }
+
+    // 5. cost of recording each observable on the dense packing, in units of one FIRE step
+    {
+        let mut ff = ForceField::new(ForceParams::new(&scene, 60.0), rp.skin * scene.dc());
+        let mut f = vec![Vec2::ZERO; at60.len()];
+        let reps = if quick { 20 } else { 200 };
+        let time = |f: &mut dyn FnMut()| {
+            let t = Instant::now();
+            for _ in 0..reps {
+                f();
+            }
+            t.elapsed().as_secs_f64() / reps as f64
+        };
+        let step = time(&mut || ff.compute(&at60.pos, &mut f));
+        let pairs = time(&mut || {
+            std::hint::black_box(ff.pair_forces(&at60.pos));
+        });
+        let energy = time(&mut || {
+            std::hint::black_box(ff.energy(&at60.pos));
+        });
+        let tangle = time(&mut || {
+            std::hint::black_box(softgrain::topology::find_tangle(&at60));
+        });
+        let mut packed = at60.clone();
+        ff.compute(&packed.pos, &mut packed.force);
+        let all = time(&mut || {
+            std::hint::black_box(softgrain::observables::observe(
+                &scene, &packed, &mut ff, 60.0,
+            ));
+        });
+        println!();
+        println!("| recorded per step (N = 50, n = 64, dense) | time | in force evaluations |");
+        println!("|---|---|---|");
+        for (name, t) in [
+            ("one force evaluation", step),
+            ("contact forces per membrane pair", pairs),
+            ("energy", energy),
+            ("tangle check", tangle),
+            ("all observables (observe)", all),
+        ] {
+            println!("| {name} | {:.1} us | {:.1} |", t * 1e6, t / step);
+        }
+    }
+
     // 3. scaling with N at equal area fraction.
     println!();
     println!("| N | points | point-steps/s | ns per point-step | list builds |");

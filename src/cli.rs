@@ -139,6 +139,22 @@ pub enum Command {
         /// Dataset directory (after `softgrain aggregate`).
         dir: PathBuf,
     },
+    /// Speed against error: vary every numerical knob on a reference scene, measure the error of
+    /// each observable against a tightly converged reference, and its cost.
+    Accuracy {
+        /// Reference scene file (default: 16 membranes, n = 32, E = 300, friction high, P*l0 0..30).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Output directory (accuracy.parquet and the error-against-cost plot).
+        #[arg(long, default_value = "results/accuracy")]
+        out: PathBuf,
+        /// Seeds (placements) per variant.
+        #[arg(long, default_value_t = 3)]
+        seeds: u64,
+        /// Fewer values per knob.
+        #[arg(long)]
+        quick: bool,
+    },
     /// Done, failed and pending replicas of a dataset.
     Status {
         /// Dataset directory (as written by `run`).
@@ -330,6 +346,12 @@ pub fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
+        Command::Accuracy {
+            scene,
+            out,
+            seeds,
+            quick,
+        } => accuracy_cmd(scene.as_deref(), &out, seeds, quick),
         Command::Plot { dir } => {
             for p in crate::plot::charts::plot_dataset(&dir)? {
                 println!("{}", p.display());
@@ -771,5 +793,113 @@ fn fit_cmd(
         crate::io::write_atomic(out, &bytes)?;
         eprintln!("wrote {}", out.display());
     }
+    Ok(())
+}
+
+fn accuracy_cmd(
+    scene: Option<&std::path::Path>,
+    out: &std::path::Path,
+    seeds: u64,
+    quick: bool,
+) -> Result<()> {
+    use crate::accuracy::{accuracy, default_scene, rows_batch};
+    use crate::plot::figure::{Figure, Mark, Series};
+    if !(1..=100).contains(&seeds) {
+        bail!("--seeds must be in [1, 100], got {seeds}");
+    }
+    let (sc, proto, base) = match scene {
+        Some(p) => {
+            let s = Scenario::from_file(p)?;
+            (s.scene, s.protocol, s.relax)
+        }
+        None => {
+            let (s, p) = default_scene();
+            (s, p, crate::relax::RelaxParams::default())
+        }
+    };
+    crate::io::check_writable(out)?;
+    let seed_list: Vec<u64> = (1..=seeds).collect();
+    let t = std::time::Instant::now();
+    let rows = accuracy(&sc, &proto, &base, &seed_list, quick);
+    eprintln!(
+        "[softgrain] accuracy: {} runs in {:.1} s",
+        rows.len(),
+        t.elapsed().as_secs_f64()
+    );
+    let path = out.join("accuracy.parquet");
+    let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "scene": sc, "protocol": proto, "relax": base, "seeds": seed_list }).to_string();
+    crate::io::write_atomic(
+        &path,
+        &crate::io::tables::encode(&rows_batch(&rows), &prov, &path)?,
+    )?;
+    // mean over seeds per (knob, value)
+    let mut keys: Vec<(&'static str, u64, String)> = rows
+        .iter()
+        .map(|r| (r.knob, r.value.to_bits(), r.label.clone()))
+        .collect();
+    keys.dedup();
+    let mut seen = std::collections::BTreeSet::new();
+    keys.retain(|k| seen.insert((k.0, k.1)));
+    println!(
+        "| knob | value | err F_w | err porosity | err Z | err area | err f_contact | KS P(f) | point-steps | wall s | stops |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut series: std::collections::BTreeMap<&str, Vec<(f64, f64)>> =
+        std::collections::BTreeMap::new();
+    for (knob, vbits, label) in &keys {
+        let g: Vec<_> = rows
+            .iter()
+            .filter(|r| r.knob == *knob && r.value.to_bits() == *vbits)
+            .collect();
+        let m = |f: &dyn Fn(&crate::accuracy::AccuracyRow) -> f64| {
+            g.iter().map(|r| f(r)).sum::<f64>() / g.len() as f64
+        };
+        let stops: Vec<String> = g
+            .iter()
+            .map(|r| r.stop.clone())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        let (ef, cost) = (m(&|r| r.err_f_wall), m(&|r| r.point_steps as f64));
+        println!(
+            "| {knob} | {label} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2} | {} |",
+            ef,
+            m(&|r| r.err_porosity),
+            m(&|r| r.err_z),
+            m(&|r| r.err_area),
+            m(&|r| r.err_f_contact),
+            m(&|r| r.ks_pf),
+            cost,
+            m(&|r| r.wall_s),
+            stops.join(",")
+        );
+        if ef > 0.0 && ef.is_finite() && cost > 0.0 {
+            series.entry(knob).or_default().push((cost.log10(), ef));
+        }
+    }
+    let fig = Figure {
+        title: "Error of F_w against cost (mean over seeds)".into(),
+        x_label: "log10(point-steps)".into(),
+        y_label: "relative error of F_w".into(),
+        log_y: true,
+        series: series
+            .into_iter()
+            .enumerate()
+            .map(|(i, (k, mut xy))| {
+                xy.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Series {
+                    label: k.to_string(),
+                    xy,
+                    err: None,
+                    mark: Mark::Points,
+                    color: i,
+                }
+            })
+            .collect(),
+    };
+    for p in fig.save(&out.join("accuracy"), (900, 640))? {
+        eprintln!("wrote {}", p.display());
+    }
+    eprintln!("wrote {}", path.display());
     Ok(())
 }

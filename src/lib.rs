@@ -25,6 +25,7 @@
 #![warn(missing_docs)]
 #![deny(clippy::float_cmp)]
 
+pub mod accuracy;
 pub mod aggregate;
 pub mod cli;
 pub mod forces;

@@ -281,9 +281,11 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             .map(|i| dp[i])
             .fold(f64::NEG_INFINITY, f64::max);
         let rows: Vec<usize> = (0..apt.len())
-            .filter(|&i| apt[i] as u32 == *id && ap[i] == pmax)
+            .filter(|&i| apt[i] as u32 == *id && ap[i].to_bits() == pmax.to_bits())
             .collect();
-        if let Some(d) = (0..dpt.len()).find(|&i| dpt[i] as u32 == *id && dp[i] == pmax) {
+        if let Some(d) =
+            (0..dpt.len()).find(|&i| dpt[i] as u32 == *id && dp[i].to_bits() == pmax.to_bits())
+        {
             series.push(Series {
                 label: format!("{lab}, P*l0 = {pmax}"),
                 xy: rows
@@ -358,7 +360,7 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         }
         let mut th: Vec<(f64, f64)> = (0..be.len()).map(|i| (be[i], bth[i])).collect();
         th.sort_by(|a, b| a.0.total_cmp(&b.0));
-        th.dedup_by(|a, b| a.0 == b.0);
+        th.dedup_by(|a, b| a.0.to_bits() == b.0.to_bits());
         series.push(Series {
             label: "E / (2 r0)".into(),
             xy: th,

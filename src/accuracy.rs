@@ -1,0 +1,440 @@
+//! Speed against error (`softgrain accuracy`): every numerical knob gets a measured price.
+//!
+//! For a reference scene (default: 16 membranes of 32 points, E = 300, friction high, law l0,
+//! P*l0 = 0..30), each knob is varied with the others at their defaults: the relaxer (FIRE,
+//! damped Verlet), the MD step fraction, FIRE's largest step, the tolerance, the contact stiffness
+//! ratio and the number of points per membrane n (at fixed physics: E, the pressure P and d_c
+//! are held fixed, so the P*l0 schedule scales with l0 = 2 r0 sin(pi/n)). Each variant is compared, seed by seed, with a tightly converged reference (tol 1e-10,
+//! dt_frac 0.05; for k_c the stiffest value; for n the largest) at the last inflation record:
+//! relative errors of F_w, porosity, mean area and mean contact force, the absolute error of Z,
+//! and the two-sample KS distance between P(f/<f>) and the reference's. Cost is point-steps and
+//! wall time. Runs go in parallel (one per thread), each deterministic.
+
+use crate::protocol::{ProtocolParams, StepRecord, run_replica};
+use crate::relax::{Method, RelaxParams};
+use crate::{Friction, PressureLaw, SceneParams};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// One measured variant (one seed).
+#[derive(Clone, Debug, PartialEq)]
+#[allow(missing_docs)] // columns of the accuracy table, documented in the module docs
+pub struct AccuracyRow {
+    pub knob: &'static str,
+    pub value: f64,
+    pub label: String,
+    pub seed: u64,
+    pub stop: String,
+    pub unconverged: u32,
+    pub f_wall: f64,
+    pub porosity: f64,
+    pub z: f64,
+    pub area_mean: f64,
+    pub f_contact_mean: f64,
+    pub err_f_wall: f64,
+    pub err_porosity: f64,
+    pub err_z: f64,
+    pub err_area: f64,
+    pub err_f_contact: f64,
+    pub ks_pf: f64,
+    pub point_steps: u64,
+    pub wall_s: f64,
+}
+
+/// The default reference scene.
+pub fn default_scene() -> (SceneParams, ProtocolParams) {
+    let s = SceneParams {
+        n_membranes: 16,
+        n_points: 32,
+        box_size: 9.5,
+        eps_l0: 300.0,
+        friction: Friction::High,
+        pressure_law: PressureLaw::L0,
+        ..Default::default()
+    };
+    let p = ProtocolParams {
+        schedule: (0..=6).map(|k| 5.0 * k as f64).collect(),
+        ..Default::default()
+    };
+    (s, p)
+}
+
+struct Job {
+    knob: &'static str,
+    value: f64,
+    label: String,
+    reference: bool,
+    scene: SceneParams,
+    relax: RelaxParams,
+    /// Schedule of P*l0 (scaled with l0 for the n knob, so that the pressure P is fixed).
+    protocol: ProtocolParams,
+}
+
+struct Outcome {
+    last: Option<StepRecord>,
+    stop: String,
+    unconverged: u32,
+    point_steps: u64,
+    wall_s: f64,
+}
+
+fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxParams) -> Outcome {
+    let t = Instant::now();
+    let mut last = None;
+    let r = run_replica(scene, proto, rp, |rec, _| {
+        if rec.stage == crate::Stage::Inflate {
+            last = Some(rec.clone());
+        }
+    });
+    let wall_s = t.elapsed().as_secs_f64();
+    match r {
+        Ok(s) => Outcome {
+            last,
+            stop: s.stop.name().to_string(),
+            unconverged: s.n_unconverged,
+            point_steps: s.point_steps,
+            wall_s,
+        },
+        Err(e) => Outcome {
+            last: None,
+            stop: e.to_string(),
+            unconverged: 0,
+            point_steps: 0,
+            wall_s,
+        },
+    }
+}
+
+/// Two-sample KS distance.
+pub fn ks_two_sample(a: &[f64], b: &[f64]) -> f64 {
+    if a.is_empty() || b.is_empty() {
+        return f64::NAN;
+    }
+    let mut a = a.to_vec();
+    let mut b = b.to_vec();
+    a.sort_by(f64::total_cmp);
+    b.sort_by(f64::total_cmp);
+    let (mut i, mut j, mut d) = (0usize, 0usize, 0f64);
+    while i < a.len() && j < b.len() {
+        let x = a[i].min(b[j]);
+        while i < a.len() && a[i] <= x {
+            i += 1;
+        }
+        while j < b.len() && b[j] <= x {
+            j += 1;
+        }
+        d = d.max((i as f64 / a.len() as f64 - j as f64 / b.len() as f64).abs());
+    }
+    d
+}
+
+fn normalised_forces(r: &StepRecord) -> Vec<f64> {
+    let f: Vec<f64> = r
+        .obs
+        .contacts
+        .iter()
+        .map(|c| c.f)
+        .filter(|f| *f > 0.0)
+        .collect();
+    let m = f.iter().sum::<f64>() / f.len().max(1) as f64;
+    f.iter().map(|x| x / m).collect()
+}
+
+/// Runs every variant for every seed; `quick` uses fewer values.
+pub fn accuracy(
+    scene: &SceneParams,
+    proto: &ProtocolParams,
+    base: &RelaxParams,
+    seeds: &[u64],
+    quick: bool,
+) -> Vec<AccuracyRow> {
+    let tight = RelaxParams {
+        tol: 1e-10,
+        dt_frac: 0.05,
+        ..base.clone()
+    };
+    let mut jobs: Vec<Job> = Vec::new();
+    let mut push = |knob: &'static str,
+                    value: f64,
+                    label: String,
+                    reference: bool,
+                    s: SceneParams,
+                    relax: RelaxParams| {
+        // fixed physics across n: E (tension per strain), P (force per length), d_c (length);
+        // the schedule is in P*l0, so it scales with l0
+        let k = s.l0() / scene.l0();
+        let protocol = ProtocolParams {
+            schedule: proto.schedule.iter().map(|p| p * k).collect(),
+            ..proto.clone()
+        };
+        jobs.push(Job {
+            knob,
+            value,
+            label,
+            reference,
+            scene: s,
+            relax,
+            protocol,
+        });
+    };
+    // numerics share one reference
+    push(
+        "numerics",
+        0.0,
+        "reference tol 1e-10 dt_frac 0.05".into(),
+        true,
+        scene.clone(),
+        tight.clone(),
+    );
+    for m in [Method::Fire, Method::Damped] {
+        push(
+            "method",
+            if m == Method::Fire { 0.0 } else { 1.0 },
+            m.to_string(),
+            false,
+            scene.clone(),
+            RelaxParams {
+                method: m,
+                ..base.clone()
+            },
+        );
+    }
+    let dts: &[f64] = if quick {
+        &[0.05, 0.2]
+    } else {
+        &[0.05, 0.1, 0.2, 0.3]
+    };
+    for &d in dts {
+        push(
+            "dt_frac",
+            d,
+            format!("dt_frac {d}"),
+            false,
+            scene.clone(),
+            RelaxParams {
+                dt_frac: d,
+                ..base.clone()
+            },
+        );
+    }
+    let fdm: &[f64] = if quick { &[5.0] } else { &[2.0, 5.0, 10.0] };
+    for &d in fdm {
+        push(
+            "fire_dt_max",
+            d,
+            format!("fire_dt_max {d}"),
+            false,
+            scene.clone(),
+            RelaxParams {
+                fire_dt_max: d,
+                ..base.clone()
+            },
+        );
+    }
+    let tols: &[f64] = if quick {
+        &[1e-4, 1e-6]
+    } else {
+        &[1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    };
+    for &t in tols {
+        push(
+            "tol",
+            t,
+            format!("tol {t:e}"),
+            false,
+            scene.clone(),
+            RelaxParams {
+                tol: t,
+                ..base.clone()
+            },
+        );
+    }
+    // contact stiffness: physics changes; converges to the hard-contact limit
+    let kcs: &[f64] = if quick {
+        &[3.0, 10.0]
+    } else {
+        &[3.0, 10.0, 30.0]
+    };
+    let kc_ref = 100.0;
+    push(
+        "contact_stiffness",
+        kc_ref,
+        format!("reference k_c = {kc_ref} eps"),
+        true,
+        SceneParams {
+            contact_stiffness: kc_ref,
+            wall_stiffness: kc_ref,
+            ..scene.clone()
+        },
+        tight.clone(),
+    );
+    for &k in kcs {
+        push(
+            "contact_stiffness",
+            k,
+            format!("k_c = {k} eps"),
+            false,
+            SceneParams {
+                contact_stiffness: k,
+                wall_stiffness: k,
+                ..scene.clone()
+            },
+            base.clone(),
+        );
+    }
+    // n at fixed physics: d_c fixed in units of r0
+    let dc = scene.dc();
+    let at_n = |n: usize| {
+        let mut s = SceneParams {
+            n_points: n,
+            ..scene.clone()
+        };
+        s.contact_range = dc / s.l0();
+        s
+    };
+    let n_ref = scene.n_points * 4;
+    push(
+        "n_points",
+        n_ref as f64,
+        format!("reference n = {n_ref}"),
+        true,
+        at_n(n_ref),
+        tight.clone(),
+    );
+    let ns: Vec<usize> = if quick {
+        vec![scene.n_points / 2, scene.n_points]
+    } else {
+        vec![scene.n_points / 2, scene.n_points, scene.n_points * 2]
+    };
+    for n in ns {
+        push(
+            "n_points",
+            n as f64,
+            format!("n = {n}"),
+            false,
+            at_n(n),
+            base.clone(),
+        );
+    }
+    let work: Vec<(usize, u64)> = (0..jobs.len())
+        .flat_map(|j| seeds.iter().map(move |&s| (j, s)))
+        .collect();
+    let results: Vec<Outcome> = work
+        .par_iter()
+        .with_max_len(1)
+        .map(|&(j, seed)| {
+            simulate(
+                &SceneParams {
+                    seed,
+                    ..jobs[j].scene.clone()
+                },
+                &jobs[j].protocol,
+                &jobs[j].relax,
+            )
+        })
+        .collect();
+    let find = |knob: &str, seed: u64| -> Option<&Outcome> {
+        let refknob = match knob {
+            "contact_stiffness" | "n_points" => knob,
+            _ => "numerics",
+        };
+        work.iter()
+            .zip(&results)
+            .find(|((j, s), _)| jobs[*j].reference && jobs[*j].knob == refknob && *s == seed)
+            .map(|(_, o)| o)
+    };
+    let mut rows = Vec::new();
+    for ((j, seed), o) in work.iter().zip(&results) {
+        let job = &jobs[*j];
+        let reference = find(job.knob, *seed).and_then(|r| r.last.as_ref());
+        let (Some(last), Some(rf)) = (o.last.as_ref(), reference) else {
+            rows.push(AccuracyRow {
+                knob: job.knob,
+                value: job.value,
+                label: job.label.clone(),
+                seed: *seed,
+                stop: o.stop.clone(),
+                unconverged: o.unconverged,
+                f_wall: f64::NAN,
+                porosity: f64::NAN,
+                z: f64::NAN,
+                area_mean: f64::NAN,
+                f_contact_mean: f64::NAN,
+                err_f_wall: f64::NAN,
+                err_porosity: f64::NAN,
+                err_z: f64::NAN,
+                err_area: f64::NAN,
+                err_f_contact: f64::NAN,
+                ks_pf: f64::NAN,
+                point_steps: o.point_steps,
+                wall_s: o.wall_s,
+            });
+            continue;
+        };
+        let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-300);
+        let (a, b) = (&last.obs, &rf.obs);
+        rows.push(AccuracyRow {
+            knob: job.knob,
+            value: job.value,
+            label: job.label.clone(),
+            seed: *seed,
+            stop: o.stop.clone(),
+            unconverged: o.unconverged,
+            f_wall: a.f_wall,
+            porosity: a.porosity,
+            z: a.z,
+            area_mean: a.area_mean,
+            f_contact_mean: a.f_contact_mean,
+            err_f_wall: rel(a.f_wall, b.f_wall),
+            err_porosity: rel(a.porosity, b.porosity),
+            err_z: (a.z - b.z).abs(),
+            err_area: rel(a.area_mean, b.area_mean),
+            err_f_contact: rel(a.f_contact_mean, b.f_contact_mean),
+            ks_pf: ks_two_sample(&normalised_forces(last), &normalised_forces(rf)),
+            point_steps: o.point_steps,
+            wall_s: o.wall_s,
+        });
+    }
+    rows
+}
+
+/// The accuracy table as a record batch.
+pub fn rows_batch(rows: &[AccuracyRow]) -> arrow_array::RecordBatch {
+    let mut c = crate::io::tables::Cols::new();
+    c.dict("knob", rows.iter().map(|r| r.knob).collect());
+    c.f64("value", "1", rows.iter().map(|r| r.value).collect());
+    c.string("label", rows.iter().map(|r| r.label.clone()).collect());
+    c.u64("seed", "seed", rows.iter().map(|r| r.seed).collect());
+    c.string("stop", rows.iter().map(|r| r.stop.clone()).collect());
+    c.u32(
+        "unconverged",
+        "count",
+        rows.iter().map(|r| r.unconverged).collect(),
+    );
+    for (n, u, f) in [
+        (
+            "f_wall",
+            "F",
+            (|r: &AccuracyRow| r.f_wall) as fn(&AccuracyRow) -> f64,
+        ),
+        ("porosity", "1", |r| r.porosity),
+        ("z", "contacts/membrane", |r| r.z),
+        ("area_mean", "r0^2", |r| r.area_mean),
+        ("f_contact_mean", "F", |r| r.f_contact_mean),
+        ("err_f_wall", "relative", |r| r.err_f_wall),
+        ("err_porosity", "relative", |r| r.err_porosity),
+        ("err_z", "contacts/membrane", |r| r.err_z),
+        ("err_area", "relative", |r| r.err_area),
+        ("err_f_contact", "relative", |r| r.err_f_contact),
+        ("ks_pf", "1", |r| r.ks_pf),
+        ("wall_time_s", "s", |r| r.wall_s),
+    ] {
+        c.f64(n, u, rows.iter().map(f).collect());
+    }
+    c.u64(
+        "point_steps",
+        "count",
+        rows.iter().map(|r| r.point_steps).collect(),
+    );
+    c.finish()
+}
