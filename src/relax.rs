@@ -251,7 +251,15 @@ pub fn relax(
     }
 }
 
-fn check(pack: &Packing, steps: u64, fmax: Real) -> Option<RelaxOutcome> {
+/// The stop test shared by the relaxers: divergence (non-finite force, points far outside the
+/// box), convergence, step budget.
+fn check(
+    pack: &Packing,
+    steps: u64,
+    fmax: Real,
+    tol_abs: Real,
+    max_steps: u64,
+) -> Option<RelaxOutcome> {
     if !fmax.is_finite() {
         return Some(RelaxOutcome {
             stop: StopReason::Diverged(format!("non-finite force after {steps} steps")),
@@ -267,6 +275,20 @@ fn check(pack: &Packing, steps: u64, fmax: Real) -> Option<RelaxOutcome> {
                 residual: fmax,
             });
         }
+    }
+    if fmax < tol_abs {
+        return Some(RelaxOutcome {
+            stop: StopReason::Converged,
+            steps,
+            residual: fmax,
+        });
+    }
+    if steps >= max_steps {
+        return Some(RelaxOutcome {
+            stop: StopReason::MaxSteps,
+            steps,
+            residual: fmax,
+        });
     }
     None
 }
@@ -293,22 +315,8 @@ fn fire(
     loop {
         let (fv, f2sum, v2sum, fmax2) = fire_stats(&pack.force, &pack.vel);
         let fmax = fmax2.sqrt();
-        if let Some(out) = check(pack, steps, fmax) {
+        if let Some(out) = check(pack, steps, fmax, ctx.tol_abs, rp.max_steps) {
             return out;
-        }
-        if fmax < ctx.tol_abs {
-            return RelaxOutcome {
-                stop: StopReason::Converged,
-                steps,
-                residual: fmax,
-            };
-        }
-        if steps >= rp.max_steps {
-            return RelaxOutcome {
-                stop: StopReason::MaxSteps,
-                steps,
-                residual: fmax,
-            };
         }
         let mut reset = false;
         if fv > 0.0 {
@@ -374,22 +382,8 @@ fn damped(
     let mut steps = 0;
     loop {
         let fmax = max_force(&pack.force);
-        if let Some(out) = check(pack, steps, fmax) {
+        if let Some(out) = check(pack, steps, fmax, ctx.tol_abs, rp.max_steps) {
             return out;
-        }
-        if fmax < ctx.tol_abs {
-            return RelaxOutcome {
-                stop: StopReason::Converged,
-                steps,
-                residual: fmax,
-            };
-        }
-        if steps >= rp.max_steps {
-            return RelaxOutcome {
-                stop: StopReason::MaxSteps,
-                steps,
-                residual: fmax,
-            };
         }
         damped_step(pack, ff, dt, gamma, ctx.mass);
         steps += 1;

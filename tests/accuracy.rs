@@ -13,7 +13,8 @@ fn tiny_accuracy_study() {
         n_membranes: 4,
         n_points: 12,
         box_size: 6.0,
-        eps_l0: 300.0,
+        // E = 100: r_e(30) = 1.56 r0, so the four membranes press on each other and the walls
+        eps_l0: 100.0,
         ..Default::default()
     };
     let proto = ProtocolParams {
@@ -53,6 +54,10 @@ fn tiny_accuracy_study() {
         tol(1e-4)
     );
     assert!(rows.iter().all(|r| r.point_steps > 0));
+    assert!(
+        rows.iter().any(|r| r.z > 0.0),
+        "the scene must have contacts"
+    );
 }
 
 #[test]

@@ -584,35 +584,7 @@ fn group_cols(
     which: &[usize],
 ) {
     let js: Vec<&ReplicaJob> = which.iter().map(|&g| jobs[&groups[g].0.0]).collect();
-    let fr: Vec<String> = js.iter().map(|j| j.scene.friction.to_string()).collect();
-    let law: Vec<String> = js
-        .iter()
-        .map(|j| j.scene.pressure_law.to_string())
-        .collect();
-    c.u32(
-        "point",
-        "index",
-        js.iter().map(|j| j.point as u32).collect(),
-    );
-    c.dict("friction", fr.iter().map(|s| s.as_str()).collect());
-    c.dict("pressure_law", law.iter().map(|s| s.as_str()).collect());
-    c.f64("eps_l0", "F", js.iter().map(|j| j.scene.eps_l0).collect());
-    c.u32(
-        "n_membranes",
-        "count",
-        js.iter().map(|j| j.scene.n_membranes as u32).collect(),
-    );
-    c.u32(
-        "n_points",
-        "count",
-        js.iter().map(|j| j.scene.n_points as u32).collect(),
-    );
-    c.f64("box", "r0", js.iter().map(|j| j.scene.box_size).collect());
-    c.f64(
-        "contact_range",
-        "l0",
-        js.iter().map(|j| j.scene.contact_range).collect(),
-    );
+    point_cols_vec(c, &js);
     c.dict("bin_kind", which.iter().map(|&g| groups[g].0.1).collect());
     c.u32(
         "bin_index",
