@@ -327,6 +327,21 @@ fn fmt_duration(s: f64) -> String {
     }
 }
 
+/// A relative cost estimate for scheduling: points x recorded pressures x steps per unit time
+/// (1/dt grows with sqrt(k_max)) x 2 for friction `zero` (three terms per pair, a longer list).
+pub fn expected_cost(j: &ReplicaJob) -> f64 {
+    let zero = if j.scene.friction == crate::Friction::Zero {
+        2.0
+    } else {
+        1.0
+    };
+    j.scene.n_total() as f64
+        * j.protocol.schedule.len() as f64
+        * (j.scene.k_max() / j.scene.mass).sqrt()
+        / j.relax.dt_frac
+        * zero
+}
+
 /// Runs the plan into `opts.out`.
 pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     let t0 = Instant::now();
