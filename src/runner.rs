@@ -233,10 +233,10 @@ pub fn replica_statuses(
         if !wanted.contains(id.as_str()) {
             continue;
         }
-        let b = read::read_batches(&p)?;
+        let b = read::read_table(&p)?;
         let get = |name: &str| -> String {
-            b.first()
-                .and_then(|b| b.column_by_name(name))
+            b.column_by_name(name)
+                .filter(|c| !c.is_empty())
                 .and_then(|c| arrow_cast_string(c, 0))
                 .unwrap_or_else(|| "?".into())
         };

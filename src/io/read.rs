@@ -43,67 +43,37 @@ pub fn part_id(p: &Path) -> Option<String> {
     )
 }
 
-/// All batches of one file.
-pub fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, IoError> {
-    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
+fn open(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
     let f = File::open(path).map_err(|source| IoError::Read {
         path: path.to_path_buf(),
         source,
     })?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
-        .map_err(perr)?
-        .with_batch_size(65_536)
-        .build()
-        .map_err(perr)?;
-    reader
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| IoError::Parquet {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
-}
-
-/// A whole file as one batch (an empty batch with the file's schema when it has no rows).
-pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
-    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let f = File::open(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(f).map_err(perr)?;
-    let schema = builder.schema().clone();
-    let batches = builder
-        .with_batch_size(65_536)
-        .build()
-        .map_err(perr)?
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| IoError::Parquet {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
-    arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| IoError::Parquet {
+    ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| IoError::Parquet {
         path: path.to_path_buf(),
         message: e.to_string(),
     })
 }
 
+/// A whole file as one batch (an empty batch with the file's schema when it has no rows).
+pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
+    let perr = |e: String| IoError::Parquet {
+        path: path.to_path_buf(),
+        message: e,
+    };
+    let builder = open(path)?;
+    let schema = builder.schema().clone();
+    let batches = builder
+        .with_batch_size(65_536)
+        .build()
+        .map_err(|e| perr(e.to_string()))?
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| perr(e.to_string()))?;
+    arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| perr(e.to_string()))
+}
+
 /// The key-value metadata `key` of a file.
 pub fn file_metadata(path: &Path, key: &str) -> Result<Option<String>, IoError> {
-    let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let f = File::open(path).map_err(|source| IoError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let b = ParquetRecordBatchReaderBuilder::try_new(f).map_err(perr)?;
+    let b = open(path)?;
     let kv = b.metadata().file_metadata().key_value_metadata();
     Ok(kv.and_then(|kv| {
         kv.iter()
