@@ -11,8 +11,10 @@ use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
 /// The floating-point type of the engine.
 pub type Real = f64;
 
-/// A 2D vector (a point position, a velocity or a force).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// A 2D vector (a point position, a velocity or a force). `repr(C)`: a slice of them is a flat
+/// `[x0, y0, x1, y1, ...]` array of reals ([`flat`], [`flat_mut`]), which the hot loops use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+#[repr(C)]
 pub struct Vec2 {
     /// x component.
     pub x: Real,
@@ -66,6 +68,18 @@ impl Vec2 {
     pub fn is_finite(self) -> bool {
         self.x.is_finite() && self.y.is_finite()
     }
+}
+
+/// A slice of vectors as its flat array of components `[x0, y0, x1, y1, ...]`.
+#[inline(always)]
+pub fn flat(v: &[Vec2]) -> &[Real] {
+    bytemuck::cast_slice(v)
+}
+
+/// A mutable slice of vectors as its flat array of components.
+#[inline(always)]
+pub fn flat_mut(v: &mut [Vec2]) -> &mut [Real] {
+    bytemuck::cast_slice_mut(v)
 }
 
 impl Add for Vec2 {

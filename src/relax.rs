@@ -17,7 +17,7 @@
 //! * E. Bitzek et al., *Structural relaxation made simple*, PRL 97, 170201 (2006).
 
 use crate::forces::ForceField;
-use crate::math::{Real, Vec2};
+use crate::math::{Real, Vec2, flat};
 use crate::model::{Packing, ParamError, check_range};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -185,37 +185,49 @@ fn escaped(pack: &Packing) -> Option<String> {
     None
 }
 
-/// F.v, sum |F|^2, sum |v|^2 and max |F|^2 in one pass with independent lanes, so that the
-/// compiler can vectorise it; a NaN anywhere makes the sums NaN (checked by the caller).
+/// F.v, sum |F|^2, sum |v|^2 and max |F|^2 in one pass over the flat component arrays, with
+/// eight fixed lanes (so that the sums are the same whatever vector width the compiler picks);
+/// a NaN anywhere makes the sums NaN (checked by the caller).
 fn fire_stats(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
-    const L: usize = 4;
+    const L: usize = 8;
+    #[inline(always)]
+    fn bigger(m: Real, x: Real) -> Real {
+        if x > m { x } else { m }
+    }
+    let (f, v) = (flat(force), flat(vel));
     let mut fv = [0.0; L];
     let mut ff = [0.0; L];
     let mut vv = [0.0; L];
-    let mut fm = [0.0 as Real; L];
-    let fc = force.chunks_exact(L);
-    let vc = vel.chunks_exact(L);
+    let mut fm = [0.0 as Real; L / 2];
+    let fc = f.chunks_exact(L);
+    let vc = v.chunks_exact(L);
     let (fr, vr) = (fc.remainder(), vc.remainder());
     for (f, v) in fc.zip(vc) {
+        let mut q = [0.0; L];
         for k in 0..L {
-            let f2 = f[k].norm2();
-            fv[k] += f[k].dot(v[k]);
-            ff[k] += f2;
-            vv[k] += v[k].norm2();
-            fm[k] = fm[k].max(f2);
+            q[k] = f[k] * f[k];
+            fv[k] += f[k] * v[k];
+            ff[k] += q[k];
+            vv[k] += v[k] * v[k];
+        }
+        for k in 0..L / 2 {
+            fm[k] = bigger(fm[k], q[2 * k] + q[2 * k + 1]);
         }
     }
-    for (k, (f, v)) in fr.iter().zip(vr).enumerate() {
-        let f2 = f.norm2();
-        fv[k] += f.dot(*v);
-        ff[k] += f2;
-        vv[k] += v.norm2();
-        fm[k] = fm[k].max(f2);
+    // the remainder: whole points (x, y pairs), in lanes from 0
+    for (k, (f, v)) in fr.chunks_exact(2).zip(vr.chunks_exact(2)).enumerate() {
+        let q = [f[0] * f[0], f[1] * f[1]];
+        for c in 0..2 {
+            fv[2 * k + c] += f[c] * v[c];
+            ff[2 * k + c] += q[c];
+            vv[2 * k + c] += v[c] * v[c];
+        }
+        fm[k] = bigger(fm[k], q[0] + q[1]);
     }
-    let sum = |a: [Real; L]| (a[0] + a[1]) + (a[2] + a[3]);
+    let sum = |a: [Real; L]| ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
     let f2sum = sum(ff);
     let fmax2 = if f2sum.is_finite() {
-        fm[0].max(fm[1]).max(fm[2].max(fm[3]))
+        bigger(bigger(fm[0], fm[1]), bigger(fm[2], fm[3]))
     } else {
         Real::NAN
     };

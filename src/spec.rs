@@ -470,7 +470,7 @@ mod tests {
         )
         .unwrap();
         assert_eq!(s.protocol.schedule.len(), 61);
-        assert_eq!(s.protocol.schedule[60], 60.0);
+        assert_eq!(s.protocol.schedule[60].to_bits(), 60.0f64.to_bits());
         assert_eq!(s.scene, SceneParams::default());
     }
 

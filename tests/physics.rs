@@ -509,3 +509,102 @@ fn ramped_protocol_records_at_schedule_and_is_near_quasistatic_when_slow() {
     // Damped dynamics lags the ramp a little; it must be close to equilibrium, not at it.
     assert!(((r - re) / (re - 1.0)).abs() < 0.05, "r = {r}, r_e = {re}");
 }
+
+/// Springs, pressure and walls written the plain way, point by point (the reference for the
+/// vectorised ring pass).
+fn ring_forces_reference(fp: &ForceParams, pos: &[Vec2]) -> Vec<Vec2> {
+    let n = fp.n_points;
+    let mut f = vec![Vec2::ZERO; pos.len()];
+    for m in 0..pos.len() / n {
+        for s in 0..n {
+            let (i, j) = (m * n + s, m * n + (s + 1) % n);
+            let d = pos[j] - pos[i];
+            let l = d.norm();
+            let tension = d * (fp.eps * (l - fp.l0) / l);
+            let lambda = match fp.law {
+                PressureLaw::L0 => fp.l0,
+                PressureLaw::Area => l,
+            };
+            let push = d.perp_right() * (0.5 * fp.p * lambda / l);
+            f[i] += tension + push;
+            f[j] += push - tension;
+        }
+    }
+    let h = 0.5 * fp.dc;
+    for (p, f) in pos.iter().zip(&mut f) {
+        f.x += fp.kw * ((h - p.x).max(0.0) - (p.x - (fp.box_size - h)).max(0.0));
+        f.y += fp.kw * ((h - p.y).max(0.0) - (p.y - (fp.box_size - h)).max(0.0));
+    }
+    f
+}
+
+#[test]
+fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_sum() {
+    let isas = softgrain::forces::Isa::available();
+    eprintln!("instruction sets compared: {isas:?}");
+    // n = 24 fills whole lanes; n = 13 leaves a remainder in every ring.
+    for n in [24usize, 13] {
+        for friction in [Friction::High, Friction::Zero] {
+            for law in [PressureLaw::L0, PressureLaw::Area] {
+                let scene = SceneParams {
+                    n_points: n,
+                    ..dense_scene(friction, law)
+                };
+                let (_, s, last) =
+                    run_collect(&scene, &one_pressure(15.0), &RelaxParams::default());
+                assert!(!s.stop.is_fatal(), "{}", s.stop);
+                let mut pack = last.unwrap();
+                // push some points into the walls so that every wall term is exercised
+                let mut r = rng(3);
+                for p in pack.pos.iter_mut().step_by(5) {
+                    p.x += 0.05 * (rand::RngExt::random::<f64>(&mut r) - 0.5);
+                }
+                let fp = ForceParams::new(&scene, 15.0);
+                let mut results = Vec::new();
+                for &isa in &isas {
+                    let mut ff = ForceField::new(fp, 0.5 * fp.dc);
+                    ff.isa = isa;
+                    let mut f = vec![Vec2::ZERO; pack.len()];
+                    ff.compute(&pack.pos, &mut f);
+                    let walls = ff.walls;
+                    // one fused step with a kick, from the same state
+                    let (mut x, mut v, mut g) =
+                        (pack.pos.clone(), vec![Vec2::ZERO; pack.len()], f.clone());
+                    ff.advance_and_compute(&mut x, &mut v, &mut g, |x, v, f| {
+                        *v = f * 1e-6;
+                        *x += *v;
+                    });
+                    results.push((isa, f, walls, x, g));
+                }
+                let (_, f0, w0, x0, g0) = &results[0];
+                for (isa, f, w, x, g) in &results[1..] {
+                    let same = |a: &[Vec2], b: &[Vec2]| {
+                        a.iter()
+                            .zip(b)
+                            .all(|(p, q)| bits(p.x) == bits(q.x) && bits(p.y) == bits(q.y))
+                    };
+                    assert!(
+                        same(f0, f),
+                        "{isa:?}: forces differ ({friction:?}, {law:?}, n = {n})"
+                    );
+                    assert!(same(x0, x) && same(g0, g), "{isa:?}: fused step differs");
+                    assert_eq!(w0, w, "{isa:?}: wall forces differ");
+                }
+                // against the plain sum: contacts are the only other term, so compare with them
+                // switched off (contact stiffness 0)
+                let fp0 = ForceParams { kc: 0.0, ..fp };
+                let mut ff = ForceField::new(fp0, 0.5 * fp.dc);
+                let mut f = vec![Vec2::ZERO; pack.len()];
+                ff.compute(&pack.pos, &mut f);
+                let want = ring_forces_reference(&fp0, &pack.pos);
+                let scale = fp.eps * fp.l0;
+                for (i, (a, b)) in f.iter().zip(&want).enumerate() {
+                    assert!(
+                        (*a - *b).norm() <= 1e-12 * scale,
+                        "point {i}: {a:?} against {b:?} ({friction:?}, {law:?}, n = {n})"
+                    );
+                }
+            }
+        }
+    }
+}

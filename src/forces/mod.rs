@@ -14,7 +14,7 @@
 
 pub mod neighbors;
 
-use crate::math::{Real, Vec2};
+use crate::math::{Real, Vec2, flat, flat_mut};
 use crate::model::{Friction, PressureLaw, SceneParams};
 pub use neighbors::NeighborList;
 use std::collections::BTreeMap;
@@ -167,6 +167,40 @@ pub struct ForceField {
     pub walls: WallForces,
     /// Longest spring at the last [`ForceField::compute`].
     pub lmax: Real,
+    /// Instruction set of the ring pass ([`Isa::detect`] by default). Every choice gives
+    /// bitwise-identical forces; `tests/physics.rs` checks it.
+    pub isa: Isa,
+    scratch: RingScratch,
+}
+
+/// Instruction set used by the ring pass. The arithmetic is the same IEEE operations in the same
+/// order on all of them (fixed lanes, no fused multiply-add), so results do not depend on it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// Baseline code for the target (SSE2 on x86-64).
+    Portable,
+    /// 256-bit AVX2 vectors (x86-64 only, chosen at run time when the CPU has them).
+    Avx2,
+}
+
+impl Isa {
+    /// The widest supported instruction set of this CPU.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            return Isa::Avx2;
+        }
+        Isa::Portable
+    }
+
+    /// Every instruction set this CPU can run (for tests and benchmarks).
+    pub fn available() -> Vec<Isa> {
+        let mut v = vec![Isa::Portable];
+        if Isa::detect() == Isa::Avx2 {
+            v.push(Isa::Avx2);
+        }
+        v
+    }
 }
 
 impl ForceField {
@@ -178,6 +212,8 @@ impl ForceField {
             skin,
             walls: WallForces::default(),
             lmax: 0.0,
+            isa: Isa::detect(),
+            scratch: RingScratch::default(),
         }
     }
 
@@ -207,57 +243,42 @@ impl ForceField {
     /// over the candidate pairs.
     pub fn compute(&mut self, pos: &[Vec2], force: &mut [Vec2]) {
         debug_assert_eq!(pos.len(), force.len());
-        let n = self.params.n_points;
         let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
-        for (k, (ring, fring)) in pos
-            .chunks_exact(n)
-            .zip(force.chunks_exact_mut(n))
-            .enumerate()
-        {
-            self.ring(k, ring, fring, &mut acc);
+        self.scratch.fit(self.params.n_points);
+        let (params, nl, sc) = (&self.params, &self.nl, &mut self.scratch);
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
+            Isa::Avx2 => unsafe { rings_avx2(params, nl, sc, pos, force, &mut acc) },
+            _ => rings(params, nl, sc, pos, force, &mut acc),
         }
         self.finish(pos, force, acc);
     }
 
-    /// Moves every point with `kick(x, v, f)` (f: the force from the last evaluation), then
+    /// Moves every point with `kick(x, v, f)`, applied to each Cartesian component (x, v: one
+    /// component of a position and its velocity, f: of the force from the last evaluation), then
     /// computes the new forces, fused ring by ring so that each ring is updated and re-evaluated
     /// while it is in cache. Equivalent to a loop of `kick` followed by [`ForceField::compute`],
     /// bit for bit.
-    pub fn advance_and_compute(
+    pub fn advance_and_compute<K: FnMut(&mut Real, &mut Real, Real)>(
         &mut self,
         pos: &mut [Vec2],
         vel: &mut [Vec2],
         force: &mut [Vec2],
-        mut kick: impl FnMut(&mut Vec2, &mut Vec2, Vec2),
+        kick: K,
     ) {
-        let n = self.params.n_points;
         let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
-        for (k, ((ring, vring), fring)) in pos
-            .chunks_exact_mut(n)
-            .zip(vel.chunks_exact_mut(n))
-            .zip(force.chunks_exact_mut(n))
-            .enumerate()
-        {
-            for ((x, v), f) in ring.iter_mut().zip(vring.iter_mut()).zip(fring.iter()) {
-                kick(x, v, *f);
-            }
-            self.ring(k, ring, fring, &mut acc);
+        self.scratch.fit(self.params.n_points);
+        let (params, nl, sc) = (&self.params, &self.nl, &mut self.scratch);
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
+            Isa::Avx2 => unsafe {
+                rings_kick_avx2(params, nl, sc, pos, vel, force, kick, &mut acc)
+            },
+            _ => rings_kick(params, nl, sc, pos, vel, force, kick, &mut acc),
         }
         self.finish(pos, force, acc);
-    }
-
-    #[inline(always)]
-    fn ring(&self, k: usize, ring: &[Vec2], fring: &mut [Vec2], acc: &mut RingAcc) {
-        let n = self.params.n_points;
-        let rring = if acc.have_ref {
-            &self.nl.ref_pos()[k * n..(k + 1) * n]
-        } else {
-            ring
-        };
-        match self.params.law {
-            PressureLaw::L0 => ring_forces::<false>(&self.params, ring, rring, fring, acc),
-            PressureLaw::Area => ring_forces::<true>(&self.params, ring, rring, fring, acc),
-        }
     }
 
     fn finish(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: RingAcc) {
@@ -385,6 +406,110 @@ impl ForceField {
     }
 }
 
+#[inline(always)]
+fn one_ring(
+    params: &ForceParams,
+    nl: &NeighborList,
+    sc: &mut RingScratch,
+    k: usize,
+    ring: &[Vec2],
+    fring: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    let n = params.n_points;
+    let rring = if acc.have_ref {
+        &nl.ref_pos()[k * n..(k + 1) * n]
+    } else {
+        ring
+    };
+    match params.law {
+        PressureLaw::L0 => ring_forces::<false>(params, ring, rring, fring, sc, acc),
+        PressureLaw::Area => ring_forces::<true>(params, ring, rring, fring, sc, acc),
+    }
+}
+
+/// The ring pass of [`ForceField::compute`].
+#[inline(always)]
+fn rings(
+    params: &ForceParams,
+    nl: &NeighborList,
+    sc: &mut RingScratch,
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    let n = params.n_points;
+    for (k, (ring, fring)) in pos
+        .chunks_exact(n)
+        .zip(force.chunks_exact_mut(n))
+        .enumerate()
+    {
+        one_ring(params, nl, sc, k, ring, fring, acc);
+    }
+}
+
+/// The kick and ring pass of [`ForceField::advance_and_compute`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
+    params: &ForceParams,
+    nl: &NeighborList,
+    sc: &mut RingScratch,
+    pos: &mut [Vec2],
+    vel: &mut [Vec2],
+    force: &mut [Vec2],
+    mut kick: K,
+    acc: &mut RingAcc,
+) {
+    let n = params.n_points;
+    for (k, ((ring, vring), fring)) in pos
+        .chunks_exact_mut(n)
+        .zip(vel.chunks_exact_mut(n))
+        .zip(force.chunks_exact_mut(n))
+        .enumerate()
+    {
+        for ((x, v), f) in flat_mut(ring)
+            .iter_mut()
+            .zip(flat_mut(vring).iter_mut())
+            .zip(flat(fring))
+        {
+            kick(x, v, *f);
+        }
+        one_ring(params, nl, sc, k, ring, fring, acc);
+    }
+}
+
+/// [`rings`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn rings_avx2(
+    params: &ForceParams,
+    nl: &NeighborList,
+    sc: &mut RingScratch,
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    rings(params, nl, sc, pos, force, acc)
+}
+
+/// [`rings_kick`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn rings_kick_avx2<K: FnMut(&mut Real, &mut Real, Real)>(
+    params: &ForceParams,
+    nl: &NeighborList,
+    sc: &mut RingScratch,
+    pos: &mut [Vec2],
+    vel: &mut [Vec2],
+    force: &mut [Vec2],
+    kick: K,
+    acc: &mut RingAcc,
+) {
+    rings_kick(params, nl, sc, pos, vel, force, kick, acc)
+}
+
 /// What the ring pass accumulates across rings.
 struct RingAcc {
     l2max: Real,
@@ -405,69 +530,184 @@ impl RingAcc {
     }
 }
 
-/// Springs, pressure and walls of one ring (overwrites `fring`), the longest spring, and the
-/// largest displacement since the Verlet list was built (`rring`: reference positions).
+/// Lanes of the ring pass. Sums run over `LANES` fixed accumulators (lane = index mod `LANES`)
+/// whatever the vector width the compiler picks, so results are bitwise the same on every
+/// instruction set (and Rust never fuses multiply-add on its own).
+const LANES: usize = 4;
+
+/// Flat per-spring arrays of the ring pass, sized to one ring and padded to whole lanes, so that
+/// the spring loop (a square root and a division per spring) vectorises.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct RingScratch {
+    dx: Vec<Real>,
+    dy: Vec<Real>,
+    l2: Vec<Real>,
+    /// g_s as (x, y) pairs.
+    g: Vec<Real>,
+    /// h_{i-1} as (x, y) pairs at point i (one spring longer, for the shift).
+    hs: Vec<Real>,
+}
+
+impl RingScratch {
+    fn fit(&mut self, n: usize) {
+        let len = n.div_ceil(LANES) * LANES;
+        if self.dx.len() != len {
+            for (v, l) in [
+                (&mut self.dx, len),
+                (&mut self.dy, len),
+                (&mut self.l2, len),
+                (&mut self.g, 2 * len),
+                (&mut self.hs, 2 * len + 2),
+            ] {
+                v.clear();
+                v.resize(l, 0.0);
+            }
+        }
+    }
+}
+
+/// Compare-select maximum (maps to one `maxpd`); NaN is caught by the relaxers' finiteness check
+/// on forces.
+#[inline(always)]
+fn bigger(m: Real, x: Real) -> Real {
+    if x > m { x } else { m }
+}
+
+/// Springs, pressure and walls of one ring (overwrites `fring`), the longest spring, and a bound
+/// on the largest displacement since the Verlet list was built (`rring`: reference positions).
+///
+/// Per spring s (from point s to s+1, vector d_s): `a_s = sigma_s d_s / l_s` pulls point s
+/// forward and s+1 back, and the pressure pushes both ends by `w_s`. Force on point i:
+/// `g_i + h_{i-1}` with `g_s = a_s + w_s` and `h_s = w_s - a_s`, plus the walls. Three loops over
+/// flat arrays, each of which vectorises: spring vectors, spring forces (across springs), and
+/// point forces with the walls (across components).
 #[inline(always)]
 fn ring_forces<const AREA: bool>(
     fp: &ForceParams,
     ring: &[Vec2],
     rring: &[Vec2],
     fring: &mut [Vec2],
+    sc: &mut RingScratch,
     acc: &mut RingAcc,
 ) {
     let n = ring.len();
+    let len = sc.dx.len();
+    debug_assert!(len >= n && len % LANES == 0 && sc.g.len() == 2 * len);
     let (eps, l0) = (fp.eps, fp.l0);
     let half_p = 0.5 * fp.p;
     let half_pl0 = 0.5 * fp.p * fp.l0;
     let h = 0.5 * fp.dc;
     let hi = fp.box_size - h;
     let kw = fp.kw;
-    // Per spring s: a_s = sigma_s eta_s (pulls x_s forward), w_s = pressure push on both ends.
-    // Force on point i: a_i + w_i - a_{i-1} + w_{i-1}, plus the walls. Maxima use a plain
-    // compare-select (NaN is caught by the relaxers' finiteness check on forces).
+
+    // 1. spring vectors d_s = x_{s+1} - x_s; the padding repeats spring 0 (finite, and no
+    // longer than the longest spring).
+    {
+        let (dx, dy) = (&mut sc.dx[..], &mut sc.dy[..]);
+        for s in 0..n - 1 {
+            dx[s] = ring[s + 1].x - ring[s].x;
+            dy[s] = ring[s + 1].y - ring[s].y;
+        }
+        dx[n - 1] = ring[0].x - ring[n - 1].x;
+        dy[n - 1] = ring[0].y - ring[n - 1].y;
+        for s in n..len {
+            dx[s] = dx[0];
+            dy[s] = dy[0];
+        }
+    }
+
+    // 2. per spring: g_s into g[s], h_s into h[s + 1] (the point it acts on), both as (x, y)
+    // pairs, and l_s^2 into l2. A plain indexed loop with no reduction: the loop vectoriser takes
+    // it whole.
+    {
+        let RingScratch { dx, dy, g, hs, l2 } = sc;
+        let (dx, dy, l2) = (&dx[..len], &dy[..len], &mut l2[..len]);
+        let (g, hs) = (&mut g[..2 * len], &mut hs[2..2 * len + 2]);
+        for s in 0..len {
+            let (x, y) = (dx[s], dy[s]);
+            let d2 = x * x + y * y;
+            let inv = 1.0 / d2.sqrt();
+            let t = eps * (1.0 - l0 * inv);
+            let q = if AREA { half_p } else { half_pl0 * inv };
+            let (ax, ay) = (x * t, y * t);
+            let (wx, wy) = (y * q, -x * q);
+            g[2 * s] = ax + wx;
+            g[2 * s + 1] = ay + wy;
+            hs[2 * s] = wx - ax;
+            hs[2 * s + 1] = wy - ay;
+            l2[s] = d2;
+        }
+    }
+    // point 0 is acted on by the closing spring n-1
+    sc.hs[0] = sc.hs[2 * n];
+    sc.hs[1] = sc.hs[2 * n + 1];
+    let mut lm = [0.0 as Real; LANES];
+    for c in sc.l2.chunks_exact(LANES) {
+        for k in 0..LANES {
+            lm[k] = bigger(lm[k], c[k]);
+        }
+    }
+
+    // 3. per component (x and y alternate): springs plus walls. Lanes 0 and 2 hold x
+    // components, 1 and 3 y components, so the lane sums give the four wall forces. The
+    // displacement bound is max(dx^2) + max(dy^2) >= max(dx^2 + dy^2): conservative, so the list
+    // never misses a pair.
     #[inline(always)]
-    fn bigger(m: Real, x: Real) -> Real {
-        if x > m { x } else { m }
+    fn pos0(g: Real) -> Real {
+        if g > 0.0 { g } else { 0.0 }
     }
-    let spring = |d: Vec2| -> (Vec2, Vec2, Real) {
-        let l2 = d.norm2();
-        let l = l2.sqrt();
-        let inv = 1.0 / l;
-        let a = d * (eps * (1.0 - l0 * inv));
-        let w = d.perp_right() * if AREA { half_p } else { half_pl0 * inv };
-        (a, w, l2)
-    };
-    let mut w = acc.walls;
-    let mut disp2 = acc.disp2;
-    let mut l2max = acc.l2max;
-    let mut point = |p: Vec2, r: Vec2, a: Vec2, sw: Vec2, pa: Vec2, pw: Vec2| -> Vec2 {
-        let wl = kw * (h - p.x).max(0.0);
-        let wr = kw * (p.x - hi).max(0.0);
-        let wb = kw * (h - p.y).max(0.0);
-        let wt = kw * (p.y - hi).max(0.0);
-        w.left += wl;
-        w.right += wr;
-        w.bottom += wb;
-        w.top += wt;
-        disp2 = bigger(disp2, (p - r).norm2());
-        a + sw - pa + pw + Vec2::new(wl - wr, wb - wt)
-    };
-    let (first_a, first_w, l2) = spring(ring[0] - ring[n - 1]);
-    l2max = bigger(l2max, l2);
-    let (mut pa, mut pw) = (first_a, first_w);
-    for s in 0..n - 1 {
-        let p = ring[s];
-        let (a, sw, l2) = spring(ring[s + 1] - p);
-        l2max = bigger(l2max, l2);
-        fring[s] = point(p, rring[s], a, sw, pa, pw);
-        pa = a;
-        pw = sw;
+    let m = 2 * n;
+    let (pf, rf, ff) = (flat(ring), flat(rring), flat_mut(fring));
+    let (g, hs) = (&sc.g[..m], &sc.hs[..m]);
+    let mut lo = [0.0 as Real; LANES];
+    let mut up = [0.0 as Real; LANES];
+    let mut dm = [0.0 as Real; LANES];
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn component(
+        k: usize,
+        (c, r, gj, hj): (Real, Real, Real, Real),
+        f: &mut Real,
+        (h, hi, kw): (Real, Real, Real),
+        lo: &mut [Real; LANES],
+        up: &mut [Real; LANES],
+        dm: &mut [Real; LANES],
+    ) {
+        let (a, b) = (kw * pos0(h - c), kw * pos0(c - hi));
+        lo[k] += a;
+        up[k] += b;
+        let e = c - r;
+        dm[k] = bigger(dm[k], e * e);
+        *f = (gj + hj) + (a - b);
     }
-    // the closing spring (n-1 -> 0) is the one computed first
-    fring[n - 1] = point(ring[n - 1], rring[n - 1], first_a, first_w, pa, pw);
-    acc.walls = w;
-    acc.disp2 = disp2;
-    acc.l2max = l2max;
+    let wall = (h, hi, kw);
+    let chunks = pf
+        .chunks_exact(LANES)
+        .zip(rf.chunks_exact(LANES))
+        .zip(g.chunks_exact(LANES))
+        .zip(hs.chunks_exact(LANES))
+        .zip(ff.chunks_exact_mut(LANES));
+    for ((((pc, rc), gc), hc), fc) in chunks {
+        for k in 0..LANES {
+            let x = (pc[k], rc[k], gc[k], hc[k]);
+            component(k, x, &mut fc[k], wall, &mut lo, &mut up, &mut dm);
+        }
+    }
+    // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
+    let whole = m / LANES * LANES;
+    for j in whole..m {
+        let x = (pf[j], rf[j], g[j], hs[j]);
+        component(j - whole, x, &mut ff[j], wall, &mut lo, &mut up, &mut dm);
+    }
+    acc.walls.left += lo[0] + lo[2];
+    acc.walls.bottom += lo[1] + lo[3];
+    acc.walls.right += up[0] + up[2];
+    acc.walls.top += up[1] + up[3];
+    acc.disp2 = bigger(acc.disp2, bigger(dm[0], dm[2]) + bigger(dm[1], dm[3]));
+    acc.l2max = bigger(
+        acc.l2max,
+        bigger(bigger(lm[0], lm[1]), bigger(lm[2], lm[3])),
+    );
 }
 
 /// Friction `high`: central point-point repulsion over the candidate pairs.
