@@ -204,6 +204,22 @@ fn main() {
             }
             t.elapsed().as_secs_f64() / reps as f64
         };
+        // warm up: the first call builds the Verlet list
+        ff.compute(&at60.pos, &mut f);
+        let dc2 = scene.dc() * scene.dc();
+        let in_range = ff
+            .nl
+            .pairs
+            .iter()
+            .filter(|&&(a, b)| (at60.pos[a as usize] - at60.pos[b as usize]).norm2() < dc2)
+            .count();
+        println!();
+        println!(
+            "Dense packing (N = 50): {} points, {} candidate pairs in the Verlet list, {} in contact range.",
+            at60.len(),
+            ff.nl.pairs.len(),
+            in_range
+        );
         let step = time(&mut || ff.compute(&at60.pos, &mut f));
         let pairs = time(&mut || {
             std::hint::black_box(ff.pair_forces(&at60.pos));

@@ -16,7 +16,7 @@
 //!   semi-implicit Euler variant, Algorithm 2).
 //! * E. Bitzek et al., *Structural relaxation made simple*, PRL 97, 170201 (2006).
 
-use crate::forces::ForceField;
+use crate::forces::{ForceField, Isa};
 use crate::math::{Real, Vec2, flat};
 use crate::model::{Packing, ParamError, check_range};
 use serde::{Deserialize, Serialize};
@@ -188,7 +188,8 @@ fn escaped(pack: &Packing) -> Option<String> {
 /// F.v, sum |F|^2, sum |v|^2 and max |F|^2 in one pass over the flat component arrays, with
 /// eight fixed lanes (so that the sums are the same whatever vector width the compiler picks);
 /// a NaN anywhere makes the sums NaN (checked by the caller).
-fn fire_stats(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
+#[inline(always)]
+fn fire_stats_body(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
     const L: usize = 8;
     #[inline(always)]
     fn bigger(m: Real, x: Real) -> Real {
@@ -232,6 +233,23 @@ fn fire_stats(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
         Real::NAN
     };
     (sum(fv), f2sum, sum(vv), fmax2)
+}
+
+/// [`fire_stats_body`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fire_stats_avx2(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
+    fire_stats_body(force, vel)
+}
+
+/// [`fire_stats_body`] on the instruction set the force field uses (same bits on all).
+fn fire_stats(isa: Isa, force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
+        Isa::Avx2 => unsafe { fire_stats_avx2(force, vel) },
+        _ => fire_stats_body(force, vel),
+    }
 }
 
 /// Everything a relaxation needs besides the state.
@@ -325,7 +343,7 @@ fn fire(
     ff.compute(&pack.pos, &mut pack.force);
     let mut steps: u64 = 0;
     loop {
-        let (fv, f2sum, v2sum, fmax2) = fire_stats(&pack.force, &pack.vel);
+        let (fv, f2sum, v2sum, fmax2) = fire_stats(ff.isa, &pack.force, &pack.vel);
         let fmax = fmax2.sqrt();
         if let Some(out) = check(pack, steps, fmax, ctx.tol_abs, rp.max_steps) {
             return out;

@@ -171,6 +171,7 @@ pub struct ForceField {
     /// bitwise-identical forces; `tests/physics.rs` checks it.
     pub isa: Isa,
     scratch: RingScratch,
+    contact_scratch: ContactScratch,
 }
 
 /// Instruction set used by the ring pass. The arithmetic is the same IEEE operations in the same
@@ -214,6 +215,7 @@ impl ForceField {
             lmax: 0.0,
             isa: Isa::detect(),
             scratch: RingScratch::default(),
+            contact_scratch: ContactScratch::default(),
         }
     }
 
@@ -297,7 +299,15 @@ impl ForceField {
                 .build(pos, self.params.n_points, reach, self.skin, lmax);
         }
         match self.params.friction {
-            Friction::High => contacts_high(&self.params, &self.nl.pairs, pos, force),
+            Friction::High => {
+                let (fp, pairs, cs) = (&self.params, &self.nl.pairs, &mut self.contact_scratch);
+                match self.isa {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `Isa::Avx2` is only chosen after `is_x86_feature_detected!("avx2")`.
+                    Isa::Avx2 => unsafe { contacts_high_avx2(fp, pairs, pos, force, cs) },
+                    _ => contacts_high(fp, pairs, pos, force, cs),
+                }
+            }
             Friction::Zero => contacts_zero(&self.params, &self.nl.pairs, pos, force),
         }
     }
@@ -710,21 +720,79 @@ fn ring_forces<const AREA: bool>(
     );
 }
 
-/// Friction `high`: central point-point repulsion over the candidate pairs.
-fn contacts_high(fp: &ForceParams, pairs: &[(u32, u32)], pos: &[Vec2], force: &mut [Vec2]) {
-    let (dc, kc) = (fp.dc, fp.kc);
-    let dc2 = dc * dc;
-    for &(a, b) in pairs {
-        let (a, b) = (a as usize, b as usize);
-        let d = pos[a] - pos[b];
-        let r2 = d.norm2();
-        if r2 < dc2 && r2 > 0.0 {
-            let r = r2.sqrt();
-            let f = d * (kc * (dc - r) / r);
-            force[a] += f;
-            force[b] -= f;
+/// Pairs per block of the contact pass (its scratch stays in L1).
+const CONTACT_BLOCK: usize = 256;
+
+/// Per-block scratch of the contact pass: the pairs in range and their separations.
+#[derive(Clone, Debug)]
+pub(crate) struct ContactScratch {
+    idx: [u32; CONTACT_BLOCK],
+    dx: [Real; CONTACT_BLOCK],
+    dy: [Real; CONTACT_BLOCK],
+    r2: [Real; CONTACT_BLOCK],
+}
+
+impl Default for ContactScratch {
+    fn default() -> Self {
+        ContactScratch {
+            idx: [0; CONTACT_BLOCK],
+            dx: [0.0; CONTACT_BLOCK],
+            dy: [0.0; CONTACT_BLOCK],
+            r2: [1.0; CONTACT_BLOCK],
         }
     }
+}
+
+/// Friction `high`: central point-point repulsion over the candidate pairs. Per block of pairs:
+/// a branch-free pass keeps the pairs in range (about half of the candidates, in no predictable
+/// pattern), a vectorised pass computes their force factors, and a last pass adds the forces in
+/// pair order. Same operations, in the same order, as the plain loop over pairs.
+#[inline(always)]
+fn contacts_high(
+    fp: &ForceParams,
+    pairs: &[(u32, u32)],
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    cs: &mut ContactScratch,
+) {
+    let (dc, kc) = (fp.dc, fp.kc);
+    let dc2 = dc * dc;
+    for block in pairs.chunks(CONTACT_BLOCK) {
+        let mut m = 0;
+        for (k, &(a, b)) in block.iter().enumerate() {
+            let d = pos[a as usize] - pos[b as usize];
+            let r2 = d.norm2();
+            cs.idx[m] = k as u32;
+            cs.dx[m] = d.x;
+            cs.dy[m] = d.y;
+            cs.r2[m] = r2;
+            m += usize::from(r2 < dc2 && r2 > 0.0);
+        }
+        // force factor kc (dc - r) / r, stored over r2
+        for r2 in &mut cs.r2[..m] {
+            let r = r2.sqrt();
+            *r2 = kc * (dc - r) / r;
+        }
+        for j in 0..m {
+            let (a, b) = block[cs.idx[j] as usize];
+            let f = Vec2::new(cs.dx[j], cs.dy[j]) * cs.r2[j];
+            force[a as usize] += f;
+            force[b as usize] -= f;
+        }
+    }
+}
+
+/// [`contacts_high`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn contacts_high_avx2(
+    fp: &ForceParams,
+    pairs: &[(u32, u32)],
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    cs: &mut ContactScratch,
+) {
+    contacts_high(fp, pairs, pos, force, cs)
 }
 
 /// Friction `zero`: each point against the other membrane's polygon, both ways.

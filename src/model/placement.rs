@@ -267,7 +267,12 @@ mod tests {
                 .all(|(p, q)| p.x.to_bits() == q.x.to_bits() && p.y.to_bits() == q.y.to_bits())
         );
         let c = place(&SceneParams { seed: 2, ..scene }).unwrap();
-        assert!(a.pos.iter().zip(&c.pos).any(|(p, q)| p.x.to_bits() != q.x.to_bits()));
+        assert!(
+            a.pos
+                .iter()
+                .zip(&c.pos)
+                .any(|(p, q)| p.x.to_bits() != q.x.to_bits())
+        );
     }
 
     #[test]
