@@ -66,30 +66,43 @@ fn tile(p: &Packing, k: usize) -> Packing {
     Packing::from_positions(p.n_points, l * k as Real, pos)
 }
 
-/// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s.
-fn throughput(scene: &SceneParams, start: &Packing, p_l0: Real, steps: u64) -> (Real, u64) {
+/// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s, best
+/// of `reps` runs from the same state (this shared VM's timings are noisy: the best run is the
+/// least disturbed one), and the list builds of one run.
+fn throughput(
+    scene: &SceneParams,
+    start: &Packing,
+    p_l0: Real,
+    steps: u64,
+    reps: usize,
+) -> (Real, u64) {
     let rp = RelaxParams {
         tol: 1e-15,
         max_steps: steps,
         ..Default::default()
     };
-    let mut pack = start.clone();
-    let mut ff = ForceField::new(
-        ForceParams {
-            box_size: pack.box_size,
-            ..ForceParams::new(scene, p_l0)
-        },
-        rp.skin * scene.dc(),
-    );
-    let c = RelaxContext {
-        tol_abs: 0.0,
-        ..ctx(scene, &rp, p_l0)
-    };
-    let t = Instant::now();
-    let out = relax(&mut pack, &mut ff, &rp, c);
-    let dt = t.elapsed().as_secs_f64();
-    assert_eq!(out.steps, steps, "{}", out.stop);
-    ((steps as Real * pack.len() as Real) / dt, ff.nl.builds)
+    let mut best = Real::INFINITY;
+    let mut builds = 0;
+    for _ in 0..reps {
+        let mut pack = start.clone();
+        let mut ff = ForceField::new(
+            ForceParams {
+                box_size: pack.box_size,
+                ..ForceParams::new(scene, p_l0)
+            },
+            rp.skin * scene.dc(),
+        );
+        let c = RelaxContext {
+            tol_abs: 0.0,
+            ..ctx(scene, &rp, p_l0)
+        };
+        let t = Instant::now();
+        let out = relax(&mut pack, &mut ff, &rp, c);
+        best = best.min(t.elapsed().as_secs_f64());
+        assert_eq!(out.steps, steps, "{}", out.stop);
+        builds = ff.nl.builds;
+    }
+    ((steps as Real * start.len() as Real) / best, builds)
 }
 
 fn main() {
@@ -157,7 +170,7 @@ fn main() {
 
     // 1. throughput on the dense state (perturbed by starting at 50 with P*l0 = 60: moving).
     let n_steps = if quick { 2000 } else { 10_000 };
-    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps);
+    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps, 3);
     println!(
         "| FIRE steps on the bench scene (N = 50): point-steps/s | {tp:.3e} ({builds} list builds in {n_steps} steps) |"
     );
@@ -251,26 +264,47 @@ fn main() {
         }
     }
 
-    // 3. scaling with N at equal area fraction.
+    // 3. scaling with N at equal area fraction: the relaxed N = 50 packing tiled k x k, the
+    // tile borders (where walls were) relaxed with FIRE towards 1e-4 P*l0 (at most 5000 steps) so
+    // that every N starts near balance, as the N = 50 packing does, then timed like it.
     println!();
-    println!("| N | points | point-steps/s | ns per point-step | list builds |");
-    println!("|---|---|---|---|---|");
+    println!(
+        "| N | points | point-steps/s | ns per point-step | list builds | steps to settle the tiles |"
+    );
+    println!("|---|---|---|---|---|---|");
     for k in [1usize, 2, 4, 8] {
-        let big = tile(&at60, k);
+        let mut big = tile(&at60, k);
         let s = SceneParams {
             n_membranes: 50 * k * k,
             box_size: scene.box_size * k as Real,
             ..scene.clone()
         };
+        let settle = RelaxParams {
+            tol: 1e-4,
+            max_steps: if quick { 1000 } else { 5000 },
+            ..Default::default()
+        };
+        let mut ff = ForceField::new(
+            ForceParams {
+                box_size: big.box_size,
+                ..ForceParams::new(&s, 60.0)
+            },
+            settle.skin * s.dc(),
+        );
+        let out = relax(&mut big, &mut ff, &settle, ctx(&s, &settle, 60.0));
+        assert!(!out.stop.is_fatal(), "tiles: {}", out.stop);
         let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
-        let (tp, builds) = throughput(&s, &big, 60.0, steps);
+        let (tp, builds) = throughput(&s, &big, 60.0, steps, 3);
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {} |",
+            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {} ({}) |",
             s.n_membranes,
             big.len(),
             tp,
             1e9 / tp,
-            builds
+            builds,
+            steps,
+            out.steps,
+            out.stop.name()
         );
     }
 }

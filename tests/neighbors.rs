@@ -114,3 +114,57 @@ fn zero_friction_forces_from_list_match_all_pairs() {
         }
     }
 }
+
+#[test]
+fn list_stays_complete_over_fast_dynamics_with_the_step_bound() {
+    // Points move fast (random velocities), so the list is refreshed many times by the
+    // accumulated step bound of `advance_and_compute`; at every step its forces must equal those
+    // of a list with a skin so large that it never misses a pair.
+    use softgrain::{ForceField, ForceParams, Friction, SceneParams};
+    for friction in [Friction::High, Friction::Zero] {
+        let n = 16;
+        let mut g = rng(11);
+        let mut pos = Vec::new();
+        for k in 0..6 {
+            let c = Vec2::new(1.8 + 2.9 * (k % 3) as Real, 1.8 + 2.9 * (k / 3) as Real);
+            pos.extend(wobbly_ring(c, 1.45, n, 0.03, &mut g));
+        }
+        let scene = SceneParams {
+            n_points: n,
+            friction,
+            contact_range: 1.0,
+            box_size: 9.5,
+            ..Default::default()
+        };
+        let fp = ForceParams::new(&scene, 10.0);
+        let mut a = ForceField::new(fp, 0.2 * fp.dc);
+        let mut b = ForceField::new(fp, 100.0);
+        let mut vel: Vec<Vec2> = (0..pos.len())
+            .map(|_| {
+                use rand::RngExt;
+                Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5) * 0.4
+            })
+            .collect();
+        let mut fa = vec![Vec2::ZERO; pos.len()];
+        let mut fb = fa.clone();
+        a.compute(&pos, &mut fa);
+        let dt = 0.01;
+        for step in 0..300 {
+            // plain drift with a little of the force: large, irregular steps
+            a.advance_and_compute(&mut pos, &mut vel, &mut fa, |x, v, f| {
+                *v += f * 1e-5;
+                *x += *v * dt;
+            });
+            b.compute(&pos, &mut fb);
+            let scale = fb.iter().map(|f| f.norm()).fold(1.0, Real::max);
+            for (i, (x, y)) in fa.iter().zip(&fb).enumerate() {
+                assert!(
+                    (*x - *y).norm() <= 1e-11 * scale,
+                    "{friction:?}, step {step}, point {i}: {x:?} vs {y:?}"
+                );
+            }
+        }
+        assert!(a.nl.builds > 5, "{friction:?}: only {} builds", a.nl.builds);
+        assert_eq!(b.nl.builds, 1);
+    }
+}

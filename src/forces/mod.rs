@@ -239,22 +239,22 @@ impl ForceField {
         }
     }
 
-    /// Forces on all points (overwrites `force`); updates [`ForceField::walls`] and
-    /// [`ForceField::lmax`]. Cost O(points + candidate pairs): one fused pass over the rings
-    /// (springs, pressure, walls, and the displacement check of the Verlet list), then one pass
-    /// over the candidate pairs.
+    /// Forces on all points (overwrites `force`) at any positions; updates
+    /// [`ForceField::walls`] and [`ForceField::lmax`]. Cost O(points + candidate pairs): one
+    /// fused pass over the rings (springs, pressure, walls), the exact displacement check of the
+    /// Verlet list, then one pass over the candidate pairs.
     pub fn compute(&mut self, pos: &[Vec2], force: &mut [Vec2]) {
         debug_assert_eq!(pos.len(), force.len());
-        let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
+        let mut acc = RingAcc::new();
         self.scratch.fit(self.params.n_points);
-        let (params, nl, sc) = (&self.params, &self.nl, &mut self.scratch);
+        let (params, sc) = (&self.params, &mut self.scratch);
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe { rings_avx2(params, nl, sc, pos, force, &mut acc) },
-            _ => rings(params, nl, sc, pos, force, &mut acc),
+            Isa::Avx2 => unsafe { rings_avx2(params, sc, pos, force, &mut acc) },
+            _ => rings(params, sc, pos, force, &mut acc),
         }
-        self.finish(pos, force, acc);
+        self.finish(pos, force, acc, None);
     }
 
     /// Moves every point with `kick(x, v, f)`, applied to each Cartesian component (x, v: one
@@ -262,6 +262,12 @@ impl ForceField {
     /// computes the new forces, fused ring by ring so that each ring is updated and re-evaluated
     /// while it is in cache. Equivalent to a loop of `kick` followed by [`ForceField::compute`],
     /// bit for bit.
+    ///
+    /// `pos` must hold the positions of the previous [`ForceField::compute`] or
+    /// [`ForceField::advance_and_compute`] call (call `compute` after moving points any other
+    /// way): the Verlet list is kept valid by adding up the largest step of each kick, and checks
+    /// against its reference positions only when that bound reaches the skin. Debug builds
+    /// check the bound against the exact displacement at every step.
     pub fn advance_and_compute<K: FnMut(&mut Real, &mut Real, Real)>(
         &mut self,
         pos: &mut [Vec2],
@@ -269,34 +275,50 @@ impl ForceField {
         force: &mut [Vec2],
         kick: K,
     ) {
-        let mut acc = RingAcc::new(self.nl.ref_pos().len() == pos.len());
+        let mut acc = RingAcc::new();
         self.scratch.fit(self.params.n_points);
-        let (params, nl, sc) = (&self.params, &self.nl, &mut self.scratch);
+        let (params, sc) = (&self.params, &mut self.scratch);
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe {
-                rings_kick_avx2(params, nl, sc, pos, vel, force, kick, &mut acc)
-            },
-            _ => rings_kick(params, nl, sc, pos, vel, force, kick, &mut acc),
+            Isa::Avx2 => unsafe { rings_kick_avx2(params, sc, pos, vel, force, kick, &mut acc) },
+            _ => rings_kick(params, sc, pos, vel, force, kick, &mut acc),
         }
-        self.finish(pos, force, acc);
+        let step = acc.step_bound();
+        self.finish(pos, force, acc, Some(step));
     }
 
-    fn finish(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: RingAcc) {
+    /// Keeps the Verlet list valid (`step`: the bound on this kick's largest step, `None` after
+    /// an arbitrary move), then adds the contact forces.
+    fn finish(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: RingAcc, step: Option<Real>) {
         let lmax = acc.l2max.sqrt();
         self.lmax = lmax;
         self.walls = acc.walls;
-        let disp2 = if acc.have_ref {
-            acc.disp2
-        } else {
-            Real::INFINITY
-        };
         let zero = self.params.friction == Friction::Zero;
-        if self.nl.needs_rebuild_after(pos.len(), disp2, lmax, zero) {
-            let reach = self.reach(lmax);
-            self.nl
-                .build(pos, self.params.n_points, reach, self.skin, lmax);
+        let n_pos = pos.len();
+        let bound = step.map(|s| self.nl.disp_bound() + s);
+        let cheap_ok =
+            bound.is_some_and(|b| !self.nl.needs_rebuild_after(n_pos, b * b, lmax, zero));
+        if cheap_ok {
+            let b = bound.unwrap_or(Real::INFINITY);
+            debug_assert!(
+                self.nl.max_displacement(pos) <= b * (1.0 + 1e-9) + 1e-12,
+                "displacement bound {b} below the exact displacement {}",
+                self.nl.max_displacement(pos)
+            );
+            self.nl.set_disp_bound(b);
+        } else {
+            let exact = self.nl.max_displacement(pos);
+            if self
+                .nl
+                .needs_rebuild_after(n_pos, exact * exact, lmax, zero)
+            {
+                let reach = self.reach(lmax);
+                self.nl
+                    .build(pos, self.params.n_points, reach, self.skin, lmax);
+            } else {
+                self.nl.set_disp_bound(exact);
+            }
         }
         match self.params.friction {
             Friction::High => {
@@ -419,22 +441,14 @@ impl ForceField {
 #[inline(always)]
 fn one_ring(
     params: &ForceParams,
-    nl: &NeighborList,
     sc: &mut RingScratch,
-    k: usize,
     ring: &[Vec2],
     fring: &mut [Vec2],
     acc: &mut RingAcc,
 ) {
-    let n = params.n_points;
-    let rring = if acc.have_ref {
-        &nl.ref_pos()[k * n..(k + 1) * n]
-    } else {
-        ring
-    };
     match params.law {
-        PressureLaw::L0 => ring_forces::<false>(params, ring, rring, fring, sc, acc),
-        PressureLaw::Area => ring_forces::<true>(params, ring, rring, fring, sc, acc),
+        PressureLaw::L0 => ring_forces::<false>(params, ring, fring, sc, acc),
+        PressureLaw::Area => ring_forces::<true>(params, ring, fring, sc, acc),
     }
 }
 
@@ -442,19 +456,14 @@ fn one_ring(
 #[inline(always)]
 fn rings(
     params: &ForceParams,
-    nl: &NeighborList,
     sc: &mut RingScratch,
     pos: &[Vec2],
     force: &mut [Vec2],
     acc: &mut RingAcc,
 ) {
     let n = params.n_points;
-    for (k, (ring, fring)) in pos
-        .chunks_exact(n)
-        .zip(force.chunks_exact_mut(n))
-        .enumerate()
-    {
-        one_ring(params, nl, sc, k, ring, fring, acc);
+    for (ring, fring) in pos.chunks_exact(n).zip(force.chunks_exact_mut(n)) {
+        one_ring(params, sc, ring, fring, acc);
     }
 }
 
@@ -463,7 +472,6 @@ fn rings(
 #[allow(clippy::too_many_arguments)]
 fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
     params: &ForceParams,
-    nl: &NeighborList,
     sc: &mut RingScratch,
     pos: &mut [Vec2],
     vel: &mut [Vec2],
@@ -472,20 +480,35 @@ fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
     acc: &mut RingAcc,
 ) {
     let n = params.n_points;
-    for (k, ((ring, vring), fring)) in pos
+    for ((ring, vring), fring) in pos
         .chunks_exact_mut(n)
         .zip(vel.chunks_exact_mut(n))
         .zip(force.chunks_exact_mut(n))
-        .enumerate()
     {
-        for ((x, v), f) in flat_mut(ring)
-            .iter_mut()
-            .zip(flat_mut(vring).iter_mut())
-            .zip(flat(fring))
+        let (xs, vs, fs) = (flat_mut(ring), flat_mut(vring), flat(fring));
+        let m = xs.len();
+        let whole = m / LANES * LANES;
+        let st = &mut acc.step2;
+        for ((xc, vc), fc) in xs[..whole]
+            .chunks_exact_mut(LANES)
+            .zip(vs[..whole].chunks_exact_mut(LANES))
+            .zip(fs[..whole].chunks_exact(LANES))
         {
-            kick(x, v, *f);
+            for k in 0..LANES {
+                let old = xc[k];
+                kick(&mut xc[k], &mut vc[k], fc[k]);
+                let e = xc[k] - old;
+                st[k] = bigger(st[k], e * e);
+            }
         }
-        one_ring(params, nl, sc, k, ring, fring, acc);
+        // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
+        for j in whole..m {
+            let old = xs[j];
+            kick(&mut xs[j], &mut vs[j], fs[j]);
+            let e = xs[j] - old;
+            st[j - whole] = bigger(st[j - whole], e * e);
+        }
+        one_ring(params, sc, ring, fring, acc);
     }
 }
 
@@ -494,13 +517,12 @@ fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
 #[target_feature(enable = "avx2")]
 fn rings_avx2(
     params: &ForceParams,
-    nl: &NeighborList,
     sc: &mut RingScratch,
     pos: &[Vec2],
     force: &mut [Vec2],
     acc: &mut RingAcc,
 ) {
-    rings(params, nl, sc, pos, force, acc)
+    rings(params, sc, pos, force, acc)
 }
 
 /// [`rings_kick`] compiled for AVX2.
@@ -509,7 +531,6 @@ fn rings_avx2(
 #[allow(clippy::too_many_arguments)]
 fn rings_kick_avx2<K: FnMut(&mut Real, &mut Real, Real)>(
     params: &ForceParams,
-    nl: &NeighborList,
     sc: &mut RingScratch,
     pos: &mut [Vec2],
     vel: &mut [Vec2],
@@ -517,26 +538,30 @@ fn rings_kick_avx2<K: FnMut(&mut Real, &mut Real, Real)>(
     kick: K,
     acc: &mut RingAcc,
 ) {
-    rings_kick(params, nl, sc, pos, vel, force, kick, acc)
+    rings_kick(params, sc, pos, vel, force, kick, acc)
 }
 
 /// What the ring pass accumulates across rings.
 struct RingAcc {
     l2max: Real,
     walls: WallForces,
-    /// Largest squared displacement from the list's reference positions.
-    disp2: Real,
-    have_ref: bool,
+    /// Largest squared step of the kick, per lane (lanes 0 and 2: x components, 1 and 3: y).
+    step2: [Real; LANES],
 }
 
 impl RingAcc {
-    fn new(have_ref: bool) -> Self {
+    fn new() -> Self {
         RingAcc {
             l2max: 0.0,
             walls: WallForces::default(),
-            disp2: 0.0,
-            have_ref,
+            step2: [0.0; LANES],
         }
+    }
+
+    /// A bound on the largest displacement of a point in the kick: the largest x step and the
+    /// largest y step, combined (never less than any one point's step).
+    fn step_bound(&self) -> Real {
+        (bigger(self.step2[0], self.step2[2]) + bigger(self.step2[1], self.step2[3])).sqrt()
     }
 }
 
@@ -583,8 +608,7 @@ fn bigger(m: Real, x: Real) -> Real {
     if x > m { x } else { m }
 }
 
-/// Springs, pressure and walls of one ring (overwrites `fring`), the longest spring, and a bound
-/// on the largest displacement since the Verlet list was built (`rring`: reference positions).
+/// Springs, pressure and walls of one ring (overwrites `fring`) and the longest spring.
 ///
 /// Per spring s (from point s to s+1, vector d_s): `a_s = sigma_s d_s / l_s` pulls point s
 /// forward and s+1 back, and the pressure pushes both ends by `w_s`. Force on point i:
@@ -595,7 +619,6 @@ fn bigger(m: Real, x: Real) -> Real {
 fn ring_forces<const AREA: bool>(
     fp: &ForceParams,
     ring: &[Vec2],
-    rring: &[Vec2],
     fring: &mut [Vec2],
     sc: &mut RingScratch,
     acc: &mut RingAcc,
@@ -659,61 +682,52 @@ fn ring_forces<const AREA: bool>(
     }
 
     // 3. per component (x and y alternate): springs plus walls. Lanes 0 and 2 hold x
-    // components, 1 and 3 y components, so the lane sums give the four wall forces. The
-    // displacement bound is max(dx^2) + max(dy^2) >= max(dx^2 + dy^2): conservative, so the list
-    // never misses a pair.
+    // components, 1 and 3 y components, so the lane sums give the four wall forces.
     #[inline(always)]
     fn pos0(g: Real) -> Real {
         if g > 0.0 { g } else { 0.0 }
     }
     let m = 2 * n;
-    let (pf, rf, ff) = (flat(ring), flat(rring), flat_mut(fring));
+    let (pf, ff) = (flat(ring), flat_mut(fring));
     let (g, hs) = (&sc.g[..m], &sc.hs[..m]);
     let mut lo = [0.0 as Real; LANES];
     let mut up = [0.0 as Real; LANES];
-    let mut dm = [0.0 as Real; LANES];
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     fn component(
         k: usize,
-        (c, r, gj, hj): (Real, Real, Real, Real),
+        (c, gj, hj): (Real, Real, Real),
         f: &mut Real,
         (h, hi, kw): (Real, Real, Real),
         lo: &mut [Real; LANES],
         up: &mut [Real; LANES],
-        dm: &mut [Real; LANES],
     ) {
         let (a, b) = (kw * pos0(h - c), kw * pos0(c - hi));
         lo[k] += a;
         up[k] += b;
-        let e = c - r;
-        dm[k] = bigger(dm[k], e * e);
         *f = (gj + hj) + (a - b);
     }
     let wall = (h, hi, kw);
     let chunks = pf
         .chunks_exact(LANES)
-        .zip(rf.chunks_exact(LANES))
         .zip(g.chunks_exact(LANES))
         .zip(hs.chunks_exact(LANES))
         .zip(ff.chunks_exact_mut(LANES));
-    for ((((pc, rc), gc), hc), fc) in chunks {
+    for (((pc, gc), hc), fc) in chunks {
         for k in 0..LANES {
-            let x = (pc[k], rc[k], gc[k], hc[k]);
-            component(k, x, &mut fc[k], wall, &mut lo, &mut up, &mut dm);
+            let x = (pc[k], gc[k], hc[k]);
+            component(k, x, &mut fc[k], wall, &mut lo, &mut up);
         }
     }
     // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
     let whole = m / LANES * LANES;
     for j in whole..m {
-        let x = (pf[j], rf[j], g[j], hs[j]);
-        component(j - whole, x, &mut ff[j], wall, &mut lo, &mut up, &mut dm);
+        let x = (pf[j], g[j], hs[j]);
+        component(j - whole, x, &mut ff[j], wall, &mut lo, &mut up);
     }
     acc.walls.left += lo[0] + lo[2];
     acc.walls.bottom += lo[1] + lo[3];
     acc.walls.right += up[0] + up[2];
     acc.walls.top += up[1] + up[3];
-    acc.disp2 = bigger(acc.disp2, bigger(dm[0], dm[2]) + bigger(dm[1], dm[3]));
     acc.l2max = bigger(
         acc.l2max,
         bigger(bigger(lm[0], lm[1]), bigger(lm[2], lm[3])),

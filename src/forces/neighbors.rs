@@ -18,6 +18,9 @@ pub struct NeighborList {
     pub pairs: Vec<(u32, u32)>,
     ref_pos: Vec<Vec2>,
     ref_lmax: Real,
+    /// An upper bound on the largest displacement since the build (see
+    /// [`NeighborList::disp_bound`]).
+    disp_bound: Real,
     skin: Real,
     r_list: Real,
     cell_start: Vec<u32>,
@@ -71,6 +74,34 @@ impl NeighborList {
         2.0 * d2max.sqrt() + grow >= self.skin
     }
 
+    /// An upper bound on the largest displacement of any point from [`NeighborList::ref_pos`],
+    /// kept by the caller (0 right after a build).
+    pub fn disp_bound(&self) -> Real {
+        self.disp_bound
+    }
+
+    /// Sets the displacement bound: the caller guarantees that no point is further than `d` from
+    /// its reference position.
+    pub fn set_disp_bound(&mut self, d: Real) {
+        self.disp_bound = d;
+    }
+
+    /// The exact largest displacement from the reference positions (infinite before the first
+    /// build, or when the number of points changed, or for non-finite positions).
+    pub fn max_displacement(&self, pos: &[Vec2]) -> Real {
+        if self.ref_pos.len() != pos.len() {
+            return Real::INFINITY;
+        }
+        let mut d2max: Real = 0.0;
+        for (p, q) in pos.iter().zip(&self.ref_pos) {
+            let d2 = (*p - *q).norm2();
+            if !(d2 <= d2max) {
+                d2max = d2;
+            }
+        }
+        d2max.sqrt()
+    }
+
     /// Positions at the last build (empty before the first).
     pub fn ref_pos(&self) -> &[Vec2] {
         &self.ref_pos
@@ -80,6 +111,7 @@ impl NeighborList {
     /// closer than `reach + skin`. `lmax` is recorded for the rebuild criterion.
     pub fn build(&mut self, pos: &[Vec2], n_points: usize, reach: Real, skin: Real, lmax: Real) {
         self.builds += 1;
+        self.disp_bound = 0.0;
         self.skin = skin;
         self.ref_lmax = lmax;
         self.r_list = reach + skin;
