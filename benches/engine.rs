@@ -105,17 +105,41 @@ fn throughput(
     ((steps as Real * start.len() as Real) / best, builds)
 }
 
+/// Memory bandwidth at a working set like the state's (positions, velocities and forces of
+/// `points` points): a STREAM-like triad `a = b + s c` over three arrays of `2 points` reals,
+/// best of 3, in GB/s. It shows how much of the cost per point at large N is the machine's.
+fn triad_gbs(points: usize) -> Real {
+    let m = 2 * points;
+    let (mut a, b, c) = (vec![0.0; m], vec![1.0; m], vec![2.0; m]);
+    let reps = (2e8 / m as Real).ceil() as usize;
+    let mut best = Real::INFINITY;
+    for _ in 0..3 {
+        let t = Instant::now();
+        for r in 0..reps {
+            let s = 1.0 + r as Real * 1e-9;
+            for ((a, b), c) in a.iter_mut().zip(&b).zip(&c) {
+                *a = *b + s * *c;
+            }
+            std::hint::black_box(&mut a);
+        }
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    (24 * m * reps) as Real / best / 1e9
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let scene = bench_scene();
-    // 2. FIRE from 50 to 60 at tol 1e-6, on packings prepared from several seeds (the step count
-    // depends on the packing's history: report each and the mean).
+    // 2. FIRE from 50 to 60 at tol 1e-6, on packings prepared from several seeds. The step count
+    // depends on the packing's history and even on rounding (FIRE's restarts are a threshold
+    // process): report each seed, the median and the mean, and the time per step, which is what
+    // the engine controls.
     let rp = RelaxParams::default();
-    let seeds: &[u64] = if quick { &[1] } else { &[1, 2, 3] };
+    let seeds: Vec<u64> = if quick { vec![1] } else { (1..=8).collect() };
     let mut rows = Vec::new();
     let mut at50 = None;
     let mut at60 = None;
-    for &seed in seeds {
+    for &seed in &seeds {
         let sc = SceneParams {
             seed,
             ..scene.clone()
@@ -129,7 +153,7 @@ fn main() {
         let mut best = Real::INFINITY;
         let mut steps = 0;
         let mut fin = p50.clone();
-        for _ in 0..if quick { 1 } else { 3 } {
+        for _ in 0..if quick { 1 } else { 2 } {
             let mut pack = p50.clone();
             let mut ff = ForceField::new(ForceParams::new(&sc, 60.0), rp.skin * sc.dc());
             let t = Instant::now();
@@ -152,17 +176,39 @@ fn main() {
     }
     let (at50, at60) = (at50.unwrap(), at60.unwrap());
     println!(
-        "| FIRE P*l0 50 -> 60, tol 1e-6 | steps | wall time (best of runs) | largest force component |"
+        "| FIRE P*l0 50 -> 60, tol 1e-6 | steps | wall time (best of runs) | us per step | largest force component |"
     );
-    println!("|---|---|---|---|");
+    println!("|---|---|---|---|---|");
     for (seed, steps, t, comp) in &rows {
-        println!("| seed {seed} | {steps} | {t:.3} s | {comp:.2e} |");
+        println!(
+            "| seed {seed} | {steps} | {t:.3} s | {:.1} | {comp:.2e} |",
+            t / *steps as Real * 1e6
+        );
     }
     let k = rows.len() as Real;
+    let median = |mut v: Vec<Real>| {
+        v.sort_by(Real::total_cmp);
+        let m = v.len();
+        if m % 2 == 1 {
+            v[m / 2]
+        } else {
+            0.5 * (v[m / 2 - 1] + v[m / 2])
+        }
+    };
+    let (steps_all, t_all): (Vec<Real>, Vec<Real>) =
+        rows.iter().map(|r| (r.1 as Real, r.2)).unzip();
+    let per_step: Vec<Real> = rows.iter().map(|r| r.2 / r.1 as Real * 1e6).collect();
     println!(
-        "| mean | {:.0} | {:.3} s | |",
-        rows.iter().map(|r| r.1 as Real).sum::<Real>() / k,
-        rows.iter().map(|r| r.2).sum::<Real>() / k
+        "| median | {:.0} | {:.3} s | {:.1} | |",
+        median(steps_all.clone()),
+        median(t_all.clone()),
+        median(per_step.clone())
+    );
+    println!(
+        "| mean | {:.0} | {:.3} s | {:.1} | |",
+        steps_all.iter().sum::<Real>() / k,
+        t_all.iter().sum::<Real>() / k,
+        per_step.iter().sum::<Real>() / k
     );
     println!();
     println!("| measurement | value |");
@@ -269,9 +315,9 @@ fn main() {
     // that every N starts near balance, as the N = 50 packing does, then timed like it.
     println!();
     println!(
-        "| N | points | point-steps/s | ns per point-step | list builds | steps to settle the tiles |"
+        "| N | points | point-steps/s | ns per point-step | list builds | steps to settle the tiles | memory triad at this size |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     for k in [1usize, 2, 4, 8] {
         let mut big = tile(&at60, k);
         let s = SceneParams {
@@ -296,7 +342,7 @@ fn main() {
         let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
         let (tp, builds) = throughput(&s, &big, 60.0, steps, 3);
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {} ({}) |",
+            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {} ({}) | {:.0} GB/s |",
             s.n_membranes,
             big.len(),
             tp,
@@ -304,7 +350,8 @@ fn main() {
             builds,
             steps,
             out.steps,
-            out.stop.name()
+            out.stop.name(),
+            triad_gbs(big.len())
         );
     }
 }
