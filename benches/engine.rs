@@ -286,6 +286,11 @@ fn main() {
         let energy = time(&mut || {
             std::hint::black_box(ff.energy(&at60.pos));
         });
+        let build = time(&mut || {
+            let reach = scene.dc();
+            ff.nl
+                .build(&at60.pos, scene.n_points, reach, rp.skin * scene.dc(), 0.0);
+        });
         let tangle = time(&mut || {
             std::hint::black_box(softgrain::topology::find_tangle(&at60));
         });
@@ -303,6 +308,7 @@ fn main() {
             ("one force evaluation", step),
             ("contact forces per membrane pair", pairs),
             ("energy", energy),
+            ("one Verlet list build (cell list + pair search)", build),
             ("tangle check", tangle),
             ("all observables (observe)", all),
         ] {
@@ -310,47 +316,32 @@ fn main() {
         }
     }
 
-    // 3. scaling with N at equal area fraction: the relaxed N = 50 packing tiled k x k, the
-    // tile borders (where walls were) relaxed with FIRE towards 1e-4 P*l0 (at most 5000 steps) so
-    // that every N starts near balance, as the N = 50 packing does, then timed like it.
+    // 3. scaling with N at equal area fraction: the N = 50 packing relaxed at P*l0 = 50, tiled
+    // k x k in a box of side k L, then stepped with FIRE at P*l0 = 60 exactly as the throughput
+    // row above (the k = 1 row is that measurement repeated): every N runs the same dynamics,
+    // in motion, with its list rebuilds.
     println!();
     println!(
-        "| N | points | point-steps/s | ns per point-step | list builds | steps to settle the tiles | memory triad at this size |"
+        "| N | points | point-steps/s | ns per point-step | list builds | memory triad at this size |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|");
     for k in [1usize, 2, 4, 8] {
-        let mut big = tile(&at60, k);
+        let big = tile(&at50, k);
         let s = SceneParams {
             n_membranes: 50 * k * k,
             box_size: scene.box_size * k as Real,
             ..scene.clone()
         };
-        let settle = RelaxParams {
-            tol: 1e-4,
-            max_steps: if quick { 1000 } else { 5000 },
-            ..Default::default()
-        };
-        let mut ff = ForceField::new(
-            ForceParams {
-                box_size: big.box_size,
-                ..ForceParams::new(&s, 60.0)
-            },
-            settle.skin * s.dc(),
-        );
-        let out = relax(&mut big, &mut ff, &settle, ctx(&s, &settle, 60.0));
-        assert!(!out.stop.is_fatal(), "tiles: {}", out.stop);
         let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
         let (tp, builds) = throughput(&s, &big, 60.0, steps, 3);
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {} ({}) | {:.0} GB/s |",
+            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {:.0} GB/s |",
             s.n_membranes,
             big.len(),
             tp,
             1e9 / tp,
             builds,
             steps,
-            out.steps,
-            out.stop.name(),
             triad_gbs(big.len())
         );
     }

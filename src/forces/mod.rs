@@ -102,10 +102,43 @@ impl Energy {
     }
 }
 
-/// Index of the next point on the same ring.
-#[inline(always)]
-fn next_on_ring(i: usize, n: usize) -> usize {
-    if (i + 1) % n == 0 { i + 1 - n } else { i + 1 }
+/// Ring arithmetic on point indices without integer division in the pair loops: `i mod n` by
+/// Lemire's multiply-shift (D. Lemire, O. Kaser, N. Kurz, *Faster remainder by direct
+/// computation*, Softw. Pract. Exp. 49, 953 (2019)), exact for indices below 2^32 (point indices
+/// are `u32`).
+#[derive(Clone, Copy, Debug)]
+pub struct RingIndex {
+    n: u64,
+    m: u64,
+}
+
+impl RingIndex {
+    /// Arithmetic for rings of `n >= 1` points.
+    pub fn new(n: usize) -> Self {
+        let n = n as u64;
+        RingIndex {
+            n,
+            m: (u64::MAX / n).wrapping_add(1),
+        }
+    }
+
+    /// `i mod n`, for `i < 2^32`.
+    #[inline(always)]
+    pub fn rem(self, i: usize) -> usize {
+        debug_assert!(i as u64 <= u32::MAX as u64);
+        let low = self.m.wrapping_mul(i as u64);
+        ((low as u128 * self.n as u128) >> 64) as usize
+    }
+
+    /// Index of the next point on the same ring as point `i`.
+    #[inline(always)]
+    pub fn next(self, i: usize) -> usize {
+        if self.rem(i + 1) == 0 {
+            i + 1 - self.n as usize
+        } else {
+            i + 1
+        }
+    }
 }
 
 /// A point-point contact term: force on `a` (from `b`) and energy, or `None` out of range.
@@ -368,6 +401,7 @@ impl ForceField {
             }
         }
         self.update_list(pos, lmax);
+        let ri = RingIndex::new(n);
         for &(a, b) in &self.nl.pairs {
             let (a, b) = (a as usize, b as usize);
             match fp.friction {
@@ -377,7 +411,7 @@ impl ForceField {
                     }
                 }
                 Friction::Zero => {
-                    let (na, nb) = (next_on_ring(a, n), next_on_ring(b, n));
+                    let (na, nb) = (ri.next(a), ri.next(b));
                     if let Some((_, _, u)) = segment_term(pos[a], pos[b], pos[nb], fp.dc, fp.kc) {
                         e.contacts += u;
                     }
@@ -400,6 +434,7 @@ impl ForceField {
         let fp = self.params;
         let n = fp.n_points;
         let mut out: BTreeMap<(u32, u32), PairForce> = BTreeMap::new();
+        let ri = RingIndex::new(n);
         for &(a, b) in &self.nl.pairs {
             let (a, b) = (a as usize, b as usize);
             let key = ((a / n) as u32, (b / n) as u32);
@@ -413,7 +448,7 @@ impl ForceField {
                     }
                 }
                 Friction::Zero => {
-                    let (na, nb) = (next_on_ring(a, n), next_on_ring(b, n));
+                    let (na, nb) = (ri.next(a), ri.next(b));
                     if let Some((fa, _, _)) = segment_term(pos[a], pos[b], pos[nb], fp.dc, fp.kc) {
                         f += fa;
                         terms += 1;
@@ -812,10 +847,10 @@ fn contacts_high_avx2(
 /// Friction `zero`: each point against the other membrane's polygon, both ways.
 fn contacts_zero(fp: &ForceParams, pairs: &[(u32, u32)], pos: &[Vec2], force: &mut [Vec2]) {
     let (dc, kc) = (fp.dc, fp.kc);
-    let n = fp.n_points;
+    let ri = RingIndex::new(fp.n_points);
     for &(a, b) in pairs {
         let (a, b) = (a as usize, b as usize);
-        let (na, nb) = (next_on_ring(a, n), next_on_ring(b, n));
+        let (na, nb) = (ri.next(a), ri.next(b));
         if let Some((f, t, _)) = segment_term(pos[a], pos[b], pos[nb], dc, kc) {
             force[a] += f;
             force[b] -= f * (1.0 - t);
@@ -849,4 +884,24 @@ pub fn inflation_net_force(fp: &ForceParams, pos: &[Vec2]) -> Vec2 {
         }
     }
     sum
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RingIndex;
+
+    #[test]
+    fn ring_index_equals_division() {
+        for n in [1usize, 2, 3, 7, 8, 13, 24, 32, 64, 100, 256, 1000, 4096] {
+            let ri = RingIndex::new(n);
+            let probe = (0..5000usize).chain((0..64).map(|k| u32::MAX as usize - k));
+            for i in probe {
+                assert_eq!(ri.rem(i), i % n, "{i} mod {n}");
+                if i < u32::MAX as usize {
+                    let next = if (i + 1) % n == 0 { i + 1 - n } else { i + 1 };
+                    assert_eq!(ri.next(i), next, "next of {i} on rings of {n}");
+                }
+            }
+        }
+    }
 }

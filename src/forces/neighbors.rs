@@ -157,23 +157,27 @@ impl NeighborList {
             fill[c as usize] += 1;
         }
         let r2 = self.r_list * self.r_list;
+        // Points are stored ring by ring: b belongs to a later membrane than a exactly when
+        // b >= the end of a's ring (no integer division in the candidate loop).
+        let mut ring_end = 0;
         for (a, pa) in pos.iter().enumerate() {
-            let ma = a / n_points;
+            if a == ring_end {
+                ring_end += n_points;
+            }
             let c = cell_of[a] as usize;
             let (cx, cy) = (c % nx, c / nx);
             for gy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-                for gx in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
-                    let g = gy * nx + gx;
-                    let items = &self.cell_items
-                        [self.cell_start[g] as usize..self.cell_start[g + 1] as usize];
-                    for &b in items {
-                        let b = b as usize;
-                        if b <= a || b / n_points == ma {
-                            continue;
-                        }
-                        if (pos[b] - *pa).norm2() < r2 {
-                            self.pairs.push((a as u32, b as u32));
-                        }
+                let row = gy * nx;
+                let (g0, g1) = (row + cx.saturating_sub(1), row + (cx + 1).min(nx - 1));
+                // the cells of one row are contiguous in the counting sort
+                let items = &self.cell_items
+                    [self.cell_start[g0] as usize..self.cell_start[g1 + 1] as usize];
+                for &b in items {
+                    if (b as usize) < ring_end {
+                        continue;
+                    }
+                    if (pos[b as usize] - *pa).norm2() < r2 {
+                        self.pairs.push((a as u32, b));
                     }
                 }
             }
