@@ -63,7 +63,10 @@ fn tile(p: &Packing, k: usize) -> Packing {
             pos.extend(p.pos.iter().map(|x| *x + off));
         }
     }
-    Packing::from_positions(p.n_points, l * k as Real, pos)
+    let mut big = Packing::from_positions(p.n_points, l * k as Real, pos);
+    // the memory order a placed scene of this size has
+    softgrain::model::placement::sort_membranes_morton(&mut big, 2.0 * bench_scene().r0);
+    big
 }
 
 /// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s, best

@@ -168,3 +168,26 @@ fn list_stays_complete_over_fast_dynamics_with_the_step_bound() {
         assert_eq!(b.nl.builds, 1);
     }
 }
+
+#[test]
+fn two_largest_displacements_are_exact() {
+    use rand::RngExt;
+    let pos = config(5, 4, 9, 5.0, false);
+    let mut nl = NeighborList::new();
+    nl.build(&pos, 9, 0.3, 0.15, 0.0);
+    let mut g = rng(8);
+    for _ in 0..50 {
+        let moved: Vec<Vec2> = pos
+            .iter()
+            .map(|p| *p + Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5) * 0.1)
+            .collect();
+        let mut d: Vec<Real> = moved.iter().zip(&pos).map(|(a, b)| (*a - *b).norm()).collect();
+        d.sort_by(|a, b| b.total_cmp(a));
+        let (d1, d2) = nl.largest_displacements(&moved);
+        assert!((d1 - d[0]).abs() <= 1e-15 && (d2 - d[1]).abs() <= 1e-15);
+    }
+    let mut bad = pos.clone();
+    bad[3].x = Real::NAN;
+    assert_eq!(nl.largest_displacements(&bad).0, Real::INFINITY);
+    assert!(nl.needs_rebuild(&bad, 0.0, false));
+}

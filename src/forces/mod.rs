@@ -329,28 +329,27 @@ impl ForceField {
         self.walls = acc.walls;
         let zero = self.params.friction == Friction::Zero;
         let n_pos = pos.len();
-        let bound = step.map(|s| self.nl.disp_bound() + s);
-        let cheap_ok =
-            bound.is_some_and(|b| !self.nl.needs_rebuild_after(n_pos, b * b, lmax, zero));
-        if cheap_ok {
-            let b = bound.unwrap_or(Real::INFINITY);
-            debug_assert!(
-                self.nl.max_displacement(pos) <= b * (1.0 + 1e-9) + 1e-12,
-                "displacement bound {b} below the exact displacement {}",
-                self.nl.max_displacement(pos)
-            );
-            self.nl.set_disp_bound(b);
-        } else {
-            let exact = self.nl.max_displacement(pos);
-            if self
+        // Cheap path: the bound span + 2 (steps so far + this step) on |dx_i| + |dx_j|.
+        let (span, steps) = self.nl.disp_bound();
+        let cheap = step.map(|s| steps + s).filter(|&t| {
+            !self
                 .nl
-                .needs_rebuild_after(n_pos, exact * exact, lmax, zero)
-            {
+                .needs_rebuild_span(n_pos, span + 2.0 * t, lmax, zero)
+        });
+        if let Some(t) = cheap {
+            debug_assert!({
+                let (d1, d2) = self.nl.largest_displacements(pos);
+                d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9) + 1e-12
+            });
+            self.nl.set_disp_bound(span, t);
+        } else {
+            let (d1, d2) = self.nl.largest_displacements(pos);
+            if self.nl.needs_rebuild_span(n_pos, d1 + d2, lmax, zero) {
                 let reach = self.reach(lmax);
                 self.nl
                     .build(pos, self.params.n_points, reach, self.skin, lmax);
             } else {
-                self.nl.set_disp_bound(exact);
+                self.nl.set_disp_bound(d1 + d2, 0.0);
             }
         }
         match self.params.friction {

@@ -4,7 +4,10 @@
 //! `r_list = reach + skin` when it was built, where `reach` is the largest distance at which a
 //! pair can matter: `d_c` for friction `high` (point-point terms) and `d_c + l_max` for friction
 //! `zero` (a point against a segment whose start point may be up to a segment length further
-//! away). The list stays valid while `2 * max displacement + (l_max - l_max_at_build) < skin`;
+//! away). The list stays valid while no two points have together closed the skin:
+//! `d_1 + d_2 + (l_max - l_max_at_build) < skin`, with `d_1 >= d_2` the two largest displacements
+//! since the build (tighter than the usual `2 d_1` when one point moves much faster than the
+//! rest, which is what triggers rebuilds in large packings).
 //! [`NeighborList::needs_rebuild`] checks exactly that, so no interacting pair is ever missed
 //! (the property test in `tests/` compares against brute force). Building costs O(points) with a
 //! counting-sort cell list; there is no all-pairs loop anywhere.
@@ -18,9 +21,10 @@ pub struct NeighborList {
     pub pairs: Vec<(u32, u32)>,
     ref_pos: Vec<Vec2>,
     ref_lmax: Real,
-    /// An upper bound on the largest displacement since the build (see
-    /// [`NeighborList::disp_bound`]).
-    disp_bound: Real,
+    /// Exact `d_1 + d_2` at the last check (see [`NeighborList::disp_bound`]).
+    span_checked: Real,
+    /// Sum of the largest step of each move since the last check.
+    step_sum: Real,
     skin: Real,
     r_list: Real,
     cell_start: Vec<u32>,
@@ -40,30 +44,24 @@ impl NeighborList {
         self.r_list
     }
 
-    /// True when the list may miss a pair: displacement since the build, plus growth of the
-    /// longest spring (which matters only when `lmax_matters`), has eaten the skin.
+    /// True when the list may miss a pair: the two largest displacements since the build, plus
+    /// growth of the longest spring (which matters only when `lmax_matters`), have eaten the
+    /// skin.
     pub fn needs_rebuild(&self, pos: &[Vec2], lmax: Real, lmax_matters: bool) -> bool {
-        if self.ref_pos.len() != pos.len() {
-            return true;
-        }
-        let mut d2max: Real = 0.0;
-        for (p, q) in pos.iter().zip(&self.ref_pos) {
-            d2max = d2max.max((*p - *q).norm2());
-        }
-        self.needs_rebuild_after(pos.len(), d2max, lmax, lmax_matters)
+        let (d1, d2) = self.largest_displacements(pos);
+        self.needs_rebuild_span(pos.len(), d1 + d2, lmax, lmax_matters)
     }
 
-    /// [`NeighborList::needs_rebuild`] from a largest squared displacement since the build that
-    /// the caller measured against [`NeighborList::ref_pos`] (the force pass fuses it with the
-    /// spring loop, saving a pass over memory).
-    pub fn needs_rebuild_after(
+    /// [`NeighborList::needs_rebuild`] from `span`, a bound on `|dx_i| + |dx_j|` over all pairs
+    /// of points since the build, that the caller keeps.
+    pub fn needs_rebuild_span(
         &self,
         n_pos: usize,
-        d2max: Real,
+        span: Real,
         lmax: Real,
         lmax_matters: bool,
     ) -> bool {
-        if self.ref_pos.len() != n_pos || !d2max.is_finite() {
+        if self.ref_pos.len() != n_pos || !span.is_finite() {
             return true;
         }
         let grow = if lmax_matters {
@@ -71,35 +69,46 @@ impl NeighborList {
         } else {
             0.0
         };
-        2.0 * d2max.sqrt() + grow >= self.skin
+        span + grow >= self.skin
     }
 
-    /// An upper bound on the largest displacement of any point from [`NeighborList::ref_pos`],
-    /// kept by the caller (0 right after a build).
-    pub fn disp_bound(&self) -> Real {
-        self.disp_bound
+    /// The caller's bookkeeping between exact checks: `(span, steps)` where `span` is the exact
+    /// `d_1 + d_2` at the last check (0 right after a build) and `steps` the sum of the largest
+    /// step of every move since, so that `span + 2 steps` bounds `|dx_i| + |dx_j|`.
+    pub fn disp_bound(&self) -> (Real, Real) {
+        (self.span_checked, self.step_sum)
     }
 
-    /// Sets the displacement bound: the caller guarantees that no point is further than `d` from
-    /// its reference position.
-    pub fn set_disp_bound(&mut self, d: Real) {
-        self.disp_bound = d;
+    /// Sets the bookkeeping of [`NeighborList::disp_bound`]; the caller guarantees the bound.
+    pub fn set_disp_bound(&mut self, span: Real, steps: Real) {
+        self.span_checked = span;
+        self.step_sum = steps;
     }
 
-    /// The exact largest displacement from the reference positions (infinite before the first
-    /// build, or when the number of points changed, or for non-finite positions).
-    pub fn max_displacement(&self, pos: &[Vec2]) -> Real {
+    /// The exact two largest displacements `d_1 >= d_2` of distinct points from the reference
+    /// positions (infinite before the first build, when the number of points changed, or for
+    /// non-finite positions).
+    pub fn largest_displacements(&self, pos: &[Vec2]) -> (Real, Real) {
         if self.ref_pos.len() != pos.len() {
-            return Real::INFINITY;
+            return (Real::INFINITY, Real::INFINITY);
         }
-        let mut d2max: Real = 0.0;
+        let (mut a, mut b): (Real, Real) = (0.0, 0.0);
         for (p, q) in pos.iter().zip(&self.ref_pos) {
             let d2 = (*p - *q).norm2();
-            if !(d2 <= d2max) {
-                d2max = d2;
+            if !(d2 <= b) {
+                // NaN lands here and poisons both
+                if !(d2 <= a) {
+                    b = a;
+                    a = d2;
+                } else {
+                    b = d2;
+                }
             }
         }
-        d2max.sqrt()
+        if a.is_nan() || b.is_nan() {
+            return (Real::INFINITY, Real::INFINITY);
+        }
+        (a.sqrt(), b.sqrt())
     }
 
     /// Positions at the last build (empty before the first).
@@ -111,7 +120,8 @@ impl NeighborList {
     /// closer than `reach + skin`. `lmax` is recorded for the rebuild criterion.
     pub fn build(&mut self, pos: &[Vec2], n_points: usize, reach: Real, skin: Real, lmax: Real) {
         self.builds += 1;
-        self.disp_bound = 0.0;
+        self.span_checked = 0.0;
+        self.step_sum = 0.0;
         self.skin = skin;
         self.ref_lmax = lmax;
         self.r_list = reach + skin;

@@ -63,6 +63,40 @@ pub fn place(scene: &SceneParams) -> Result<Packing, PlacementError> {
     Ok(Packing::from_positions(n, scene.box_size, pos))
 }
 
+/// Reorders the membranes of `pack` along the Morton (Z-order) curve of their centroids on a
+/// grid of side `cell` (positions, velocities and forces together), as [`place`] does: use it
+/// on packings built by other means (tiled, read from files) so that contact loops touch nearby
+/// memory.
+pub fn sort_membranes_morton(pack: &mut Packing, cell: Real) {
+    let n = pack.n_points;
+    let lo = pack
+        .pos
+        .iter()
+        .fold(Vec2::new(Real::INFINITY, Real::INFINITY), |m, p| {
+            Vec2::new(m.x.min(p.x), m.y.min(p.y))
+        });
+    let mut order: Vec<(u64, usize)> = pack
+        .pos
+        .chunks_exact(n)
+        .enumerate()
+        .map(|(k, ring)| {
+            let c = crate::math::polygon_centroid(ring) - lo;
+            let q = |v: Real| (v / cell).clamp(0.0, u32::MAX as Real) as u32;
+            (morton(q(c.x), q(c.y)), k)
+        })
+        .collect();
+    order.sort_unstable();
+    let permute = |v: &Vec<Vec2>| -> Vec<Vec2> {
+        order
+            .iter()
+            .flat_map(|&(_, k)| v[k * n..(k + 1) * n].iter().copied())
+            .collect()
+    };
+    pack.pos = permute(&pack.pos);
+    pack.vel = permute(&pack.vel);
+    pack.force = permute(&pack.force);
+}
+
 /// Interleaves the bits of x and y (Z-order curve).
 fn morton(x: u32, y: u32) -> u64 {
     fn spread(v: u32) -> u64 {
