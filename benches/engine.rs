@@ -142,6 +142,9 @@ fn main() {
     let mut rows = Vec::new();
     let mut at50 = None;
     let mut at60 = None;
+    // prepare every seed first, then time the relaxations in interleaved rounds (best per seed):
+    // a disturbed stretch of this shared VM then hurts one round, not one seed
+    let mut prepared = Vec::new();
     for &seed in &seeds {
         let sc = SceneParams {
             seed,
@@ -153,25 +156,29 @@ fn main() {
             "seed {seed}: prepared the packing at P*l0 = 50 in {:.1} s",
             t.elapsed().as_secs_f64()
         );
-        let mut best = Real::INFINITY;
-        let mut steps = 0;
-        let mut fin = p50.clone();
-        for _ in 0..if quick { 1 } else { 2 } {
+        prepared.push((sc, p50));
+    }
+    let mut best = vec![Real::INFINITY; seeds.len()];
+    let mut results = vec![None; seeds.len()];
+    for _round in 0..if quick { 1 } else { 3 } {
+        for (i, (sc, p50)) in prepared.iter().enumerate() {
             let mut pack = p50.clone();
-            let mut ff = ForceField::new(ForceParams::new(&sc, 60.0), rp.skin * sc.dc());
+            let mut ff = ForceField::new(ForceParams::new(sc, 60.0), rp.skin * sc.dc());
             let t = Instant::now();
-            let out = relax(&mut pack, &mut ff, &rp, ctx(&sc, &rp, 60.0));
-            best = best.min(t.elapsed().as_secs_f64());
+            let out = relax(&mut pack, &mut ff, &rp, ctx(sc, &rp, 60.0));
+            best[i] = best[i].min(t.elapsed().as_secs_f64());
             assert_eq!(out.stop, softgrain::StopReason::Converged);
-            steps = out.steps;
-            fin = pack;
+            results[i] = Some((out.steps, pack));
         }
+    }
+    for (i, (sc, p50)) in prepared.into_iter().enumerate() {
+        let (steps, fin) = results[i].take().unwrap();
         let comp = fin
             .force
             .iter()
             .map(|f| f.x.abs().max(f.y.abs()))
             .fold(0.0, Real::max);
-        rows.push((seed, steps, best, comp));
+        rows.push((sc.seed, steps, best[i], comp));
         if at50.is_none() {
             at50 = Some(p50);
             at60 = Some(fin);
@@ -328,15 +335,32 @@ fn main() {
         "| N | points | point-steps/s | ns per point-step | list builds | memory triad at this size |"
     );
     println!("|---|---|---|---|---|---|");
-    for k in [1usize, 2, 4, 8] {
-        let big = tile(&at50, k);
-        let s = SceneParams {
-            n_membranes: 50 * k * k,
-            box_size: scene.box_size * k as Real,
-            ..scene.clone()
-        };
+    let sizes = [1usize, 2, 4, 8];
+    let cases: Vec<(SceneParams, Packing)> = sizes
+        .iter()
+        .map(|&k| {
+            let s = SceneParams {
+                n_membranes: 50 * k * k,
+                box_size: scene.box_size * k as Real,
+                ..scene.clone()
+            };
+            (s, tile(&at50, k))
+        })
+        .collect();
+    // interleaved rounds, best per size (see above)
+    let mut best = vec![(0.0 as Real, 0u64); cases.len()];
+    for _round in 0..if quick { 1 } else { 5 } {
+        for (i, (s, big)) in cases.iter().enumerate() {
+            let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
+            let (tp, builds) = throughput(s, big, 60.0, steps, 1);
+            if tp > best[i].0 {
+                best[i] = (tp, builds);
+            }
+        }
+    }
+    for (i, (s, big)) in cases.iter().enumerate() {
         let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
-        let (tp, builds) = throughput(&s, &big, 60.0, steps, 3);
+        let (tp, builds) = best[i];
         println!(
             "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {:.0} GB/s |",
             s.n_membranes,

@@ -181,7 +181,11 @@ fn two_largest_displacements_are_exact() {
             .iter()
             .map(|p| *p + Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5) * 0.1)
             .collect();
-        let mut d: Vec<Real> = moved.iter().zip(&pos).map(|(a, b)| (*a - *b).norm()).collect();
+        let mut d: Vec<Real> = moved
+            .iter()
+            .zip(&pos)
+            .map(|(a, b)| (*a - *b).norm())
+            .collect();
         d.sort_by(|a, b| b.total_cmp(a));
         let (d1, d2) = nl.largest_displacements(&moved);
         assert!((d1 - d[0]).abs() <= 1e-15 && (d2 - d[1]).abs() <= 1e-15);
