@@ -132,13 +132,19 @@ fn triad_gbs(points: usize) -> Real {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
+    // `--scaling`: one seed, then only the N-scaling table (full length)
+    let scaling_only = std::env::args().any(|a| a == "--scaling");
     let scene = bench_scene();
     // 2. FIRE from 50 to 60 at tol 1e-6, on packings prepared from several seeds. The step count
     // depends on the packing's history and even on rounding (FIRE's restarts are a threshold
     // process): report each seed, the median and the mean, and the time per step, which is what
     // the engine controls.
     let rp = RelaxParams::default();
-    let seeds: Vec<u64> = if quick { vec![1] } else { (1..=8).collect() };
+    let seeds: Vec<u64> = if quick || scaling_only {
+        vec![1]
+    } else {
+        (1..=8).collect()
+    };
     let mut rows = Vec::new();
     let mut at50 = None;
     let mut at60 = None;
@@ -232,14 +238,14 @@ fn main() {
     );
 
     // 4. time to tolerance against tolerance, for each relaxer (P*l0 50 -> 60, seed 1 packing)
+    let tols: &[f64] = match (scaling_only, quick) {
+        (true, _) => &[],
+        (false, true) => &[1e-4, 1e-6],
+        (false, false) => &[1e-4, 1e-5, 1e-6, 1e-7, 1e-8],
+    };
     println!();
     println!("| relaxer | tol | steps | wall time | stop |");
     println!("|---|---|---|---|---|");
-    let tols: &[f64] = if quick {
-        &[1e-4, 1e-6]
-    } else {
-        &[1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
-    };
     for method in [softgrain::Method::Fire, softgrain::Method::Damped] {
         for &tol in tols {
             let rp = RelaxParams {
@@ -262,7 +268,7 @@ fn main() {
     }
 
     // 5. cost of recording each observable on the dense packing, in units of one FIRE step
-    {
+    if !scaling_only {
         let mut ff = ForceField::new(ForceParams::new(&scene, 60.0), rp.skin * scene.dc());
         let mut f = vec![Vec2::ZERO; at60.len()];
         let reps = if quick { 20 } else { 200 };
