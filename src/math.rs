@@ -70,6 +70,13 @@ impl Vec2 {
     }
 }
 
+/// Compare-select maximum of the hot loops: one `maxpd`, so reductions over it vectorise. It
+/// ignores a NaN `x` (unlike a NaN check); callers catch non-finite values separately.
+#[inline(always)]
+pub fn bigger(m: Real, x: Real) -> Real {
+    if x > m { x } else { m }
+}
+
 /// A slice of vectors as its flat array of components `[x0, y0, x1, y1, ...]`.
 #[inline(always)]
 pub fn flat(v: &[Vec2]) -> &[Real] {

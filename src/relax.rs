@@ -17,7 +17,7 @@
 //! * E. Bitzek et al., *Structural relaxation made simple*, PRL 97, 170201 (2006).
 
 use crate::forces::{ForceField, Isa};
-use crate::math::{Real, Vec2, flat};
+use crate::math::{Real, Vec2, bigger, flat};
 use crate::model::{Packing, ParamError, check_range};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -191,10 +191,6 @@ fn escaped(pack: &Packing) -> Option<String> {
 #[inline(always)]
 fn fire_stats_body(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
     const L: usize = 8;
-    #[inline(always)]
-    fn bigger(m: Real, x: Real) -> Real {
-        if x > m { x } else { m }
-    }
     let (f, v) = (flat(force), flat(vel));
     let mut fv = [0.0; L];
     let mut ff = [0.0; L];

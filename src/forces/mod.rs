@@ -14,7 +14,7 @@
 
 pub mod neighbors;
 
-use crate::math::{Real, Vec2, flat, flat_mut};
+use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use crate::model::{Friction, PressureLaw, SceneParams};
 pub use neighbors::NeighborList;
 use std::collections::BTreeMap;
@@ -633,13 +633,6 @@ impl RingScratch {
             }
         }
     }
-}
-
-/// Compare-select maximum (maps to one `maxpd`); NaN is caught by the relaxers' finiteness check
-/// on forces.
-#[inline(always)]
-fn bigger(m: Real, x: Real) -> Real {
-    if x > m { x } else { m }
 }
 
 /// Springs, pressure and walls of one ring (overwrites `fring`) and the longest spring.
