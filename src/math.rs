@@ -77,6 +77,28 @@ pub fn bigger(m: Real, x: Real) -> Real {
     if x > m { x } else { m }
 }
 
+/// `1 / sqrt(x)` for `x > 0` from IEEE multiplications and subtractions only: the classic
+/// exponent-halving first guess (relative error below 3.5%), then four Newton steps
+/// `y (3/2 - x/2 y^2)`, each of which squares the error (3.5e-2, 1.8e-3, 5e-6, 4e-11, then
+/// rounding), so the result is within a few ulp of the true value.
+///
+/// Why not `1.0 / x.sqrt()`: the hot loops need `1/l` for every spring and contact, and a
+/// square root plus a division occupy the divider for about 5 cycles per value, which was the
+/// limit of the spring loop; these 18 operations run on the multiply/add ports, vectorise, and
+/// give the same bits on every machine and vector width (no fused multiply-add, no table-based
+/// approximate instruction). `x = 0` gives a large finite value, not infinity; callers that can
+/// meet it check it. NaN stays NaN.
+#[inline(always)]
+pub fn rsqrt(x: Real) -> Real {
+    const MAGIC: u64 = 0x5FE6_EB50_C7B5_37A9;
+    let mut y = Real::from_bits(MAGIC.wrapping_sub(x.to_bits() >> 1));
+    let hx = 0.5 * x;
+    for _ in 0..4 {
+        y = y * (1.5 - hx * y * y);
+    }
+    y
+}
+
 /// A slice of vectors as its flat array of components `[x0, y0, x1, y1, ...]`.
 #[inline(always)]
 pub fn flat(v: &[Vec2]) -> &[Real] {
@@ -244,5 +266,33 @@ mod tests {
             Vec2::new(0.0, 1.0),
             Vec2::new(1.0, 1.0)
         ));
+    }
+
+    #[test]
+    fn rsqrt_within_a_few_ulp_of_the_true_value() {
+        // a log-uniform sweep over 1e-30 .. 1e30 (squared lengths of any scene) plus edge values
+        let mut worst: Real = 0.0;
+        let mut x: Real = 1e-30;
+        while x < 1e30 {
+            for v in [x, x * (1.0 + 1e-12), x * 1.37, x * 2.0, x * 3.999] {
+                let exact = 1.0 / v.sqrt();
+                let rel = ((rsqrt(v) - exact) / exact).abs();
+                worst = worst.max(rel);
+            }
+            x *= 1.618;
+        }
+        assert!(
+            worst < 4.0 * Real::EPSILON,
+            "worst relative error {worst:e}"
+        );
+        for v in [1.0, 4.0, 0.25, 1e-300, 1e300, Real::MIN_POSITIVE] {
+            let exact = 1.0 / v.sqrt();
+            assert!(
+                ((rsqrt(v) - exact) / exact).abs() < 4.0 * Real::EPSILON,
+                "{v:e}"
+            );
+        }
+        assert!(rsqrt(Real::NAN).is_nan());
+        assert!(rsqrt(0.0).is_finite() && rsqrt(0.0) > 1e150);
     }
 }

@@ -16,7 +16,7 @@
 //!   semi-implicit Euler variant, Algorithm 2).
 //! * E. Bitzek et al., *Structural relaxation made simple*, PRL 97, 170201 (2006).
 
-use crate::forces::{ForceField, Isa};
+use crate::forces::{ForceField, Isa, Kick};
 use crate::math::{Real, Vec2, bigger, flat};
 use crate::model::{Packing, ParamError, check_range};
 use serde::{Deserialize, Serialize};
@@ -378,20 +378,23 @@ fn fire(
         let Packing {
             pos, vel, force, ..
         } = pack;
-        if reset {
+        let kick = if reset {
             // FIRE 2.0: step back half a step and stop (x -= dt v / 2, v = 0), then the MD step.
-            ff.advance_and_compute(pos, vel, force, |x, v, f| {
-                let vn = f * c;
-                *x += *v * (-0.5 * dt) + vn * dt;
-                *v = vn;
-            });
+            Kick {
+                keep: None,
+                force: c,
+                back: Some(-0.5 * dt),
+                dt,
+            }
         } else {
-            ff.advance_and_compute(pos, vel, force, |x, v, f| {
-                let vn = *v * keep + f * c;
-                *v = vn;
-                *x += vn * dt;
-            });
-        }
+            Kick {
+                keep: Some(keep),
+                force: c,
+                back: None,
+                dt,
+            }
+        };
+        ff.advance_and_compute(pos, vel, force, kick);
         steps += 1;
     }
 }
@@ -423,10 +426,13 @@ pub fn damped_step(pack: &mut Packing, ff: &mut ForceField, dt: Real, gamma: Rea
     let Packing {
         pos, vel, force, ..
     } = pack;
-    ff.advance_and_compute(pos, vel, force, |x, v, f| {
-        *v = *v * shrink + f * h;
-        *x += *v * dt;
-    });
+    let kick = Kick {
+        keep: Some(shrink),
+        force: h,
+        back: None,
+        dt,
+    };
+    ff.advance_and_compute(pos, vel, force, kick);
     let grow = 1.0 / (1.0 + 0.5 * dt * gamma);
     for (v, f) in pack.vel.iter_mut().zip(&pack.force) {
         *v = (*v + *f * h) * grow;

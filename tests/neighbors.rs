@@ -6,6 +6,7 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
+use softgrain::forces::Kick;
 use softgrain::forces::neighbors::{NeighborList, brute_force_pairs};
 use softgrain::{Real, Vec2};
 
@@ -151,10 +152,13 @@ fn list_stays_complete_over_fast_dynamics_with_the_step_bound() {
         let dt = 0.01;
         for step in 0..300 {
             // plain drift with a little of the force: large, irregular steps
-            a.advance_and_compute(&mut pos, &mut vel, &mut fa, |x, v, f| {
-                *v += f * 1e-5;
-                *x += *v * dt;
-            });
+            let kick = Kick {
+                keep: Some(1.0),
+                force: 1e-5,
+                back: None,
+                dt,
+            };
+            a.advance_and_compute(&mut pos, &mut vel, &mut fa, kick);
             b.compute(&pos, &mut fb);
             let scale = fb.iter().map(|f| f.norm()).fold(1.0, Real::max);
             for (i, (x, y)) in fa.iter().zip(&fb).enumerate() {

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use softgrain::forces::{ForceField, ForceParams, inflation_net_force, segment_term};
+use softgrain::forces::{ForceField, ForceParams, Kick, inflation_net_force, segment_term};
 use softgrain::math::polygon_centroid;
 use softgrain::protocol::{Mode, ProtocolParams, run_replica};
 use softgrain::relax::{Method, RelaxParams, StopReason};
@@ -542,8 +542,9 @@ fn ring_forces_reference(fp: &ForceParams, pos: &[Vec2]) -> Vec<Vec2> {
 fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_sum() {
     let isas = softgrain::forces::Isa::available();
     eprintln!("instruction sets compared: {isas:?}");
-    // n = 24 fills whole lanes; n = 13 leaves a remainder in every ring.
-    for n in [24usize, 13] {
+    // n = 24 fills whole blocks of four points; n = 13, 14 and 15 leave one, two and three
+    // points over in every ring (and odd n starts every other ring mid-vector).
+    for n in [24usize, 13, 14, 15] {
         for friction in [Friction::High, Friction::Zero] {
             for law in [PressureLaw::L0, PressureLaw::Area] {
                 let scene = SceneParams {
@@ -567,13 +568,28 @@ fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_
                     let mut f = vec![Vec2::ZERO; pack.len()];
                     ff.compute(&pack.pos, &mut f);
                     let walls = ff.walls;
-                    // one fused step with a kick, from the same state
-                    let (mut x, mut v, mut g) =
-                        (pack.pos.clone(), vec![Vec2::ZERO; pack.len()], f.clone());
-                    ff.advance_and_compute(&mut x, &mut v, &mut g, |x, v, f| {
-                        *v = f * 1e-6;
-                        *x += *v;
-                    });
+                    // fused steps with every form of kick, from the same state and a nonzero
+                    // velocity
+                    let (mut x, mut v, mut g) = (
+                        pack.pos.clone(),
+                        f.iter().map(|f| f.perp_right() * 1e-7).collect::<Vec<_>>(),
+                        f.clone(),
+                    );
+                    for (keep, back) in [
+                        (None, None),
+                        (Some(0.9), None),
+                        (None, Some(-0.5)),
+                        (Some(0.7), Some(0.3)),
+                    ] {
+                        let kick = Kick {
+                            keep,
+                            force: 1e-6,
+                            back,
+                            dt: 1.0,
+                        };
+                        ff.advance_and_compute(&mut x, &mut v, &mut g, kick);
+                    }
+                    x.extend_from_slice(&v);
                     results.push((isa, f, walls, x, g));
                 }
                 let (_, f0, w0, x0, g0) = &results[0];

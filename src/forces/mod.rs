@@ -12,9 +12,11 @@
 //! list for contacts). [`ForceField::energy`] and [`ForceField::pair_forces`] reuse the same
 //! kernels for tests and observables. Nothing here allocates per step.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 pub mod neighbors;
 
-use crate::math::{Real, Vec2, bigger, flat, flat_mut};
+use crate::math::{Real, Vec2, bigger, flat, flat_mut, rsqrt};
 use crate::model::{Friction, PressureLaw, SceneParams};
 pub use neighbors::NeighborList;
 use std::collections::BTreeMap;
@@ -147,9 +149,9 @@ pub fn point_term(pa: Vec2, pb: Vec2, dc: Real, kc: Real) -> Option<(Vec2, Real)
     let d = pa - pb;
     let r2 = d.norm2();
     if r2 < dc * dc && r2 > 0.0 {
-        let r = r2.sqrt();
-        let s = dc - r;
-        Some((d * (kc * s / r), 0.5 * kc * s * s))
+        let inv = rsqrt(r2);
+        let s = dc - r2 * inv;
+        Some((d * (kc * (dc * inv - 1.0)), 0.5 * kc * s * s))
     } else {
         None
     }
@@ -170,9 +172,9 @@ pub fn segment_term(a: Vec2, p: Vec2, q: Vec2, dc: Real, kc: Real) -> Option<(Ve
     let d = a - (p + e * t);
     let r2 = d.norm2();
     if r2 < dc * dc && r2 > 0.0 {
-        let r = r2.sqrt();
-        let s = dc - r;
-        Some((d * (kc * s / r), t, 0.5 * kc * s * s))
+        let inv = rsqrt(r2);
+        let s = dc - r2 * inv;
+        Some((d * (kc * (dc * inv - 1.0)), t, 0.5 * kc * s * s))
     } else {
         None
     }
@@ -237,6 +239,50 @@ impl Isa {
     }
 }
 
+/// The integrator update of one step, applied to every Cartesian component of every point (x,
+/// v: a component of a position and of its velocity, f: of the force from the last evaluation):
+///
+/// `v' = keep v + force f` (just `force f` when `keep` is `None`: a restart from rest), then
+/// `x' = x + back v + dt v'` (`x + dt v'` when `back` is `None`).
+///
+/// FIRE's steps, its restarts (FIRE 2.0's half step back) and damped Verlet's first half are all
+/// of this form; a plain description rather than a closure lets the vector kernels take it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Kick {
+    /// Factor on the old velocity (`None`: the old velocity is dropped).
+    pub keep: Option<Real>,
+    /// Factor on the force.
+    pub force: Real,
+    /// Factor on the old velocity in the position update (`None`: none).
+    pub back: Option<Real>,
+    /// Factor on the new velocity in the position update.
+    pub dt: Real,
+}
+
+/// One component of [`Kick`]; returns the step `x' - x`.
+#[inline(always)]
+fn kick_one<const KEEP: bool, const BACK: bool>(
+    k: &Kick,
+    x: &mut Real,
+    v: &mut Real,
+    f: Real,
+) -> Real {
+    let vn = if KEEP {
+        *v * k.keep.unwrap_or(0.0) + f * k.force
+    } else {
+        f * k.force
+    };
+    let old = *x;
+    let xn = if BACK {
+        old + (*v * k.back.unwrap_or(0.0) + vn * k.dt)
+    } else {
+        old + vn * k.dt
+    };
+    *x = xn;
+    *v = vn;
+    xn - old
+}
+
 impl ForceField {
     /// A force field with an empty list (built on first use).
     pub fn new(params: ForceParams, skin: Real) -> Self {
@@ -284,7 +330,7 @@ impl ForceField {
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe { rings_avx2(params, sc, pos, force, &mut acc) },
+            Isa::Avx2 => unsafe { rings_avx2(params, pos, force, &mut acc) },
             _ => rings(params, sc, pos, force, &mut acc),
         }
         self.finish(pos, force, acc, None);
@@ -301,12 +347,27 @@ impl ForceField {
     /// way): the Verlet list is kept valid by adding up the largest step of each kick, and checks
     /// against its reference positions only when that bound reaches the skin. Debug builds
     /// check the bound against the exact displacement at every step.
-    pub fn advance_and_compute<K: FnMut(&mut Real, &mut Real, Real)>(
+    pub fn advance_and_compute(
         &mut self,
         pos: &mut [Vec2],
         vel: &mut [Vec2],
         force: &mut [Vec2],
-        kick: K,
+        kick: Kick,
+    ) {
+        match (kick.keep.is_some(), kick.back.is_some()) {
+            (true, false) => self.advance::<true, false>(pos, vel, force, &kick),
+            (true, true) => self.advance::<true, true>(pos, vel, force, &kick),
+            (false, false) => self.advance::<false, false>(pos, vel, force, &kick),
+            (false, true) => self.advance::<false, true>(pos, vel, force, &kick),
+        }
+    }
+
+    fn advance<const KEEP: bool, const BACK: bool>(
+        &mut self,
+        pos: &mut [Vec2],
+        vel: &mut [Vec2],
+        force: &mut [Vec2],
+        kick: &Kick,
     ) {
         let mut acc = RingAcc::new();
         self.scratch.fit(self.params.n_points);
@@ -314,8 +375,10 @@ impl ForceField {
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe { rings_kick_avx2(params, sc, pos, vel, force, kick, &mut acc) },
-            _ => rings_kick(params, sc, pos, vel, force, kick, &mut acc),
+            Isa::Avx2 => unsafe {
+                rings_kick_avx2::<KEEP, BACK>(params, pos, vel, force, kick, &mut acc)
+            },
+            _ => rings_kick::<KEEP, BACK>(params, sc, pos, vel, force, kick, &mut acc),
         }
         let step = acc.step_bound();
         self.finish(pos, force, acc, Some(step));
@@ -503,14 +566,13 @@ fn rings(
 
 /// The kick and ring pass of [`ForceField::advance_and_compute`].
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
+fn rings_kick<const KEEP: bool, const BACK: bool>(
     params: &ForceParams,
     sc: &mut RingScratch,
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
-    mut kick: K,
+    kick: &Kick,
     acc: &mut RingAcc,
 ) {
     let n = params.n_points;
@@ -529,50 +591,55 @@ fn rings_kick<K: FnMut(&mut Real, &mut Real, Real)>(
             .zip(fs[..whole].chunks_exact(LANES))
         {
             for k in 0..LANES {
-                let old = xc[k];
-                kick(&mut xc[k], &mut vc[k], fc[k]);
-                let e = xc[k] - old;
+                let e = kick_one::<KEEP, BACK>(kick, &mut xc[k], &mut vc[k], fc[k]);
                 st[k] = bigger(st[k], e * e);
             }
         }
         // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
         for j in whole..m {
-            let old = xs[j];
-            kick(&mut xs[j], &mut vs[j], fs[j]);
-            let e = xs[j] - old;
+            let e = kick_one::<KEEP, BACK>(kick, &mut xs[j], &mut vs[j], fs[j]);
             st[j - whole] = bigger(st[j - whole], e * e);
         }
         one_ring(params, sc, ring, fring, acc);
     }
 }
 
-/// [`rings`] compiled for AVX2.
+/// [`rings`] with the AVX2 ring kernel.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn rings_avx2(
-    params: &ForceParams,
-    sc: &mut RingScratch,
-    pos: &[Vec2],
-    force: &mut [Vec2],
-    acc: &mut RingAcc,
-) {
-    rings(params, sc, pos, force, acc)
+fn rings_avx2(params: &ForceParams, pos: &[Vec2], force: &mut [Vec2], acc: &mut RingAcc) {
+    let n = params.n_points;
+    for (ring, fring) in pos.chunks_exact(n).zip(force.chunks_exact_mut(n)) {
+        match params.law {
+            PressureLaw::L0 => avx2::ring_forces::<false>(params, ring, fring, acc),
+            PressureLaw::Area => avx2::ring_forces::<true>(params, ring, fring, acc),
+        }
+    }
 }
 
-/// [`rings_kick`] compiled for AVX2.
+/// [`rings_kick`] with the AVX2 kernels.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn rings_kick_avx2<K: FnMut(&mut Real, &mut Real, Real)>(
+fn rings_kick_avx2<const KEEP: bool, const BACK: bool>(
     params: &ForceParams,
-    sc: &mut RingScratch,
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
-    kick: K,
+    kick: &Kick,
     acc: &mut RingAcc,
 ) {
-    rings_kick(params, sc, pos, vel, force, kick, acc)
+    let n = params.n_points;
+    for ((ring, vring), fring) in pos
+        .chunks_exact_mut(n)
+        .zip(vel.chunks_exact_mut(n))
+        .zip(force.chunks_exact_mut(n))
+    {
+        avx2::kick_ring::<KEEP, BACK>(kick, ring, vring, fring, acc);
+        match params.law {
+            PressureLaw::L0 => avx2::ring_forces::<false>(params, ring, fring, acc),
+            PressureLaw::Area => avx2::ring_forces::<true>(params, ring, fring, acc),
+        }
+    }
 }
 
 /// What the ring pass accumulates across rings.
@@ -809,10 +876,9 @@ fn contacts_high(
             cs.r2[m] = r2;
             m += usize::from(r2 < dc2 && r2 > 0.0);
         }
-        // force factor kc (dc - r) / r, stored over r2
+        // force factor kc (dc - r) / r = kc (dc / r - 1), stored over r2 (as in `point_term`)
         for r2 in &mut cs.r2[..m] {
-            let r = r2.sqrt();
-            *r2 = kc * (dc - r) / r;
+            *r2 = kc * (dc * rsqrt(*r2) - 1.0);
         }
         for j in 0..m {
             let (a, b) = block[cs.idx[j] as usize];

@@ -1,0 +1,264 @@
+//! The ring pass written with AVX2 intrinsics (x86-64 only, chosen at run time).
+//!
+//! The portable ring pass ([`super::ring_forces`]) is left to the compiler's vectoriser, which
+//! handles its interleaved `(x, y)` layout with many shuffles: measured, its spring-vector and
+//! force-assembly loops took as long as the spring loop with its square root and division. Here
+//! the same arithmetic works on the interleaved positions directly: a spring vector is one
+//! subtraction of the positions shifted by one point, `|d|^2` one horizontal add, and the force
+//! of a point `g_i + h_{i-1}` one lane shuffle. Every value is computed by the same IEEE
+//! operations in the same order as in the portable pass, and sums use the same lanes, so both
+//! give identical bits (`tests/physics.rs` checks it on whole rings and on rings with a
+//! remainder).
+
+use super::{ForceParams, Kick, RingAcc};
+use crate::math::{Real, Vec2, bigger, flat, flat_mut};
+use std::arch::x86_64::*;
+
+/// Constants of one ring pass, broadcast.
+struct Consts {
+    eps: __m256d,
+    l0: __m256d,
+    one: __m256d,
+    q: __m256d,
+    h: __m256d,
+    hi: __m256d,
+    kw: __m256d,
+    zero: __m256d,
+    /// Flips the sign of the y components: `w = (y q, -x q)` from the swapped vector.
+    neg_y: __m256d,
+}
+
+#[target_feature(enable = "avx2")]
+fn consts<const AREA: bool>(fp: &ForceParams) -> Consts {
+    let q = if AREA { 0.5 * fp.p } else { 0.5 * fp.p * fp.l0 };
+    let h = 0.5 * fp.dc;
+    Consts {
+        eps: _mm256_set1_pd(fp.eps),
+        l0: _mm256_set1_pd(fp.l0),
+        one: _mm256_set1_pd(1.0),
+        q: _mm256_set1_pd(q),
+        h: _mm256_set1_pd(h),
+        hi: _mm256_set1_pd(fp.box_size - h),
+        kw: _mm256_set1_pd(fp.kw),
+        zero: _mm256_setzero_pd(),
+        neg_y: _mm256_set_pd(-0.0, 0.0, -0.0, 0.0),
+    }
+}
+
+/// The scalar spring of the portable pass: `(g_s, h_s, l_s^2)` of the spring from `p` to `q`.
+#[inline(always)]
+fn spring<const AREA: bool>(fp: &ForceParams, p: Vec2, q: Vec2) -> ([Real; 2], [Real; 2], Real) {
+    let (x, y) = (q.x - p.x, q.y - p.y);
+    let d2 = x * x + y * y;
+    let inv = 1.0 / d2.sqrt();
+    let t = fp.eps * (1.0 - fp.l0 * inv);
+    let qq = if AREA {
+        0.5 * fp.p
+    } else {
+        0.5 * fp.p * fp.l0 * inv
+    };
+    let (ax, ay) = (x * t, y * t);
+    let (wx, wy) = (y * qq, -x * qq);
+    ([ax + wx, ay + wy], [wx - ax, wy - ay], d2)
+}
+
+/// The scalar wall term of one component, as in the portable pass: returns the force component
+/// and adds the wall pushes to lane `k`.
+#[inline(always)]
+fn component(
+    fp: &ForceParams,
+    c: Real,
+    gh: Real,
+    k: usize,
+    lo: &mut [Real; 4],
+    up: &mut [Real; 4],
+) -> Real {
+    let h = 0.5 * fp.dc;
+    let hi = fp.box_size - h;
+    let pos0 = |g: Real| if g > 0.0 { g } else { 0.0 };
+    let (a, b) = (fp.kw * pos0(h - c), fp.kw * pos0(c - hi));
+    lo[k] += a;
+    up[k] += b;
+    gh + (a - b)
+}
+
+/// Springs, pressure and walls of one ring (overwrites `fring`), bitwise equal to
+/// [`super::ring_forces`].
+#[target_feature(enable = "avx2")]
+pub(super) fn ring_forces<const AREA: bool>(
+    fp: &ForceParams,
+    ring: &[Vec2],
+    fring: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    let n = ring.len();
+    assert!(n >= 3 && fring.len() == n);
+    let c = consts::<AREA>(fp);
+    let xs = flat(ring);
+    let fs = flat_mut(fring);
+    let nb = n / 4;
+    // h of the closing spring n-1, which acts on point 0, in the upper lane
+    let (_, hl, _) = spring::<AREA>(fp, ring[n - 1], ring[0]);
+    let mut hprev = _mm256_set_pd(hl[1], hl[0], 0.0, 0.0);
+    let mut lo = c.zero;
+    let mut up = c.zero;
+    let mut lm = c.zero;
+    let xp = xs.as_ptr();
+    let fp_out = fs.as_mut_ptr();
+    for b in 0..nb {
+        let j = 8 * b;
+        // SAFETY: j + 8 <= 2n, and j + 10 <= 2n unless this block ends the ring, when the last
+        // point's successor is point 0 (loaded separately).
+        let (x0, x1, x2, x3) = unsafe {
+            let x0 = _mm256_loadu_pd(xp.add(j));
+            let x1 = _mm256_loadu_pd(xp.add(j + 4));
+            let x2 = _mm256_loadu_pd(xp.add(j + 2));
+            let x3 = if j + 8 < 2 * n {
+                _mm256_loadu_pd(xp.add(j + 6))
+            } else {
+                _mm256_loadu2_m128d(xp, xp.add(j + 6))
+            };
+            (x0, x1, x2, x3)
+        };
+        // springs 4b, 4b+1 (d01) and 4b+2, 4b+3 (d23), interleaved (x, y)
+        let d01 = _mm256_sub_pd(x2, x0);
+        let d23 = _mm256_sub_pd(x3, x1);
+        // [l2_0, l2_2, l2_1, l2_3] of the block
+        let l2 = _mm256_hadd_pd(_mm256_mul_pd(d01, d01), _mm256_mul_pd(d23, d23));
+        lm = _mm256_max_pd(l2, lm);
+        let inv = _mm256_div_pd(c.one, _mm256_sqrt_pd(l2));
+        let t = _mm256_mul_pd(c.eps, _mm256_sub_pd(c.one, _mm256_mul_pd(c.l0, inv)));
+        let q = if AREA { c.q } else { _mm256_mul_pd(c.q, inv) };
+        // per component: [t_0, t_0, t_1, t_1] and [t_2, t_2, t_3, t_3]
+        let (t01, t23) = (_mm256_unpacklo_pd(t, t), _mm256_unpackhi_pd(t, t));
+        let (q01, q23) = (_mm256_unpacklo_pd(q, q), _mm256_unpackhi_pd(q, q));
+        let a01 = _mm256_mul_pd(d01, t01);
+        let a23 = _mm256_mul_pd(d23, t23);
+        // w = (y q, -x q): swap within each point, scale, flip the y sign (exact)
+        let w01 = _mm256_xor_pd(_mm256_mul_pd(_mm256_permute_pd(d01, 0b0101), q01), c.neg_y);
+        let w23 = _mm256_xor_pd(_mm256_mul_pd(_mm256_permute_pd(d23, 0b0101), q23), c.neg_y);
+        let (g01, h01) = (_mm256_add_pd(a01, w01), _mm256_sub_pd(w01, a01));
+        let (g23, h23) = (_mm256_add_pd(a23, w23), _mm256_sub_pd(w23, a23));
+        // h_{i-1} at points 4b, 4b+1 and 4b+2, 4b+3
+        let hp01 = _mm256_permute2f128_pd(hprev, h01, 0x21);
+        let hp23 = _mm256_permute2f128_pd(h01, h23, 0x21);
+        hprev = h23;
+        let f0 = walls(&c, x0, _mm256_add_pd(g01, hp01), &mut lo, &mut up);
+        let f1 = walls(&c, x1, _mm256_add_pd(g23, hp23), &mut lo, &mut up);
+        // SAFETY: j + 8 <= 2n = fs.len()
+        unsafe {
+            _mm256_storeu_pd(fp_out.add(j), f0);
+            _mm256_storeu_pd(fp_out.add(j + 4), f1);
+        }
+    }
+    let mut lo_a = [0.0; 4];
+    let mut up_a = [0.0; 4];
+    let mut lm_a = [0.0; 4];
+    // SAFETY: 4-element arrays
+    unsafe {
+        _mm256_storeu_pd(lo_a.as_mut_ptr(), lo);
+        _mm256_storeu_pd(up_a.as_mut_ptr(), up);
+        _mm256_storeu_pd(lm_a.as_mut_ptr(), lm);
+    }
+    // the remaining points (n mod 4), as the portable pass: whole (x, y, x, y) chunks from the
+    // ring start, then a last point in lanes 0 and 1
+    let mut hp = {
+        let mut a = [0.0; 4];
+        // SAFETY: 4-element array
+        unsafe { _mm256_storeu_pd(a.as_mut_ptr(), hprev) };
+        [a[2], a[3]]
+    };
+    let mut l2m = bigger(bigger(lm_a[0], lm_a[1]), bigger(lm_a[2], lm_a[3]));
+    for i in 4 * nb..n {
+        let (g, h, d2) = spring::<AREA>(fp, ring[i], ring[(i + 1) % n]);
+        l2m = bigger(l2m, d2);
+        let k0 = (2 * i) % 4;
+        for cc in 0..2 {
+            fs[2 * i + cc] = component(
+                fp,
+                xs[2 * i + cc],
+                g[cc] + hp[cc],
+                k0 + cc,
+                &mut lo_a,
+                &mut up_a,
+            );
+        }
+        hp = h;
+    }
+    acc.walls.left += lo_a[0] + lo_a[2];
+    acc.walls.bottom += lo_a[1] + lo_a[3];
+    acc.walls.right += up_a[0] + up_a[2];
+    acc.walls.top += up_a[1] + up_a[3];
+    acc.l2max = bigger(acc.l2max, l2m);
+}
+
+/// Walls of one chunk `(x, y, x, y)` at positions `x` added to the spring forces `gh`.
+#[inline(always)]
+fn walls(c: &Consts, x: __m256d, gh: __m256d, lo: &mut __m256d, up: &mut __m256d) -> __m256d {
+    // SAFETY (of the intrinsics): only inlined into the AVX2 functions of this module
+    unsafe {
+        let a = _mm256_mul_pd(c.kw, _mm256_max_pd(_mm256_sub_pd(c.h, x), c.zero));
+        let b = _mm256_mul_pd(c.kw, _mm256_max_pd(_mm256_sub_pd(x, c.hi), c.zero));
+        *lo = _mm256_add_pd(*lo, a);
+        *up = _mm256_add_pd(*up, b);
+        _mm256_add_pd(gh, _mm256_sub_pd(a, b))
+    }
+}
+
+/// The kick of one ring, bitwise equal to the portable kick: `v' = keep v + force f` (or
+/// `force f`), `x' = x + back v + dt v'` (or `x + dt v'`); the largest squared step per lane
+/// into `acc`.
+#[target_feature(enable = "avx2")]
+pub(super) fn kick_ring<const KEEP: bool, const BACK: bool>(
+    k: &Kick,
+    ring: &mut [Vec2],
+    vring: &mut [Vec2],
+    fring: &[Vec2],
+    acc: &mut RingAcc,
+) {
+    let (xs, vs, fs) = (flat_mut(ring), flat_mut(vring), flat(fring));
+    let m = xs.len();
+    assert!(vs.len() == m && fs.len() == m);
+    let keep = _mm256_set1_pd(k.keep.unwrap_or(0.0));
+    let cf = _mm256_set1_pd(k.force);
+    let back = _mm256_set1_pd(k.back.unwrap_or(0.0));
+    let dt = _mm256_set1_pd(k.dt);
+    // SAFETY: a 4-element array
+    let mut stv = unsafe { _mm256_loadu_pd(acc.step2.as_ptr()) };
+    let whole = m / 4 * 4;
+    let (xp, vp, fp) = (xs.as_mut_ptr(), vs.as_mut_ptr(), fs.as_ptr());
+    let mut j = 0;
+    while j < whole {
+        // SAFETY: j + 4 <= m for all three arrays
+        unsafe {
+            let x = _mm256_loadu_pd(xp.add(j));
+            let v = _mm256_loadu_pd(vp.add(j));
+            let f = _mm256_loadu_pd(fp.add(j));
+            let vn = if KEEP {
+                _mm256_add_pd(_mm256_mul_pd(v, keep), _mm256_mul_pd(f, cf))
+            } else {
+                _mm256_mul_pd(f, cf)
+            };
+            let xn = if BACK {
+                _mm256_add_pd(
+                    x,
+                    _mm256_add_pd(_mm256_mul_pd(v, back), _mm256_mul_pd(vn, dt)),
+                )
+            } else {
+                _mm256_add_pd(x, _mm256_mul_pd(vn, dt))
+            };
+            let e = _mm256_sub_pd(xn, x);
+            stv = _mm256_max_pd(_mm256_mul_pd(e, e), stv);
+            _mm256_storeu_pd(xp.add(j), xn);
+            _mm256_storeu_pd(vp.add(j), vn);
+        }
+        j += 4;
+    }
+    // SAFETY: a 4-element array
+    unsafe { _mm256_storeu_pd(acc.step2.as_mut_ptr(), stv) };
+    // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
+    for j in whole..m {
+        let e = super::kick_one::<KEEP, BACK>(k, &mut xs[j], &mut vs[j], fs[j]);
+        acc.step2[j - whole] = bigger(acc.step2[j - whole], e * e);
+    }
+}
