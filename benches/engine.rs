@@ -78,6 +78,7 @@ fn throughput(
     p_l0: Real,
     steps: u64,
     reps: usize,
+    fused: bool,
 ) -> (Real, u64) {
     let rp = RelaxParams {
         tol: 1e-15,
@@ -95,6 +96,7 @@ fn throughput(
             },
             rp.skin * scene.dc(),
         );
+        ff.fused = fused;
         let c = RelaxContext {
             tol_abs: 0.0,
             ..ctx(scene, &rp, p_l0)
@@ -104,6 +106,15 @@ fn throughput(
         best = best.min(t.elapsed().as_secs_f64());
         assert_eq!(out.steps, steps, "{}", out.stop);
         builds = ff.nl.builds;
+        if std::env::var_os("BENCH_DIAG").is_some() {
+            eprintln!(
+                "{} points, fused {fused}: {} builds, {} resumes, {} redos in {steps} steps",
+                start.len(),
+                ff.nl.builds,
+                ff.resumes,
+                ff.redos
+            );
+        }
     }
     ((steps as Real * start.len() as Real) / best, builds)
 }
@@ -232,7 +243,7 @@ fn main() {
 
     // 1. throughput on the dense state (perturbed by starting at 50 with P*l0 = 60: moving).
     let n_steps = if quick { 2000 } else { 10_000 };
-    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps, 3);
+    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps, 3, true);
     println!(
         "| FIRE steps on the bench scene (N = 50): point-steps/s | {tp:.3e} ({builds} list builds in {n_steps} steps) |"
     );
@@ -333,14 +344,14 @@ fn main() {
     }
 
     // 3. scaling with N at equal area fraction: the N = 50 packing relaxed at P*l0 = 50, tiled
-    // k x k in a box of side k L, then stepped with FIRE at P*l0 = 60 exactly as the throughput
-    // row above (the k = 1 row is that measurement repeated): every N runs the same dynamics,
-    // in motion, with its list rebuilds.
+    // k x k in a box of side k L and relaxed again at 50 (to 1e-3, or 15000 steps), then stepped with FIRE at
+    // P*l0 = 60 as the throughput row above: every N runs the same dynamics, in motion, with its
+    // list rebuilds.
     println!();
     println!(
-        "| N | points | point-steps/s | ns per point-step | list builds | memory triad at this size |"
+        "| N | points | point-steps/s | ns per point-step | same, as separate passes | list builds | memory triad at this size |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let sizes = [1usize, 2, 4, 8];
     let cases: Vec<(SceneParams, Packing)> = sizes
         .iter()
@@ -350,29 +361,62 @@ fn main() {
                 box_size: scene.box_size * k as Real,
                 ..scene.clone()
             };
-            (s, tile(&at50, k))
+            let mut big = tile(&at50, k);
+            if k > 1 {
+                // the seams between tiles (walls in the N = 50 box, membranes here) are not in
+                // balance: relax the tiling at P*l0 = 50 first, so that every N starts from a
+                // packing in balance at 50, as the N = 50 row does
+                let rp = RelaxParams {
+                    tol: 1e-3,
+                    max_steps: 15_000,
+                    ..Default::default()
+                };
+                let mut ff = ForceField::new(ForceParams::new(&s, 50.0), rp.skin * s.dc());
+                let t = Instant::now();
+                let out = relax(&mut big, &mut ff, &rp, ctx(&s, &rp, 50.0));
+                eprintln!(
+                    "N = {}: tiling relaxed at P*l0 = 50 ({}, {} steps, residual {:.2e}) in {:.1} s",
+                    s.n_membranes,
+                    out.stop,
+                    out.steps,
+                    out.residual,
+                    t.elapsed().as_secs_f64()
+                );
+                assert!(!out.stop.is_fatal(), "{}", out.stop);
+                big.vel.iter_mut().for_each(|v| *v = Vec2::ZERO);
+            }
+            (s, big)
         })
         .collect();
-    // interleaved rounds, best per size (see above)
+    // Every N takes the same steps of the same dynamics (the first SCALING_STEPS after the
+    // jump to 60, with the list rebuilds they need), repeated for small N so that each timing
+    // covers at least 4e6 point-steps; interleaved rounds, best per size and kind of step (see
+    // above). (Running a fixed number of point-steps instead would compare the violent first
+    // steps at N = 3200 with the calm late ones at N = 50.)
+    const SCALING_STEPS: u64 = 250;
     let mut best = vec![(0.0 as Real, 0u64); cases.len()];
+    let mut best_passes = vec![0.0 as Real; cases.len()];
     for _round in 0..if quick { 1 } else { 5 } {
         for (i, (s, big)) in cases.iter().enumerate() {
-            let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
-            let (tp, builds) = throughput(s, big, 60.0, steps, 1);
+            let reps = (4e6 / (big.len() as Real * SCALING_STEPS as Real)).ceil() as usize;
+            let (tp, builds) = throughput(s, big, 60.0, SCALING_STEPS, reps, true);
             if tp > best[i].0 {
                 best[i] = (tp, builds);
             }
+            let (tp, _) = throughput(s, big, 60.0, SCALING_STEPS, reps, false);
+            best_passes[i] = best_passes[i].max(tp);
         }
     }
     for (i, (s, big)) in cases.iter().enumerate() {
-        let steps = ((if quick { 4e6 } else { 4e7 }) / big.len() as Real).ceil() as u64;
+        let steps = SCALING_STEPS;
         let (tp, builds) = best[i];
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {} in {} steps | {:.0} GB/s |",
+            "| {} | {} | {:.3e} | {:.2} | {:.2} | {} in {} steps | {:.0} GB/s |",
             s.n_membranes,
             big.len(),
             tp,
             1e9 / tp,
+            1e9 / best_passes[i],
             builds,
             steps,
             triad_gbs(big.len())

@@ -16,8 +16,8 @@
 //!   semi-implicit Euler variant, Algorithm 2).
 //! * E. Bitzek et al., *Structural relaxation made simple*, PRL 97, 170201 (2006).
 
-use crate::forces::{ForceField, Isa, Kick};
-use crate::math::{Real, Vec2, bigger, flat};
+use crate::forces::{ForceField, Kick, PassStats};
+use crate::math::{Real, Vec2};
 use crate::model::{Packing, ParamError, check_range};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -185,134 +185,6 @@ fn escaped(pack: &Packing) -> Option<String> {
     None
 }
 
-/// F.v, sum |F|^2, sum |v|^2 and max |F|^2 in one pass over the flat component arrays, with
-/// eight fixed lanes (so that the sums are the same whatever vector width the compiler picks);
-/// a NaN anywhere makes the sums NaN (checked by the caller).
-#[inline(always)]
-fn fire_stats_body(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
-    const L: usize = 8;
-    let (f, v) = (flat(force), flat(vel));
-    let mut fv = [0.0; L];
-    let mut ff = [0.0; L];
-    let mut vv = [0.0; L];
-    let mut fm = [0.0 as Real; L / 2];
-    let fc = f.chunks_exact(L);
-    let vc = v.chunks_exact(L);
-    let (fr, vr) = (fc.remainder(), vc.remainder());
-    for (f, v) in fc.zip(vc) {
-        let mut q = [0.0; L];
-        for k in 0..L {
-            q[k] = f[k] * f[k];
-            fv[k] += f[k] * v[k];
-            ff[k] += q[k];
-            vv[k] += v[k] * v[k];
-        }
-        for k in 0..L / 2 {
-            fm[k] = bigger(fm[k], q[2 * k] + q[2 * k + 1]);
-        }
-    }
-    // the remainder: whole points (x, y pairs), in lanes from 0
-    for (k, (f, v)) in fr.chunks_exact(2).zip(vr.chunks_exact(2)).enumerate() {
-        let q = [f[0] * f[0], f[1] * f[1]];
-        for c in 0..2 {
-            fv[2 * k + c] += f[c] * v[c];
-            ff[2 * k + c] += q[c];
-            vv[2 * k + c] += v[c] * v[c];
-        }
-        fm[k] = bigger(fm[k], q[0] + q[1]);
-    }
-    let sum = |a: [Real; L]| ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
-    let f2sum = sum(ff);
-    let fmax2 = if f2sum.is_finite() {
-        bigger(bigger(fm[0], fm[1]), bigger(fm[2], fm[3]))
-    } else {
-        Real::NAN
-    };
-    (sum(fv), f2sum, sum(vv), fmax2)
-}
-
-/// [`fire_stats_body`] in AVX2 intrinsics (the compiler's version of the body spilled its
-/// accumulators and mixed scalar and vector code): the same products and sums in the same lanes,
-/// so the same bits.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn fire_stats_avx2(force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
-    use std::arch::x86_64::*;
-    const L: usize = 8;
-    let (f, v) = (flat(force), flat(vel));
-    assert_eq!(f.len(), v.len());
-    let whole = f.len() / L * L;
-    let z = _mm256_setzero_pd();
-    let (mut fv0, mut fv1, mut ff0, mut ff1, mut vv0, mut vv1, mut fm) = (z, z, z, z, z, z, z);
-    let (fp, vp) = (f.as_ptr(), v.as_ptr());
-    let mut j = 0;
-    while j < whole {
-        // SAFETY: j + 8 <= whole <= len of both arrays
-        let (f0, f1, v0, v1) = unsafe {
-            (
-                _mm256_loadu_pd(fp.add(j)),
-                _mm256_loadu_pd(fp.add(j + 4)),
-                _mm256_loadu_pd(vp.add(j)),
-                _mm256_loadu_pd(vp.add(j + 4)),
-            )
-        };
-        let (q0, q1) = (_mm256_mul_pd(f0, f0), _mm256_mul_pd(f1, f1));
-        fv0 = _mm256_add_pd(fv0, _mm256_mul_pd(f0, v0));
-        fv1 = _mm256_add_pd(fv1, _mm256_mul_pd(f1, v1));
-        ff0 = _mm256_add_pd(ff0, q0);
-        ff1 = _mm256_add_pd(ff1, q1);
-        vv0 = _mm256_add_pd(vv0, _mm256_mul_pd(v0, v0));
-        vv1 = _mm256_add_pd(vv1, _mm256_mul_pd(v1, v1));
-        // |F|^2 of the four points (in the order 0, 2, 1, 3: a maximum does not care)
-        fm = _mm256_max_pd(_mm256_hadd_pd(q0, q1), fm);
-        j += L;
-    }
-    let st = |a: __m256d, b: __m256d| {
-        let mut o = [0.0; L];
-        // SAFETY: an 8-element array
-        unsafe {
-            _mm256_storeu_pd(o.as_mut_ptr(), a);
-            _mm256_storeu_pd(o.as_mut_ptr().add(4), b);
-        }
-        o
-    };
-    let (mut fva, mut ffa, mut vva) = (st(fv0, fv1), st(ff0, ff1), st(vv0, vv1));
-    let fmo = st(fm, z);
-    let mut fma = [fmo[0], fmo[1], fmo[2], fmo[3]];
-    // the remainder: whole points (x, y pairs), in lanes from 0, as in the portable body
-    for (k, (f, v)) in f[whole..]
-        .chunks_exact(2)
-        .zip(v[whole..].chunks_exact(2))
-        .enumerate()
-    {
-        let q = [f[0] * f[0], f[1] * f[1]];
-        for c in 0..2 {
-            fva[2 * k + c] += f[c] * v[c];
-            ffa[2 * k + c] += q[c];
-            vva[2 * k + c] += v[c] * v[c];
-        }
-        fma[k] = bigger(fma[k], q[0] + q[1]);
-    }
-    let sum = |a: [Real; L]| ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
-    let f2sum = sum(ffa);
-    let fmax2 = if f2sum.is_finite() {
-        bigger(bigger(fma[0], fma[1]), bigger(fma[2], fma[3]))
-    } else {
-        Real::NAN
-    };
-    (sum(fva), f2sum, sum(vva), fmax2)
-}
-
-/// [`fire_stats_body`] on the instruction set the force field uses (same bits on all).
-fn fire_stats(isa: Isa, force: &[Vec2], vel: &[Vec2]) -> (Real, Real, Real, Real) {
-    match isa {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-        Isa::Avx2 => unsafe { fire_stats_avx2(force, vel) },
-        _ => fire_stats_body(force, vel),
-    }
-}
-
 /// Everything a relaxation needs besides the state.
 #[derive(Clone, Copy, Debug)]
 pub struct RelaxContext {
@@ -402,9 +274,15 @@ fn fire(
     let mut alpha = ALPHA0;
     let mut n_pos: u64 = 0;
     ff.compute(&pack.pos, &mut pack.force);
+    let mut stats = ff.stats(&pack.force, &pack.vel);
     let mut steps: u64 = 0;
     loop {
-        let (fv, f2sum, v2sum, fmax2) = fire_stats(ff.isa, &pack.force, &pack.vel);
+        let PassStats {
+            fv,
+            f2sum,
+            v2sum,
+            fmax2,
+        } = stats;
         let fmax = fmax2.sqrt();
         if let Some(out) = check(pack, steps, fmax, ctx.tol_abs, rp.max_steps) {
             return out;
@@ -459,7 +337,7 @@ fn fire(
                 dt,
             }
         };
-        ff.advance_and_compute(pos, vel, force, kick);
+        stats = ff.advance_and_compute(pos, vel, force, kick);
         steps += 1;
     }
 }
@@ -507,44 +385,4 @@ pub fn damped_step(pack: &mut Packing, ff: &mut ForceField, dt: Real, gamma: Rea
 /// The damping rate gamma of a scene: `damping * sqrt(k_max / m)`.
 pub fn damping_rate(rp: &RelaxParams, mass: Real, k_max: Real) -> Real {
     rp.damping * (k_max / mass).sqrt()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use rand::{RngExt, SeedableRng};
-
-    /// FIRE's reductions give the same bits on every instruction set, for every remainder of the
-    /// eight lanes, and agree with plain sums; a NaN force is reported.
-    #[test]
-    fn fire_stats_same_bits_on_every_instruction_set() {
-        let mut g = rand_pcg::Pcg64::seed_from_u64(7);
-        for points in (1..40).chain([3200, 3201]) {
-            let mut r = || Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5) * 1e3;
-            let f: Vec<Vec2> = (0..points).map(|_| r()).collect();
-            let v: Vec<Vec2> = (0..points).map(|_| r() * 1e-3).collect();
-            let base = fire_stats(Isa::Portable, &f, &v);
-            for isa in Isa::available() {
-                let s = fire_stats(isa, &f, &v);
-                assert_eq!(
-                    [s.0.to_bits(), s.1.to_bits(), s.2.to_bits(), s.3.to_bits()],
-                    [base.0.to_bits(), base.1.to_bits(), base.2.to_bits(), base.3.to_bits()],
-                    "{isa:?}, {points} points"
-                );
-            }
-            let fv: Real = f.iter().zip(&v).map(|(a, b)| a.dot(*b)).sum();
-            let ff: Real = f.iter().map(|a| a.norm2()).sum();
-            let vv: Real = v.iter().map(|a| a.norm2()).sum();
-            let fm = f.iter().map(|a| a.norm2()).fold(0.0, Real::max);
-            assert!((base.0 - fv).abs() <= 1e-12 * ff.sqrt() * vv.sqrt());
-            assert!((base.1 - ff).abs() <= 1e-13 * ff);
-            assert!((base.2 - vv).abs() <= 1e-13 * vv);
-            assert_eq!(base.3, fm);
-            let mut bad = f.clone();
-            bad[points / 2].y = Real::NAN;
-            for isa in Isa::available() {
-                assert!(fire_stats(isa, &bad, &v).3.is_nan(), "{isa:?}: NaN lost");
-            }
-        }
-    }
 }

@@ -51,6 +51,40 @@ proptest! {
     }
 
     #[test]
+    fn pairs_are_keyed_by_their_higher_point_with_a_valid_finalisation_schedule(seed in 0u64..1_000_000, n_mem in 1usize..14, n in 3usize..24, reach in 0.05f64..0.6) {
+        let pos = config(seed, n_mem, n, 6.0, false);
+        let mut nl = NeighborList::new();
+        nl.build(&pos, n, reach, 0.5 * reach, 0.0);
+        // per-ring ranges of pairs: b on ring r, a on an earlier ring, sorted by b
+        prop_assert_eq!(nl.ring_pairs.len(), n_mem + 1);
+        prop_assert_eq!(nl.ring_pairs[n_mem] as usize, nl.pairs.len());
+        let mut last_b = 0;
+        for r in 0..n_mem {
+            for &(a, b) in &nl.pairs[nl.ring_pairs[r] as usize..nl.ring_pairs[r + 1] as usize] {
+                prop_assert_eq!(b as usize / n, r);
+                prop_assert!((a as usize) / n < r);
+                prop_assert!(b >= last_b);
+                last_b = b;
+            }
+        }
+        // every ring is finalised exactly once, after every ring it has a pair with
+        let mut at = vec![usize::MAX; n_mem];
+        for r in 0..n_mem {
+            for &q in &nl.fin_rings[nl.fin_start[r] as usize..nl.fin_start[r + 1] as usize] {
+                prop_assert_eq!(at[q as usize], usize::MAX, "ring {} finalised twice", q);
+                at[q as usize] = r;
+            }
+        }
+        for (q, &r) in at.iter().enumerate() {
+            prop_assert!(r != usize::MAX && r >= q, "ring {} finalised at {}", q, r);
+        }
+        for &(a, b) in &nl.pairs {
+            prop_assert!(at[a as usize / n] >= b as usize / n);
+            prop_assert!(at[b as usize / n] >= b as usize / n);
+        }
+    }
+
+    #[test]
     fn skin_criterion_keeps_every_interacting_pair(seed in 0u64..1_000_000, n_mem in 2usize..10, n in 3usize..20, frac in 0.0f64..1.2) {
         use rand::RngExt;
         let pos = config(seed, n_mem, n, 5.0, false);
@@ -198,4 +232,108 @@ fn two_largest_displacements_are_exact() {
     bad[3].x = Real::NAN;
     assert_eq!(nl.largest_displacements(&bad).0, Real::INFINITY);
     assert!(nl.needs_rebuild(&bad, 0.0, false));
+}
+
+#[test]
+fn single_sweep_equals_kick_then_compute_bit_for_bit() {
+    // The fused step (kick, ring forces, contacts and reductions ring by ring) against the same
+    // kick as a plain loop followed by `compute` and `stats` on a copy of the force field: with
+    // the same list (no rebuild in either), forces, positions, velocities and FIRE's reductions
+    // must be identical, for both frictions and both laws, on every instruction set, through
+    // steps where the sweep stops and resumes or redoes the step.
+    use softgrain::forces::Isa;
+    use softgrain::{ForceField, ForceParams, Friction, PressureLaw, SceneParams};
+    // the first component whose bits differ, if any
+    let differ = |a: &[Vec2], b: &[Vec2]| {
+        a.iter()
+            .zip(b)
+            .position(|(p, q)| p.x.to_bits() != q.x.to_bits() || p.y.to_bits() != q.y.to_bits())
+    };
+    for friction in [Friction::High, Friction::Zero] {
+        for law in [PressureLaw::L0, PressureLaw::Area] {
+            for isa in Isa::available() {
+                let n = 15;
+                let mut g = rng(5);
+                let mut pos = Vec::new();
+                for k in 0..9 {
+                    let c = Vec2::new(1.8 + 2.9 * (k % 3) as Real, 1.8 + 2.9 * (k / 3) as Real);
+                    pos.extend(wobbly_ring(c, 1.45, n, 0.03, &mut g));
+                }
+                let scene = SceneParams {
+                    n_points: n,
+                    friction,
+                    pressure_law: law,
+                    contact_range: 1.0,
+                    box_size: 9.5,
+                    ..Default::default()
+                };
+                let fp = ForceParams::new(&scene, 10.0);
+                let mut a = ForceField::new(fp, 0.3 * fp.dc);
+                a.isa = isa;
+                let mut vel: Vec<Vec2> = (0..pos.len())
+                    .map(|_| {
+                        use rand::RngExt;
+                        Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5) * 0.3
+                    })
+                    .collect();
+                let mut force = vec![Vec2::ZERO; pos.len()];
+                a.compute(&pos, &mut force);
+                let (mut compared, mut resumed) = (0, 0);
+                for step in 0..200 {
+                    // back and forth (velocities reversed every 10 steps), so that the exact
+                    // displacements stay well below the summed step bound: sweeps stop, check
+                    // the list and resume
+                    let keep = if step % 10 == 9 { -1.0 } else { 0.99 };
+                    let kick = Kick {
+                        keep: Some(keep),
+                        force: 1e-5,
+                        back: (step % 7 == 3).then_some(-0.002),
+                        dt: 0.01,
+                    };
+                    let mut b = a.clone();
+                    let (mut pb, mut vb, mut fb) = (pos.clone(), vel.clone(), force.clone());
+                    let (builds, resumes) = (a.nl.builds, a.resumes);
+                    let st = a.advance_and_compute(&mut pos, &mut vel, &mut force, kick);
+                    let this_resumed = a.resumes > resumes;
+                    for ((x, v), f) in pb.iter_mut().zip(&mut vb).zip(&fb) {
+                        let vn = *v * keep + *f * 1e-5;
+                        *x += match kick.back {
+                            Some(k) => *v * k + vn * 0.01,
+                            None => vn * 0.01,
+                        };
+                        *v = vn;
+                    }
+                    b.compute(&pb, &mut fb);
+                    if a.nl.builds == builds && b.nl.builds == builds {
+                        let ctx = format!("{friction:?}, {law:?}, {isa:?}, step {step}");
+                        assert_eq!(
+                            differ(&pos, &pb),
+                            None,
+                            "positions differ at that point, {ctx}"
+                        );
+                        assert_eq!(
+                            differ(&vel, &vb),
+                            None,
+                            "velocities differ at that point, {ctx}"
+                        );
+                        assert_eq!(
+                            differ(&force, &fb),
+                            None,
+                            "forces differ at that point, {ctx}"
+                        );
+                        assert_eq!(st, b.stats(&fb, &vb), "reductions, {ctx}");
+                        assert_eq!(a.walls, b.walls, "walls, {ctx}");
+                        compared += 1;
+                        resumed += usize::from(this_resumed);
+                    }
+                }
+                let ctx = format!("{friction:?}, {law:?}, {isa:?}");
+                assert!(
+                    compared > 100 && resumed >= 3 && a.redos >= 2,
+                    "{ctx}: {compared} steps compared, {resumed} of them resumed, {} redone",
+                    a.redos
+                );
+            }
+        }
+    }
 }

@@ -624,3 +624,52 @@ fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_
         }
     }
 }
+
+#[test]
+fn fire_reductions_are_bitwise_the_same_on_every_instruction_set() {
+    // FIRE's F.v, sum |F|^2, sum |v|^2 and max |F|^2 over the rings in the list's order: the
+    // same bits on every instruction set, for rings that fill the eight lanes and rings that
+    // leave a remainder, equal to plain sums up to rounding, and NaN when a force is NaN.
+    use rand::RngExt;
+    for n in [24usize, 13, 15] {
+        let scene = SceneParams {
+            n_points: n,
+            ..dense_scene(Friction::High, PressureLaw::L0)
+        };
+        let (_, s, last) = run_collect(&scene, &one_pressure(15.0), &RelaxParams::default());
+        assert!(!s.stop.is_fatal(), "{}", s.stop);
+        let pack = last.unwrap();
+        let fp = ForceParams::new(&scene, 15.0);
+        let mut g = rng(9);
+        let vel: Vec<Vec2> = (0..pack.len())
+            .map(|_| Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5))
+            .collect();
+        let mut out = Vec::new();
+        for isa in softgrain::forces::Isa::available() {
+            let mut ff = ForceField::new(fp, 0.3 * fp.dc);
+            ff.isa = isa;
+            let mut f = vec![Vec2::ZERO; pack.len()];
+            ff.compute(&pack.pos, &mut f);
+            let st = ff.stats(&f, &vel);
+            let mut bad = f.clone();
+            bad[pack.len() / 2].x = Real::NAN;
+            assert!(ff.stats(&bad, &vel).fmax2.is_nan(), "{isa:?}: NaN lost");
+            out.push((isa, st, f));
+        }
+        let (_, st0, f) = &out[0];
+        for (isa, st, _) in &out[1..] {
+            let b = |s: &softgrain::forces::PassStats| {
+                [s.fv, s.f2sum, s.v2sum, s.fmax2].map(|x| x.to_bits())
+            };
+            assert_eq!(b(st), b(st0), "{isa:?}, n = {n}");
+        }
+        let fv: Real = f.iter().zip(&vel).map(|(a, b)| a.dot(*b)).sum();
+        let ff: Real = f.iter().map(|a| a.norm2()).sum();
+        let vv: Real = vel.iter().map(|a| a.norm2()).sum();
+        let fm = f.iter().map(|a| a.norm2()).fold(0.0, Real::max);
+        assert!((st0.fv - fv).abs() <= 1e-12 * (ff * vv).sqrt(), "n = {n}");
+        assert!((st0.f2sum - ff).abs() <= 1e-12 * ff);
+        assert!((st0.v2sum - vv).abs() <= 1e-12 * vv);
+        assert_eq!(st0.fmax2, fm);
+    }
+}

@@ -10,7 +10,7 @@
 //! give identical bits (`tests/physics.rs` checks it on whole rings and on rings with a
 //! remainder).
 
-use super::{ForceParams, Kick, RingAcc};
+use super::{ForceParams, Kick, RingAcc, StatAcc};
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use std::arch::x86_64::*;
 
@@ -260,5 +260,75 @@ pub(super) fn kick_ring<const KEEP: bool, const BACK: bool>(
     for j in whole..m {
         let e = super::kick_one::<KEEP, BACK>(k, &mut xs[j], &mut vs[j], fs[j]);
         acc.step2[j - whole] = bigger(acc.step2[j - whole], e * e);
+    }
+}
+
+/// Adds one ring's forces and velocities to FIRE's reductions, bitwise equal to
+/// [`super::stats_ring`] (the same products and sums in the same lanes).
+#[target_feature(enable = "avx2")]
+pub(super) fn stats_ring(acc: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
+    const L: usize = 8;
+    let (f, v) = (flat(force), flat(vel));
+    assert_eq!(f.len(), v.len());
+    let whole = f.len() / L * L;
+    // SAFETY: the accumulators are arrays of 8 and 4 reals
+    let (mut fv0, mut fv1, mut ff0, mut ff1, mut vv0, mut vv1, mut fm) = unsafe {
+        (
+            _mm256_loadu_pd(acc.fv.as_ptr()),
+            _mm256_loadu_pd(acc.fv.as_ptr().add(4)),
+            _mm256_loadu_pd(acc.ff.as_ptr()),
+            _mm256_loadu_pd(acc.ff.as_ptr().add(4)),
+            _mm256_loadu_pd(acc.vv.as_ptr()),
+            _mm256_loadu_pd(acc.vv.as_ptr().add(4)),
+            _mm256_loadu_pd(acc.fm.as_ptr()),
+        )
+    };
+    let (fp, vp) = (f.as_ptr(), v.as_ptr());
+    let mut j = 0;
+    while j < whole {
+        // SAFETY: j + 8 <= whole <= the length of both arrays
+        let (f0, f1, v0, v1) = unsafe {
+            (
+                _mm256_loadu_pd(fp.add(j)),
+                _mm256_loadu_pd(fp.add(j + 4)),
+                _mm256_loadu_pd(vp.add(j)),
+                _mm256_loadu_pd(vp.add(j + 4)),
+            )
+        };
+        let (q0, q1) = (_mm256_mul_pd(f0, f0), _mm256_mul_pd(f1, f1));
+        fv0 = _mm256_add_pd(fv0, _mm256_mul_pd(f0, v0));
+        fv1 = _mm256_add_pd(fv1, _mm256_mul_pd(f1, v1));
+        ff0 = _mm256_add_pd(ff0, q0);
+        ff1 = _mm256_add_pd(ff1, q1);
+        vv0 = _mm256_add_pd(vv0, _mm256_mul_pd(v0, v0));
+        vv1 = _mm256_add_pd(vv1, _mm256_mul_pd(v1, v1));
+        // |F|^2 of the four points, in the order 0, 2, 1, 3 (a maximum does not care; max_pd
+        // keeps the accumulator when the new value is NaN, as `bigger` does)
+        fm = _mm256_max_pd(_mm256_hadd_pd(q0, q1), fm);
+        j += L;
+    }
+    // SAFETY: as above
+    unsafe {
+        _mm256_storeu_pd(acc.fv.as_mut_ptr(), fv0);
+        _mm256_storeu_pd(acc.fv.as_mut_ptr().add(4), fv1);
+        _mm256_storeu_pd(acc.ff.as_mut_ptr(), ff0);
+        _mm256_storeu_pd(acc.ff.as_mut_ptr().add(4), ff1);
+        _mm256_storeu_pd(acc.vv.as_mut_ptr(), vv0);
+        _mm256_storeu_pd(acc.vv.as_mut_ptr().add(4), vv1);
+        _mm256_storeu_pd(acc.fm.as_mut_ptr(), fm);
+    }
+    // the remainder: whole points (x, y pairs), in lanes from 0, as in the portable body
+    for (k, (f, v)) in f[whole..]
+        .chunks_exact(2)
+        .zip(v[whole..].chunks_exact(2))
+        .enumerate()
+    {
+        let q = [f[0] * f[0], f[1] * f[1]];
+        for c in 0..2 {
+            acc.fv[2 * k + c] += f[c] * v[c];
+            acc.ff[2 * k + c] += q[c];
+            acc.vv[2 * k + c] += v[c] * v[c];
+        }
+        acc.fm[k] = bigger(acc.fm[k], q[0] + q[1]);
     }
 }

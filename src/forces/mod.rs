@@ -8,9 +8,13 @@
 //!   `sum_segments u(d_seg) - sum_points u(d_pt)` of a point against the other polygon, both ways;
 //! * walls: `k_w (d_c/2 - h)` along the inward normal for a point at distance `h < d_c/2`.
 //!
-//! [`ForceField::compute`] is the hot path (one pass for springs and walls, one over the Verlet
-//! list for contacts). [`ForceField::energy`] and [`ForceField::pair_forces`] reuse the same
-//! kernels for tests and observables. Nothing here allocates per step.
+//! The hot path is [`ForceField::advance_and_compute`]: one sweep over the rings that, while a
+//! ring is in cache, moves it, adds its springs, pressure and walls, then the contacts of the
+//! Verlet pairs whose higher point is on it, and FIRE's reductions of the rings whose forces
+//! are then final; the memory traffic per step is one read and one write of the state, whatever
+//! N. [`ForceField::compute`] evaluates forces at any positions in separate passes, with the
+//! same bits. [`ForceField::energy`] and [`ForceField::pair_forces`] reuse the same kernels for
+//! tests and observables. Nothing here allocates per step.
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -205,6 +209,14 @@ pub struct ForceField {
     /// Instruction set of the ring pass ([`Isa::detect`] by default). Every choice gives
     /// bitwise-identical forces; `tests/physics.rs` checks it.
     pub isa: Isa,
+    /// Steps as one sweep over the rings (default), or as separate passes over all points
+    /// (kick and ring forces, list check, contacts, reductions): the same forces, for
+    /// benchmarks and tests.
+    pub fused: bool,
+    /// Sweeps that stopped near the end of the list's life, checked it and went on (diagnostic).
+    pub resumes: u64,
+    /// Sweeps that stopped and redid the step with a new list (diagnostic).
+    pub redos: u64,
     scratch: RingScratch,
     contact_scratch: ContactScratch,
 }
@@ -293,6 +305,9 @@ impl ForceField {
             walls: WallForces::default(),
             lmax: 0.0,
             isa: Isa::detect(),
+            fused: true,
+            resumes: 0,
+            redos: 0,
             scratch: RingScratch::default(),
             contact_scratch: ContactScratch::default(),
         }
@@ -325,15 +340,20 @@ impl ForceField {
     pub fn compute(&mut self, pos: &[Vec2], force: &mut [Vec2]) {
         debug_assert_eq!(pos.len(), force.len());
         let mut acc = RingAcc::new();
+        self.ring_pass(pos, force, &mut acc);
+        self.finish(pos, force, acc, None, false);
+    }
+
+    /// Springs, pressure and walls of every ring (overwrites `force`).
+    fn ring_pass(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: &mut RingAcc) {
         self.scratch.fit(self.params.n_points);
         let (params, sc) = (&self.params, &mut self.scratch);
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe { rings_avx2(params, pos, force, &mut acc) },
-            _ => rings(params, sc, pos, force, &mut acc),
+            Isa::Avx2 => unsafe { rings_avx2(params, pos, force, acc) },
+            _ => rings(params, sc, pos, force, acc),
         }
-        self.finish(pos, force, acc, None);
     }
 
     /// Moves every point with `kick(x, v, f)`, applied to each Cartesian component (x, v: one
@@ -353,7 +373,7 @@ impl ForceField {
         vel: &mut [Vec2],
         force: &mut [Vec2],
         kick: Kick,
-    ) {
+    ) -> PassStats {
         match (kick.keep.is_some(), kick.back.is_some()) {
             (true, false) => self.advance::<true, false>(pos, vel, force, &kick),
             (true, true) => self.advance::<true, true>(pos, vel, force, &kick),
@@ -368,25 +388,179 @@ impl ForceField {
         vel: &mut [Vec2],
         force: &mut [Vec2],
         kick: &Kick,
-    ) {
+    ) -> PassStats {
+        let n = self.params.n_points;
         let mut acc = RingAcc::new();
-        self.scratch.fit(self.params.n_points);
+        let mut st = StatAcc::default();
+        self.scratch.fit(n);
+        if !self.fused {
+            return self.advance_passes::<KEEP, BACK>(pos, vel, force, kick);
+        }
+        let zero = self.params.friction == Friction::Zero;
+        let n_pos = pos.len();
+        let (mut span, steps) = self.nl.disp_bound();
+        let mut steps = steps;
+        let mut from = (0, false);
+        let mut resumed = false;
+        loop {
+            let nl = &self.nl;
+            // The list serves ring r's pairs if the points moved so far (rings <= r, the only
+            // ones these pairs touch) have not used up the skin.
+            let safe = |acc: &RingAcc| {
+                let t = steps + acc.step_bound();
+                !nl.needs_rebuild_span(n_pos, span + 2.0 * t, acc.l2max.sqrt(), zero)
+            };
+            let (params, sc, cs) = (&self.params, &mut self.scratch, &mut self.contact_scratch);
+            let stopped = match self.isa {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!`.
+                Isa::Avx2 => unsafe {
+                    fused_avx2::<KEEP, BACK>(
+                        params, nl, cs, from, pos, vel, force, kick, safe, &mut acc, &mut st,
+                    )
+                },
+                _ => fused::<KEEP, BACK>(
+                    params, nl, sc, cs, from, pos, vel, force, kick, safe, &mut acc, &mut st,
+                ),
+            };
+            let Some(r) = stopped else {
+                let t = steps + acc.step_bound();
+                debug_assert!({
+                    let (d1, d2) = self.nl.largest_displacements(pos);
+                    d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9) + 1e-12
+                });
+                self.nl.set_disp_bound(span, t);
+                self.lmax = acc.l2max.sqrt();
+                self.walls = acc.walls;
+                return st.finish();
+            };
+            // Stopped with ring r moved and its ring forces done. Check the list exactly on the
+            // state as it is (rings <= r moved, the others not yet): if it holds with room for
+            // a few more steps like this one, go on from ring r's contacts, counting only the
+            // later rings' steps. Once per step: a list that close to its end is rebuilt.
+            if r < n_pos / n && !resumed {
+                let (d1, d2) = self.nl.largest_displacements(pos);
+                let lmax = acc.l2max.sqrt();
+                let room = 8.0 * acc.step_bound();
+                if !self
+                    .nl
+                    .needs_rebuild_span(n_pos, d1 + d2 + room, lmax, zero)
+                {
+                    span = d1 + d2;
+                    steps = 0.0;
+                    acc.step2 = [0.0; LANES];
+                    from = (r, true);
+                    resumed = true;
+                    self.resumes += 1;
+                    continue;
+                }
+            }
+            // The list has expired, is about to, or was never built: move the other rings,
+            // rebuild the list and evaluate every force again (the same bits as a sweep with
+            // the new list).
+            let start = (r + 1).min(n_pos / n) * n;
+            for ((ring, vring), fring) in pos[start..]
+                .chunks_exact_mut(n)
+                .zip(vel[start..].chunks_exact_mut(n))
+                .zip(force[start..].chunks_exact(n))
+            {
+                let mut a = RingAcc::new();
+                match self.isa {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    Isa::Avx2 => unsafe {
+                        avx2::kick_ring::<KEEP, BACK>(kick, ring, vring, fring, &mut a)
+                    },
+                    _ => kick_ring::<KEEP, BACK>(kick, ring, vring, fring, &mut a),
+                }
+            }
+            self.redos += 1;
+            let mut acc = RingAcc::new();
+            self.ring_pass(pos, force, &mut acc);
+            self.finish(pos, force, acc, None, true);
+            return self.stats(force, vel);
+        }
+    }
+
+    /// [`ForceField::advance_and_compute`] as separate passes over all points.
+    fn advance_passes<const KEEP: bool, const BACK: bool>(
+        &mut self,
+        pos: &mut [Vec2],
+        vel: &mut [Vec2],
+        force: &mut [Vec2],
+        kick: &Kick,
+    ) -> PassStats {
+        let n = self.params.n_points;
+        let mut acc = RingAcc::new();
         let (params, sc) = (&self.params, &mut self.scratch);
-        match self.isa {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
-            Isa::Avx2 => unsafe {
-                rings_kick_avx2::<KEEP, BACK>(params, pos, vel, force, kick, &mut acc)
-            },
-            _ => rings_kick::<KEEP, BACK>(params, sc, pos, vel, force, kick, &mut acc),
+        for ((ring, vring), fring) in pos
+            .chunks_exact_mut(n)
+            .zip(vel.chunks_exact_mut(n))
+            .zip(force.chunks_exact_mut(n))
+        {
+            match self.isa {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!`.
+                Isa::Avx2 => unsafe {
+                    avx2::kick_ring::<KEEP, BACK>(kick, ring, vring, fring, &mut acc);
+                    match params.law {
+                        PressureLaw::L0 => {
+                            avx2::ring_forces::<false>(params, ring, fring, &mut acc)
+                        }
+                        PressureLaw::Area => {
+                            avx2::ring_forces::<true>(params, ring, fring, &mut acc)
+                        }
+                    }
+                },
+                _ => {
+                    kick_ring::<KEEP, BACK>(kick, ring, vring, fring, &mut acc);
+                    one_ring(params, sc, ring, fring, &mut acc);
+                }
+            }
         }
         let step = acc.step_bound();
-        self.finish(pos, force, acc, Some(step));
+        self.finish(pos, force, acc, Some(step), false);
+        self.stats(force, vel)
+    }
+
+    /// FIRE's reductions ([`PassStats`]) of `force` and `vel`, summed over the rings in the
+    /// order in which [`ForceField::advance_and_compute`] finalises them (so the same bits).
+    /// The list must be current ([`ForceField::compute`] keeps it so).
+    pub fn stats(&self, force: &[Vec2], vel: &[Vec2]) -> PassStats {
+        let n = self.params.n_points;
+        let nr = force.len() / n;
+        let mut st = StatAcc::default();
+        let mut one = |q: usize| {
+            let (f, v) = (&force[q * n..(q + 1) * n], &vel[q * n..(q + 1) * n]);
+            match self.isa {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `Isa::Avx2` is only ever chosen after `is_x86_feature_detected!("avx2")`.
+                Isa::Avx2 => unsafe { avx2::stats_ring(&mut st, f, v) },
+                _ => stats_ring(&mut st, f, v),
+            }
+        };
+        if self.nl.fin_rings.len() == nr {
+            for &q in &self.nl.fin_rings {
+                one(q as usize);
+            }
+        } else {
+            for q in 0..nr {
+                one(q);
+            }
+        }
+        st.finish()
     }
 
     /// Keeps the Verlet list valid (`step`: the bound on this kick's largest step, `None` after
     /// an arbitrary move), then adds the contact forces.
-    fn finish(&mut self, pos: &[Vec2], force: &mut [Vec2], acc: RingAcc, step: Option<Real>) {
+    fn finish(
+        &mut self,
+        pos: &[Vec2],
+        force: &mut [Vec2],
+        acc: RingAcc,
+        step: Option<Real>,
+        rebuild: bool,
+    ) {
         let lmax = acc.l2max.sqrt();
         self.lmax = lmax;
         self.walls = acc.walls;
@@ -407,7 +581,7 @@ impl ForceField {
             self.nl.set_disp_bound(span, t);
         } else {
             let (d1, d2) = self.nl.largest_displacements(pos);
-            if self.nl.needs_rebuild_span(n_pos, d1 + d2, lmax, zero) {
+            if rebuild || self.nl.needs_rebuild_span(n_pos, d1 + d2, lmax, zero) {
                 let reach = self.reach(lmax);
                 self.nl
                     .build(pos, self.params.n_points, reach, self.skin, lmax);
@@ -564,44 +738,170 @@ fn rings(
     }
 }
 
-/// The kick and ring pass of [`ForceField::advance_and_compute`].
+/// The portable kick of one ring.
 #[inline(always)]
-fn rings_kick<const KEEP: bool, const BACK: bool>(
+fn kick_ring<const KEEP: bool, const BACK: bool>(
+    kick: &Kick,
+    ring: &mut [Vec2],
+    vring: &mut [Vec2],
+    fring: &[Vec2],
+    acc: &mut RingAcc,
+) {
+    let (xs, vs, fs) = (flat_mut(ring), flat_mut(vring), flat(fring));
+    let m = xs.len();
+    let whole = m / LANES * LANES;
+    let st = &mut acc.step2;
+    for ((xc, vc), fc) in xs[..whole]
+        .chunks_exact_mut(LANES)
+        .zip(vs[..whole].chunks_exact_mut(LANES))
+        .zip(fs[..whole].chunks_exact(LANES))
+    {
+        for k in 0..LANES {
+            let e = kick_one::<KEEP, BACK>(kick, &mut xc[k], &mut vc[k], fc[k]);
+            st[k] = bigger(st[k], e * e);
+        }
+    }
+    // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
+    for j in whole..m {
+        let e = kick_one::<KEEP, BACK>(kick, &mut xs[j], &mut vs[j], fs[j]);
+        st[j - whole] = bigger(st[j - whole], e * e);
+    }
+}
+
+/// The single sweep of [`ForceField::advance_and_compute`], ring by ring while the ring is in
+/// cache: kick it, its springs, pressure and walls, the contacts of the pairs whose higher point
+/// is on it (their other points are on rings already moved), and the reductions of the rings
+/// whose forces are now final. Starts at ring `from.0` (which has already been moved and has its
+/// ring forces if `from.1`). Returns `Some(r)` when it stopped right after moving ring r and
+/// computing its ring forces, because `safe` says the list may no longer hold every pair; the
+/// caller checks the list and resumes, or finishes the step the long way.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sweep<K, R, C, S>(
+    n: usize,
+    nl: &NeighborList,
+    from: (usize, bool),
+    pos: &mut [Vec2],
+    vel: &mut [Vec2],
+    force: &mut [Vec2],
+    safe: impl Fn(&RingAcc) -> bool,
+    acc: &mut RingAcc,
+    st: &mut StatAcc,
+    mut kick: K,
+    mut ring_forces: R,
+    mut contacts: C,
+    mut stats: S,
+) -> Option<usize>
+where
+    K: FnMut(&mut [Vec2], &mut [Vec2], &[Vec2], &mut RingAcc),
+    R: FnMut(&[Vec2], &mut [Vec2], &mut RingAcc),
+    C: FnMut(&[(u32, u32)], &[Vec2], &mut [Vec2]),
+    S: FnMut(&mut StatAcc, &[Vec2], &[Vec2]),
+{
+    let nr = pos.len() / n;
+    let (first, moved) = from;
+    if nl.ring_pairs.len() != nr + 1 || nl.fin_start.len() != nr + 1 {
+        // no list for these points: move ring 0 and stop
+        if nr > 0 && !moved {
+            kick(&mut pos[..n], &mut vel[..n], &force[..n], acc);
+            ring_forces(&pos[..n], &mut force[..n], acc);
+        }
+        return Some(first);
+    }
+    for r in first..nr {
+        let (lo, hi) = (r * n, (r + 1) * n);
+        if !(moved && r == first) {
+            kick(&mut pos[lo..hi], &mut vel[lo..hi], &force[lo..hi], acc);
+            ring_forces(&pos[lo..hi], &mut force[lo..hi], acc);
+            if !safe(acc) {
+                return Some(r);
+            }
+        }
+        let pr = &nl.pairs[nl.ring_pairs[r] as usize..nl.ring_pairs[r + 1] as usize];
+        contacts(pr, &pos[..hi], &mut force[..hi]);
+        for &q in &nl.fin_rings[nl.fin_start[r] as usize..nl.fin_start[r + 1] as usize] {
+            let q = q as usize;
+            stats(st, &force[q * n..(q + 1) * n], &vel[q * n..(q + 1) * n]);
+        }
+    }
+    None
+}
+
+/// [`sweep`] with the portable kernels.
+#[allow(clippy::too_many_arguments)]
+fn fused<const KEEP: bool, const BACK: bool>(
     params: &ForceParams,
+    nl: &NeighborList,
     sc: &mut RingScratch,
+    cs: &mut ContactScratch,
+    from: (usize, bool),
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
     kick: &Kick,
+    safe: impl Fn(&RingAcc) -> bool,
     acc: &mut RingAcc,
-) {
-    let n = params.n_points;
-    for ((ring, vring), fring) in pos
-        .chunks_exact_mut(n)
-        .zip(vel.chunks_exact_mut(n))
-        .zip(force.chunks_exact_mut(n))
-    {
-        let (xs, vs, fs) = (flat_mut(ring), flat_mut(vring), flat(fring));
-        let m = xs.len();
-        let whole = m / LANES * LANES;
-        let st = &mut acc.step2;
-        for ((xc, vc), fc) in xs[..whole]
-            .chunks_exact_mut(LANES)
-            .zip(vs[..whole].chunks_exact_mut(LANES))
-            .zip(fs[..whole].chunks_exact(LANES))
-        {
-            for k in 0..LANES {
-                let e = kick_one::<KEEP, BACK>(kick, &mut xc[k], &mut vc[k], fc[k]);
-                st[k] = bigger(st[k], e * e);
-            }
-        }
-        // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
-        for j in whole..m {
-            let e = kick_one::<KEEP, BACK>(kick, &mut xs[j], &mut vs[j], fs[j]);
-            st[j - whole] = bigger(st[j - whole], e * e);
-        }
-        one_ring(params, sc, ring, fring, acc);
-    }
+    st: &mut StatAcc,
+) -> Option<usize> {
+    sweep(
+        params.n_points,
+        nl,
+        from,
+        pos,
+        vel,
+        force,
+        safe,
+        acc,
+        st,
+        |x, v, f, a| kick_ring::<KEEP, BACK>(kick, x, v, f, a),
+        |x, f, a| one_ring(params, sc, x, f, a),
+        |pr, x, f| match params.friction {
+            Friction::High => contacts_high(params, pr, x, f, cs),
+            Friction::Zero => contacts_zero(params, pr, x, f),
+        },
+        stats_ring,
+    )
+}
+
+/// [`sweep`] with the AVX2 kernels.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn fused_avx2<const KEEP: bool, const BACK: bool>(
+    params: &ForceParams,
+    nl: &NeighborList,
+    cs: &mut ContactScratch,
+    from: (usize, bool),
+    pos: &mut [Vec2],
+    vel: &mut [Vec2],
+    force: &mut [Vec2],
+    kick: &Kick,
+    safe: impl Fn(&RingAcc) -> bool,
+    acc: &mut RingAcc,
+    st: &mut StatAcc,
+) -> Option<usize> {
+    // closures inherit this function's target features, so the AVX2 kernels are safe to call
+    sweep(
+        params.n_points,
+        nl,
+        from,
+        pos,
+        vel,
+        force,
+        safe,
+        acc,
+        st,
+        |x, v, f, a| avx2::kick_ring::<KEEP, BACK>(kick, x, v, f, a),
+        |x, f, a| match params.law {
+            PressureLaw::L0 => avx2::ring_forces::<false>(params, x, f, a),
+            PressureLaw::Area => avx2::ring_forces::<true>(params, x, f, a),
+        },
+        |pr, x, f| match params.friction {
+            Friction::High => contacts_high_avx2(params, pr, x, f, cs),
+            Friction::Zero => contacts_zero(params, pr, x, f),
+        },
+        |s, f, v| avx2::stats_ring(s, f, v),
+    )
 }
 
 /// [`rings`] with the AVX2 ring kernel.
@@ -617,28 +917,84 @@ fn rings_avx2(params: &ForceParams, pos: &[Vec2], force: &mut [Vec2], acc: &mut 
     }
 }
 
-/// [`rings_kick`] with the AVX2 kernels.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn rings_kick_avx2<const KEEP: bool, const BACK: bool>(
-    params: &ForceParams,
-    pos: &mut [Vec2],
-    vel: &mut [Vec2],
-    force: &mut [Vec2],
-    kick: &Kick,
-    acc: &mut RingAcc,
-) {
-    let n = params.n_points;
-    for ((ring, vring), fring) in pos
-        .chunks_exact_mut(n)
-        .zip(vel.chunks_exact_mut(n))
-        .zip(force.chunks_exact_mut(n))
-    {
-        avx2::kick_ring::<KEEP, BACK>(kick, ring, vring, fring, acc);
-        match params.law {
-            PressureLaw::L0 => avx2::ring_forces::<false>(params, ring, fring, acc),
-            PressureLaw::Area => avx2::ring_forces::<true>(params, ring, fring, acc),
+/// FIRE's reductions over the forces and velocities of a pass: `F.v`, `sum |F|^2`, `sum |v|^2`
+/// and `max |F|^2` (NaN when a force is not finite).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PassStats {
+    /// `sum F.v`.
+    pub fv: Real,
+    /// `sum |F|^2`.
+    pub f2sum: Real,
+    /// `sum |v|^2`.
+    pub v2sum: Real,
+    /// `max |F|^2`, NaN if any force is not finite.
+    pub fmax2: Real,
+}
+
+/// Lanes of [`PassStats`]' sums.
+const STAT_LANES: usize = 8;
+
+/// Accumulators of [`PassStats`] in fixed lanes (lane = flat component index mod 8 from each
+/// ring's start), so that the sums are the same whatever vector width runs them.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct StatAcc {
+    fv: [Real; STAT_LANES],
+    ff: [Real; STAT_LANES],
+    vv: [Real; STAT_LANES],
+    fm: [Real; STAT_LANES / 2],
+}
+
+impl StatAcc {
+    fn finish(&self) -> PassStats {
+        let sum = |a: [Real; STAT_LANES]| {
+            ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+        };
+        let f2sum = sum(self.ff);
+        let fm = &self.fm;
+        let fmax2 = if f2sum.is_finite() {
+            bigger(bigger(fm[0], fm[1]), bigger(fm[2], fm[3]))
+        } else {
+            Real::NAN
+        };
+        PassStats {
+            fv: sum(self.fv),
+            f2sum,
+            v2sum: sum(self.vv),
+            fmax2,
         }
+    }
+}
+
+/// Adds one ring's forces and velocities to the reductions (portable).
+#[inline(always)]
+fn stats_ring(acc: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
+    const L: usize = STAT_LANES;
+    let (f, v) = (flat(force), flat(vel));
+    let StatAcc { fv, ff, vv, fm } = acc;
+    let fc = f.chunks_exact(L);
+    let vc = v.chunks_exact(L);
+    let (fr, vr) = (fc.remainder(), vc.remainder());
+    for (f, v) in fc.zip(vc) {
+        let mut q = [0.0; L];
+        for k in 0..L {
+            q[k] = f[k] * f[k];
+            fv[k] += f[k] * v[k];
+            ff[k] += q[k];
+            vv[k] += v[k] * v[k];
+        }
+        for k in 0..L / 2 {
+            fm[k] = bigger(fm[k], q[2 * k] + q[2 * k + 1]);
+        }
+    }
+    // the remainder: whole points (x, y pairs), in lanes from 0
+    for (k, (f, v)) in fr.chunks_exact(2).zip(vr.chunks_exact(2)).enumerate() {
+        let q = [f[0] * f[0], f[1] * f[1]];
+        for c in 0..2 {
+            fv[2 * k + c] += f[c] * v[c];
+            ff[2 * k + c] += q[c];
+            vv[2 * k + c] += v[c] * v[c];
+        }
+        fm[k] = bigger(fm[k], q[0] + q[1]);
     }
 }
 

@@ -15,10 +15,23 @@
 use crate::math::{Real, Vec2};
 
 /// A Verlet list of point pairs `(a, b)`, `a < b`, from different membranes.
+///
+/// Pairs are keyed by their higher point: sorted by `b`, then by cell order of `a`. So a pass
+/// that visits the rings in order can add the contacts of ring r's pairs as soon as ring r has
+/// moved (every `a` is in an earlier ring, which has moved already), and a point's force is
+/// final once the last ring it has a pair with is done: the finalisation schedule below.
 #[derive(Clone, Debug, Default)]
 pub struct NeighborList {
-    /// Candidate pairs, sorted by `a` then by cell order of `b`.
+    /// Candidate pairs, sorted by `b` then by cell order of `a`.
     pub pairs: Vec<(u32, u32)>,
+    /// `pairs[ring_pairs[r]..ring_pairs[r + 1]]` are the pairs whose `b` is on ring r.
+    pub ring_pairs: Vec<u32>,
+    /// After ring r's pairs, the forces on the rings
+    /// `fin_rings[fin_start[r]..fin_start[r + 1]]` are final (each ring appears once, at the
+    /// last ring it has a pair with, or at itself).
+    pub fin_start: Vec<u32>,
+    /// See [`NeighborList::fin_start`].
+    pub fin_rings: Vec<u32>,
     ref_pos: Vec<Vec2>,
     ref_lmax: Real,
     /// Exact `d_1 + d_2` at the last check (see [`NeighborList::disp_bound`]).
@@ -167,14 +180,18 @@ impl NeighborList {
             fill[c as usize] += 1;
         }
         let r2 = self.r_list * self.r_list;
-        // Points are stored ring by ring: b belongs to a later membrane than a exactly when
-        // b >= the end of a's ring (no integer division in the candidate loop).
-        let mut ring_end = 0;
-        for (a, pa) in pos.iter().enumerate() {
-            if a == ring_end {
-                ring_end += n_points;
+        // Points are stored ring by ring: a belongs to an earlier membrane than b exactly when
+        // a < the start of b's ring (no integer division in the candidate loop).
+        let n_rings = np / n_points;
+        self.ring_pairs.clear();
+        self.ring_pairs.push(0);
+        let mut ring_start = 0;
+        for (b, pb) in pos.iter().enumerate() {
+            if b == ring_start + n_points {
+                ring_start = b;
+                self.ring_pairs.push(self.pairs.len() as u32);
             }
-            let c = cell_of[a] as usize;
+            let c = cell_of[b] as usize;
             let (cx, cy) = (c % nx, c / nx);
             for gy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
                 let row = gy * nx;
@@ -182,15 +199,41 @@ impl NeighborList {
                 // the cells of one row are contiguous in the counting sort
                 let items = &self.cell_items
                     [self.cell_start[g0] as usize..self.cell_start[g1 + 1] as usize];
-                for &b in items {
-                    if (b as usize) < ring_end {
+                for &a in items {
+                    if (a as usize) >= ring_start {
                         continue;
                     }
-                    if (pos[b as usize] - *pa).norm2() < r2 {
-                        self.pairs.push((a as u32, b));
+                    if (pos[a as usize] - *pb).norm2() < r2 {
+                        self.pairs.push((a, b as u32));
                     }
                 }
             }
+        }
+        self.ring_pairs.push(self.pairs.len() as u32);
+        debug_assert_eq!(self.ring_pairs.len(), n_rings + 1);
+        // the finalisation schedule: ring q is final after the last ring it has a pair with
+        let mut last: Vec<u32> = (0..n_rings as u32).collect();
+        for r in 0..n_rings {
+            let range = self.ring_pairs[r] as usize..self.ring_pairs[r + 1] as usize;
+            for &(a, _) in &self.pairs[range] {
+                let q = a as usize / n_points;
+                last[q] = last[q].max(r as u32);
+            }
+        }
+        self.fin_start.clear();
+        self.fin_start.resize(n_rings + 1, 0);
+        for &l in &last {
+            self.fin_start[l as usize + 1] += 1;
+        }
+        for r in 0..n_rings {
+            self.fin_start[r + 1] += self.fin_start[r];
+        }
+        self.fin_rings.clear();
+        self.fin_rings.resize(n_rings, 0);
+        let mut fill = self.fin_start.clone();
+        for (q, &l) in last.iter().enumerate() {
+            self.fin_rings[fill[l as usize] as usize] = q as u32;
+            fill[l as usize] += 1;
         }
     }
 }
