@@ -810,6 +810,16 @@ where
     }
     for r in first..nr {
         let (lo, hi) = (r * n, (r + 1) * n);
+        #[cfg(target_arch = "x86_64")]
+        if r + PREFETCH_AHEAD < nr {
+            // ask for a ring a little ahead, so that its state streams in while this one is
+            // computed (the sweep reads and writes it once: at large N the step would otherwise
+            // wait for memory between rings)
+            let ahead = (r + PREFETCH_AHEAD) * n;
+            prefetch(&pos[ahead..ahead + n]);
+            prefetch(&vel[ahead..ahead + n]);
+            prefetch(&force[ahead..ahead + n]);
+        }
         if !(moved && r == first) {
             kick(&mut pos[lo..hi], &mut vel[lo..hi], &force[lo..hi], acc);
             ring_forces(&pos[lo..hi], &mut force[lo..hi], acc);
@@ -825,6 +835,25 @@ where
         }
     }
     None
+}
+
+/// Rings ahead of the sweep whose state is prefetched.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_AHEAD: usize = 2;
+
+/// Prefetches every cache line of `v` into L1 (a hint: no effect on results).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn prefetch(v: &[Vec2]) {
+    use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+    let p = v.as_ptr() as *const i8;
+    let bytes = std::mem::size_of_val(v);
+    let mut off = 0;
+    while off < bytes {
+        // SAFETY: prefetching never faults, and the address is inside `v`
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(p.add(off)) };
+        off += 64;
+    }
 }
 
 /// [`sweep`] with the portable kernels.
