@@ -52,4 +52,4 @@ pub use relax::{Method, RelaxParams, StopReason};
 pub use spec::{Scenario, SpecError};
 
 /// Version of the physics: bump by hand whenever results of a replica would change.
-pub const PHYSICS_VERSION: u32 = 4;
+pub const PHYSICS_VERSION: u32 = 5;

@@ -400,7 +400,7 @@ impl ForceField {
         let n_pos = pos.len();
         let (mut span, steps) = self.nl.disp_bound();
         let mut steps = steps;
-        let mut from = (0, false);
+        let mut from = (0, 0);
         let mut resumed = false;
         loop {
             let nl = &self.nl;
@@ -423,7 +423,7 @@ impl ForceField {
                     params, nl, sc, cs, from, pos, vel, force, kick, safe, &mut acc, &mut st,
                 ),
             };
-            let Some(r) = stopped else {
+            let Some((done, moved)) = stopped else {
                 let t = steps + acc.step_bound();
                 debug_assert!({
                     let (d1, d2) = self.nl.largest_displacements(pos);
@@ -434,11 +434,12 @@ impl ForceField {
                 self.walls = acc.walls;
                 return st.finish();
             };
-            // Stopped with ring r moved and its ring forces done. Check the list exactly on the
-            // state as it is (rings <= r moved, the others not yet): if it holds with room for
-            // a few more steps like this one, go on from ring r's contacts, counting only the
-            // later rings' steps. Once per step: a list that close to its end is rebuilt.
-            if r < n_pos / n && !resumed {
+            // Stopped with rings below `moved` moved and their ring forces done, contacts
+            // pending from ring `done`. Check the list exactly on the state as it is (the
+            // later rings not moved yet): if it holds with room for a few more steps like this
+            // one, go on from there, counting only the later rings' steps. Once per step: a
+            // list that close to its end is rebuilt.
+            if !resumed {
                 let (d1, d2) = self.nl.largest_displacements(pos);
                 let lmax = acc.l2max.sqrt();
                 let room = 8.0 * acc.step_bound();
@@ -449,7 +450,7 @@ impl ForceField {
                     span = d1 + d2;
                     steps = 0.0;
                     acc.step2 = [0.0; LANES];
-                    from = (r, true);
+                    from = (done, moved);
                     resumed = true;
                     self.resumes += 1;
                     continue;
@@ -458,7 +459,7 @@ impl ForceField {
             // The list has expired, is about to, or was never built: move the other rings,
             // rebuild the list and evaluate every force again (the same bits as a sweep with
             // the new list).
-            let start = (r + 1).min(n_pos / n) * n;
+            let start = moved * n;
             for ((ring, vring), fring) in pos[start..]
                 .chunks_exact_mut(n)
                 .zip(vel[start..].chunks_exact_mut(n))
@@ -771,16 +772,16 @@ fn kick_ring<const KEEP: bool, const BACK: bool>(
 /// The single sweep of [`ForceField::advance_and_compute`], ring by ring while the ring is in
 /// cache: kick it, its springs, pressure and walls, the contacts of the pairs whose higher point
 /// is on it (their other points are on rings already moved), and the reductions of the rings
-/// whose forces are now final. Starts at ring `from.0` (which has already been moved and has its
-/// ring forces if `from.1`). Returns `Some(r)` when it stopped right after moving ring r and
-/// computing its ring forces, because `safe` says the list may no longer hold every pair; the
-/// caller checks the list and resumes, or finishes the step the long way.
+/// whose forces are now final; in batches of [`SWEEP_BATCH`] rings. `from = (p, m)`: rings
+/// below p are done, rings p..m are moved and have their ring forces. Returns `Some((p, m))`
+/// when it stopped in that state because `safe` says the list may no longer hold every pair;
+/// the caller checks the list and resumes, or finishes the step the long way.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn sweep<K, R, C, S>(
     n: usize,
     nl: &NeighborList,
-    from: (usize, bool),
+    from: (usize, usize),
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
@@ -791,7 +792,7 @@ fn sweep<K, R, C, S>(
     mut ring_forces: R,
     mut contacts: C,
     mut stats: S,
-) -> Option<usize>
+) -> Option<(usize, usize)>
 where
     K: FnMut(&mut [Vec2], &mut [Vec2], &[Vec2], &mut RingAcc),
     R: FnMut(&[Vec2], &mut [Vec2], &mut RingAcc),
@@ -799,43 +800,53 @@ where
     S: FnMut(&mut StatAcc, &[Vec2], &[Vec2]),
 {
     let nr = pos.len() / n;
-    let (first, moved) = from;
     if nl.ring_pairs.len() != nr + 1 || nl.fin_start.len() != nr + 1 {
-        // no list for these points: move ring 0 and stop
-        if nr > 0 && !moved {
-            kick(&mut pos[..n], &mut vel[..n], &force[..n], acc);
-            ring_forces(&pos[..n], &mut force[..n], acc);
-        }
-        return Some(first);
+        // no list for these points
+        return Some(from);
     }
-    for r in first..nr {
-        let (lo, hi) = (r * n, (r + 1) * n);
-        #[cfg(target_arch = "x86_64")]
-        if r + PREFETCH_AHEAD < nr {
-            // ask for a ring a little ahead, so that its state streams in while this one is
-            // computed (the sweep reads and writes it once: at large N the step would otherwise
-            // wait for memory between rings)
-            let ahead = (r + PREFETCH_AHEAD) * n;
-            prefetch(&pos[ahead..ahead + n]);
-            prefetch(&vel[ahead..ahead + n]);
-            prefetch(&force[ahead..ahead + n]);
-        }
-        if !(moved && r == first) {
+    // prefetching pays only once the state has left the caches
+    #[cfg(target_arch = "x86_64")]
+    let far = std::mem::size_of_val(pos) * 3 > PREFETCH_ABOVE_BYTES;
+    let (mut pending, mut next) = from;
+    while pending < nr {
+        let end = (pending + SWEEP_BATCH).min(nr).max(next);
+        while next < end {
+            let (lo, hi) = (next * n, (next + 1) * n);
+            #[cfg(target_arch = "x86_64")]
+            if far && next + PREFETCH_AHEAD < nr {
+                // ask for a ring a little ahead, so that its state streams in while this one
+                // is computed
+                let ahead = (next + PREFETCH_AHEAD) * n;
+                prefetch(&pos[ahead..ahead + n]);
+                prefetch(&vel[ahead..ahead + n]);
+                prefetch(&force[ahead..ahead + n]);
+            }
             kick(&mut pos[lo..hi], &mut vel[lo..hi], &force[lo..hi], acc);
             ring_forces(&pos[lo..hi], &mut force[lo..hi], acc);
-            if !safe(acc) {
-                return Some(r);
-            }
+            next += 1;
         }
-        let pr = &nl.pairs[nl.ring_pairs[r] as usize..nl.ring_pairs[r + 1] as usize];
+        if !safe(acc) {
+            return Some((pending, next));
+        }
+        let hi = end * n;
+        let pr = &nl.pairs[nl.ring_pairs[pending] as usize..nl.ring_pairs[end] as usize];
         contacts(pr, &pos[..hi], &mut force[..hi]);
-        for &q in &nl.fin_rings[nl.fin_start[r] as usize..nl.fin_start[r + 1] as usize] {
+        for &q in &nl.fin_rings[nl.fin_start[pending] as usize..nl.fin_start[end] as usize] {
             let q = q as usize;
             stats(st, &force[q * n..(q + 1) * n], &vel[q * n..(q + 1) * n]);
         }
+        pending = end;
     }
     None
 }
+
+/// Rings per batch of the sweep: moved together, then their contacts in one call (a few rings'
+/// state stays in L1; the per-call overhead of the contact pass is shared).
+const SWEEP_BATCH: usize = 4;
+
+/// State size (positions, velocities, forces) above which the sweep prefetches.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_ABOVE_BYTES: usize = 1 << 20;
 
 /// Rings ahead of the sweep whose state is prefetched.
 #[cfg(target_arch = "x86_64")]
@@ -863,7 +874,7 @@ fn fused<const KEEP: bool, const BACK: bool>(
     nl: &NeighborList,
     sc: &mut RingScratch,
     cs: &mut ContactScratch,
-    from: (usize, bool),
+    from: (usize, usize),
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
@@ -871,7 +882,7 @@ fn fused<const KEEP: bool, const BACK: bool>(
     safe: impl Fn(&RingAcc) -> bool,
     acc: &mut RingAcc,
     st: &mut StatAcc,
-) -> Option<usize> {
+) -> Option<(usize, usize)> {
     sweep(
         params.n_points,
         nl,
@@ -900,7 +911,7 @@ fn fused_avx2<const KEEP: bool, const BACK: bool>(
     params: &ForceParams,
     nl: &NeighborList,
     cs: &mut ContactScratch,
-    from: (usize, bool),
+    from: (usize, usize),
     pos: &mut [Vec2],
     vel: &mut [Vec2],
     force: &mut [Vec2],
@@ -908,7 +919,7 @@ fn fused_avx2<const KEEP: bool, const BACK: bool>(
     safe: impl Fn(&RingAcc) -> bool,
     acc: &mut RingAcc,
     st: &mut StatAcc,
-) -> Option<usize> {
+) -> Option<(usize, usize)> {
     // closures inherit this function's target features, so the AVX2 kernels are safe to call
     sweep(
         params.n_points,
