@@ -69,6 +69,11 @@ fn tile(p: &Packing, k: usize) -> Packing {
     big
 }
 
+thread_local! {
+    /// Candidate pairs per point in the list at the end of the last `throughput` run.
+    static PAIRS_PER_POINT: std::cell::Cell<Real> = const { std::cell::Cell::new(0.0) };
+}
+
 /// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s, best
 /// of `reps` runs from the same state (this shared VM's timings are noisy: the best run is the
 /// least disturbed one), and the list builds of one run.
@@ -106,6 +111,7 @@ fn throughput(
         best = best.min(t.elapsed().as_secs_f64());
         assert_eq!(out.steps, steps, "{}", out.stop);
         builds = ff.nl.builds;
+        PAIRS_PER_POINT.with(|c| c.set(ff.nl.pairs.len() as Real / start.len() as Real));
         if std::env::var_os("BENCH_DIAG").is_some() {
             eprintln!(
                 "{} points, fused {fused}: {} builds, {} resumes, {} redos in {steps} steps",
@@ -349,9 +355,9 @@ fn main() {
     // list rebuilds.
     println!();
     println!(
-        "| N | points | point-steps/s | ns per point-step | same, as separate passes | list builds | memory triad at this size |"
+        "| N | points | point-steps/s | ns per point-step | same, as separate passes | list builds | candidate pairs per point | memory triad at this size |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     let sizes = [1usize, 2, 4, 8];
     let cases: Vec<(SceneParams, Packing)> = sizes
         .iter()
@@ -396,6 +402,7 @@ fn main() {
     const SCALING_STEPS: u64 = 250;
     let mut best = vec![(0.0 as Real, 0u64); cases.len()];
     let mut best_passes = vec![0.0 as Real; cases.len()];
+    let mut pairs = vec![0.0 as Real; cases.len()];
     for _round in 0..if quick { 1 } else { 5 } {
         for (i, (s, big)) in cases.iter().enumerate() {
             let reps = (4e6 / (big.len() as Real * SCALING_STEPS as Real)).ceil() as usize;
@@ -403,6 +410,7 @@ fn main() {
             if tp > best[i].0 {
                 best[i] = (tp, builds);
             }
+            pairs[i] = PAIRS_PER_POINT.with(|c| c.get());
             let (tp, _) = throughput(s, big, 60.0, SCALING_STEPS, reps, false);
             best_passes[i] = best_passes[i].max(tp);
         }
@@ -411,7 +419,7 @@ fn main() {
         let steps = SCALING_STEPS;
         let (tp, builds) = best[i];
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {:.2} | {} in {} steps | {:.0} GB/s |",
+            "| {} | {} | {:.3e} | {:.2} | {:.2} | {} in {} steps | {:.2} | {:.0} GB/s |",
             s.n_membranes,
             big.len(),
             tp,
@@ -419,6 +427,7 @@ fn main() {
             1e9 / best_passes[i],
             builds,
             steps,
+            pairs[i],
             triad_gbs(big.len())
         );
     }
