@@ -356,11 +356,11 @@ impl ForceField {
         }
     }
 
-    /// Moves every point with `kick(x, v, f)`, applied to each Cartesian component (x, v: one
-    /// component of a position and its velocity, f: of the force from the last evaluation), then
-    /// computes the new forces, fused ring by ring so that each ring is updated and re-evaluated
-    /// while it is in cache. Equivalent to a loop of `kick` followed by [`ForceField::compute`],
-    /// bit for bit.
+    /// Moves every point by `kick` (applied to each Cartesian component, with the force of the
+    /// last evaluation), then computes the new forces, in one sweep over the rings (see the
+    /// module notes), and returns FIRE's reductions of the new forces and velocities. With the
+    /// same Verlet list, bit for bit the same as the kick as a plain loop followed by
+    /// [`ForceField::compute`] and [`ForceField::stats`] (`tests/neighbors.rs`).
     ///
     /// `pos` must hold the positions of the previous [`ForceField::compute`] or
     /// [`ForceField::advance_and_compute`] call (call `compute` after moving points any other
