@@ -74,9 +74,19 @@ thread_local! {
     static PAIRS_PER_POINT: std::cell::Cell<Real> = const { std::cell::Cell::new(0.0) };
 }
 
-/// FIRE for a fixed number of steps (tolerance 0 so it never stops early); point-steps/s, best
-/// of `reps` runs from the same state (this shared VM's timings are noisy: the best run is the
-/// least disturbed one), and the list builds of one run.
+/// How the runs of [`throughput`] make a timing.
+#[derive(Clone, Copy, PartialEq)]
+enum Sample {
+    /// The best single run (this shared VM's timings are noisy: the best run is the least
+    /// disturbed one).
+    BestRun,
+    /// All runs together, as one timing: for comparing sizes, so that a small N's timing is not
+    /// the luckiest of many short runs against one long run of a large N.
+    Pooled,
+}
+
+/// FIRE for a fixed number of steps (tolerance 0 so it never stops early), `reps` runs from the
+/// same state: point-steps/s (see [`Sample`]), and the list builds of one run.
 fn throughput(
     scene: &SceneParams,
     start: &Packing,
@@ -84,6 +94,7 @@ fn throughput(
     steps: u64,
     reps: usize,
     fused: bool,
+    sample: Sample,
 ) -> (Real, u64) {
     let rp = RelaxParams {
         tol: 1e-15,
@@ -91,6 +102,7 @@ fn throughput(
         ..Default::default()
     };
     let mut best = Real::INFINITY;
+    let mut total = 0.0;
     let mut builds = 0;
     for _ in 0..reps {
         let mut pack = start.clone();
@@ -108,11 +120,53 @@ fn throughput(
         };
         let t = Instant::now();
         let out = relax(&mut pack, &mut ff, &rp, c);
-        best = best.min(t.elapsed().as_secs_f64());
+        let dt = t.elapsed().as_secs_f64();
+        best = best.min(dt);
+        total += dt;
         assert_eq!(out.steps, steps, "{}", out.stop);
         builds = ff.nl.builds;
         PAIRS_PER_POINT.with(|c| c.set(ff.nl.pairs.len() as Real / start.len() as Real));
         if std::env::var_os("BENCH_DIAG").is_some() {
+            // how far back in memory the lower ring of each pair lies (in rings)
+            let n = start.n_points as u32;
+            let mut h = [0usize; 6];
+            for &(a, b) in &ff.nl.pairs {
+                let d = b / n - a / n;
+                h[match d {
+                    0 => 0,
+                    1 => 1,
+                    2..=8 => 2,
+                    9..=64 => 3,
+                    65..=512 => 4,
+                    _ => 5,
+                }] += 1;
+            }
+            let mut nl = softgrain::forces::neighbors::NeighborList::new();
+            let mut ts = vec![];
+            for _ in 0..10 {
+                let t = Instant::now();
+                nl.build(
+                    &pack.pos,
+                    start.n_points,
+                    scene.dc(),
+                    rp.skin * scene.dc(),
+                    0.0,
+                );
+                ts.push((t.elapsed().as_secs_f64() / start.len() as Real * 1e9).round());
+            }
+            eprintln!("list builds, ns per point: {ts:?}");
+            let dc2 = scene.dc() * scene.dc();
+            let active = ff
+                .nl
+                .pairs
+                .iter()
+                .filter(|&&(a, b)| (pack.pos[a as usize] - pack.pos[b as usize]).norm2() < dc2)
+                .count();
+            eprintln!(
+                "pairs in range per point: {:.3}",
+                active as Real / start.len() as Real
+            );
+            eprintln!("ring distance of pairs 0 / 1 / 2-8 / 9-64 / 65-512 / >512: {h:?}");
             eprintln!(
                 "{} points, fused {fused}: {} builds, {} resumes, {} redos in {steps} steps",
                 start.len(),
@@ -122,7 +176,11 @@ fn throughput(
             );
         }
     }
-    ((steps as Real * start.len() as Real) / best, builds)
+    let point_steps = steps as Real * start.len() as Real;
+    match sample {
+        Sample::BestRun => (point_steps / best, builds),
+        Sample::Pooled => (point_steps * reps as Real / total, builds),
+    }
 }
 
 /// Memory bandwidth at a working set like the state's (positions, velocities and forces of
@@ -249,7 +307,7 @@ fn main() {
 
     // 1. throughput on the dense state (perturbed by starting at 50 with P*l0 = 60: moving).
     let n_steps = if quick { 2000 } else { 10_000 };
-    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps, 3, true);
+    let (tp, builds) = throughput(&scene, &at50, 60.0, n_steps, 3, true, Sample::BestRun);
     println!(
         "| FIRE steps on the bench scene (N = 50): point-steps/s | {tp:.3e} ({builds} list builds in {n_steps} steps) |"
     );
@@ -355,10 +413,21 @@ fn main() {
     // list rebuilds.
     println!();
     println!(
-        "| N | points | point-steps/s | ns per point-step | same, as separate passes | list builds | candidate pairs per point | memory triad at this size |"
+        "| N | points | point-steps/s (best) | ns per point-step (best / median of rounds) | relative to the first row (best / median) | ns as separate passes (best / median) | list builds | candidate pairs per point | memory triad at this size |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
-    let sizes = [1usize, 2, 4, 8];
+    println!("|---|---|---|---|---|---|---|---|---|");
+    // `BENCH_TILES=1,8` restricts the table to those tilings (for profiling one size)
+    let sizes: Vec<usize> = match std::env::var("BENCH_TILES") {
+        Ok(v) => v
+            .split(',')
+            .map(|k| {
+                k.trim()
+                    .parse()
+                    .expect("BENCH_TILES: tile factors like 1,8")
+            })
+            .collect(),
+        Err(_) => vec![1, 2, 4, 8],
+    };
     let cases: Vec<(SceneParams, Packing)> = sizes
         .iter()
         .map(|&k| {
@@ -396,37 +465,60 @@ fn main() {
         .collect();
     // Every N takes the same steps of the same dynamics (the first SCALING_STEPS after the
     // jump to 60, with the list rebuilds they need), repeated for small N so that each timing
-    // covers at least 4e6 point-steps; interleaved rounds, best per size and kind of step (see
-    // above). (Running a fixed number of point-steps instead would compare the violent first
-    // steps at N = 3200 with the calm late ones at N = 50.)
+    // covers at least 4e6 point-steps (all repeats in one timing: see `Sample::Pooled`);
+    // interleaved rounds, best and median over rounds per size and kind of step. (Running a
+    // fixed number of point-steps instead would compare the violent first steps at N = 3200
+    // with the calm late ones at N = 50.)
     const SCALING_STEPS: u64 = 250;
-    let mut best = vec![(0.0 as Real, 0u64); cases.len()];
-    let mut best_passes = vec![0.0 as Real; cases.len()];
+    let mut sweep_ns = vec![Vec::new(); cases.len()];
+    let mut passes_ns = vec![Vec::new(); cases.len()];
+    let mut builds = vec![0u64; cases.len()];
     let mut pairs = vec![0.0 as Real; cases.len()];
-    for _round in 0..if quick { 1 } else { 5 } {
+    // `BENCH_ROUNDS=K` overrides the number of rounds (to profile the timed steps)
+    let rounds = std::env::var("BENCH_ROUNDS")
+        .map(|v| v.parse().expect("BENCH_ROUNDS: a count"))
+        .unwrap_or(if quick { 1 } else { 5 });
+    for _round in 0..rounds {
         for (i, (s, big)) in cases.iter().enumerate() {
             let reps = (4e6 / (big.len() as Real * SCALING_STEPS as Real)).ceil() as usize;
-            let (tp, builds) = throughput(s, big, 60.0, SCALING_STEPS, reps, true);
-            if tp > best[i].0 {
-                best[i] = (tp, builds);
-            }
+            let (tp, b) = throughput(s, big, 60.0, SCALING_STEPS, reps, true, Sample::Pooled);
+            sweep_ns[i].push(1e9 / tp);
+            builds[i] = b;
             pairs[i] = PAIRS_PER_POINT.with(|c| c.get());
-            let (tp, _) = throughput(s, big, 60.0, SCALING_STEPS, reps, false);
-            best_passes[i] = best_passes[i].max(tp);
+            // `BENCH_NO_PASSES=1` skips the separate passes (to profile the sweep alone)
+            if std::env::var_os("BENCH_NO_PASSES").is_none() {
+                let (tp, _) = throughput(s, big, 60.0, SCALING_STEPS, reps, false, Sample::Pooled);
+                passes_ns[i].push(1e9 / tp);
+            }
         }
     }
+    let best = |v: &[Real]| v.iter().copied().fold(Real::NAN, Real::min);
+    let median = |v: &[Real]| {
+        let mut v = v.to_vec();
+        v.sort_by(Real::total_cmp);
+        if v.is_empty() {
+            Real::NAN
+        } else {
+            0.5 * (v[(v.len() - 1) / 2] + v[v.len() / 2])
+        }
+    };
+    let (base_best, base_median) = (best(&sweep_ns[0]), median(&sweep_ns[0]));
     for (i, (s, big)) in cases.iter().enumerate() {
-        let steps = SCALING_STEPS;
-        let (tp, builds) = best[i];
+        let b = best(&sweep_ns[i]);
+        let m = median(&sweep_ns[i]);
         println!(
-            "| {} | {} | {:.3e} | {:.2} | {:.2} | {} in {} steps | {:.2} | {:.0} GB/s |",
+            "| {} | {} | {:.3e} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {} in {} steps | {:.2} | {:.0} GB/s |",
             s.n_membranes,
             big.len(),
-            tp,
-            1e9 / tp,
-            1e9 / best_passes[i],
-            builds,
-            steps,
+            1e9 / b,
+            b,
+            m,
+            b / base_best,
+            m / base_median,
+            best(&passes_ns[i]),
+            median(&passes_ns[i]),
+            builds[i],
+            SCALING_STEPS,
             pairs[i],
             triad_gbs(big.len())
         );

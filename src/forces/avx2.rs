@@ -10,7 +10,7 @@
 //! give identical bits (`tests/physics.rs` checks it on whole rings and on rings with a
 //! remainder).
 
-use super::{ForceParams, Kick, RingAcc, StatAcc};
+use super::{ContactScratch, ForceParams, Kick, RingAcc, StatAcc};
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use std::arch::x86_64::*;
 
@@ -331,4 +331,145 @@ pub(super) fn stats_ring(acc: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
         }
         acc.fm[k] = bigger(acc.fm[k], q[0] + q[1]);
     }
+}
+
+/// For each set of selected pairs of a group of 4 (bit p of the mask = pair p in range), the
+/// selected pairs in order, then zeros.
+const SEL: [[i32; 4]; 16] = {
+    let mut t = [[0; 4]; 16];
+    let mut mask = 0;
+    while mask < 16 {
+        let (mut s, mut p) = (0, 0);
+        while p < 4 {
+            if mask & (1 << p) != 0 {
+                t[mask][s] = p as i32;
+                s += 1;
+            }
+            p += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// Lane of pair p of a group of 4 in the vectors of [`select_high`]: `[p0, p2, p1, p3]`.
+const LANE_OF_PAIR: [i32; 4] = [0, 2, 1, 3];
+
+/// For each lane mask of [`select_high`] (bit j = lane j in range), the 32-bit permutation that
+/// moves the 64-bit lanes of the selected pairs to the front, in pair order.
+const PERM: [[i32; 8]; 16] = {
+    let mut t = [[0; 8]; 16];
+    let mut lanes = 0;
+    while lanes < 16 {
+        // the pair mask of this lane mask
+        let mut pm = 0;
+        let mut p = 0;
+        while p < 4 {
+            if lanes & (1 << LANE_OF_PAIR[p]) != 0 {
+                pm |= 1 << p;
+            }
+            p += 1;
+        }
+        let mut s = 0;
+        while s < 4 {
+            let l = LANE_OF_PAIR[SEL[pm][s] as usize];
+            t[lanes][2 * s] = 2 * l;
+            t[lanes][2 * s + 1] = 2 * l + 1;
+            s += 1;
+        }
+        lanes += 1;
+    }
+    t
+};
+
+/// The same lane mask as a pair mask (see [`PERM`]).
+const PAIR_MASK: [usize; 16] = {
+    let mut t = [0; 16];
+    let mut lanes = 0;
+    while lanes < 16 {
+        let mut p = 0;
+        while p < 4 {
+            if lanes & (1 << LANE_OF_PAIR[p]) != 0 {
+                t[lanes] |= 1 << p;
+            }
+            p += 1;
+        }
+        lanes += 1;
+    }
+    t
+};
+
+/// The selection pass of friction `high`'s contacts (`super::select_high`), 4 pairs at a time:
+/// the separations of 4 pairs in two vectors, `r^2` by one horizontal add, the in-range test
+/// as a lane mask, and the pairs in range moved to the front by a table permutation and stored
+/// together. Every value is the portable pass's (`dx^2 + dy^2` in the same order), stored at the
+/// same place, so both give the same bits.
+#[target_feature(enable = "avx2")]
+pub(super) fn select_high(
+    block: &[(u32, u32)],
+    pos: &[Vec2],
+    dc2: Real,
+    cs: &mut ContactScratch,
+) -> usize {
+    let len = block.len();
+    assert!(len <= cs.idx.len());
+    // every index is checked once here, so the loads below stay in bounds
+    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
+    assert!(
+        len == 0 || (top as usize) < pos.len(),
+        "pair index out of range"
+    );
+    let xs = flat(pos).as_ptr();
+    let whole = len / 4 * 4;
+    let dc2v = _mm256_set1_pd(dc2);
+    let zero = _mm256_setzero_pd();
+    let mut m = 0;
+    let mut k = 0;
+    while k < whole {
+        // SAFETY: k + 4 <= len; every a, b < pos.len() (checked above), so 2 a + 1 and 2 b + 1
+        // index the flat positions; m <= k, so the stores at m..m + 4 stay below len <= the
+        // scratch length
+        unsafe {
+            let p = block.as_ptr().add(k);
+            let ld = |i: u32| _mm_loadu_pd(xs.add(2 * i as usize));
+            let pair = |q: (u32, u32), r: (u32, u32)| {
+                let a = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(ld(q.0)), ld(r.0));
+                let b = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(ld(q.1)), ld(r.1));
+                _mm256_sub_pd(a, b)
+            };
+            // [dx0, dy0, dx1, dy1] and [dx2, dy2, dx3, dy3]
+            let d01 = pair(*p, *p.add(1));
+            let d23 = pair(*p.add(2), *p.add(3));
+            // lanes [p0, p2, p1, p3]
+            let r2 = _mm256_hadd_pd(_mm256_mul_pd(d01, d01), _mm256_mul_pd(d23, d23));
+            let dx = _mm256_unpacklo_pd(d01, d23);
+            let dy = _mm256_unpackhi_pd(d01, d23);
+            let ok = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(r2, dc2v),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(r2, zero),
+            );
+            let lanes = _mm256_movemask_pd(ok) as usize;
+            let perm = _mm256_loadu_si256(PERM[lanes].as_ptr() as *const __m256i);
+            let mv =
+                |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm));
+            _mm256_storeu_pd(cs.r2.as_mut_ptr().add(m), mv(r2));
+            _mm256_storeu_pd(cs.dx.as_mut_ptr().add(m), mv(dx));
+            _mm256_storeu_pd(cs.dy.as_mut_ptr().add(m), mv(dy));
+            let sel = _mm_loadu_si128(SEL[PAIR_MASK[lanes]].as_ptr() as *const __m128i);
+            let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), sel);
+            _mm_storeu_si128(cs.idx.as_mut_ptr().add(m) as *mut __m128i, idx);
+            m += lanes.count_ones() as usize;
+        }
+        k += 4;
+    }
+    for (k, &(a, b)) in block.iter().enumerate().skip(whole) {
+        let d = pos[a as usize] - pos[b as usize];
+        let r2 = d.norm2();
+        cs.idx[m] = k as u32;
+        cs.dx[m] = d.x;
+        cs.dy[m] = d.y;
+        cs.r2[m] = r2;
+        m += usize::from(r2 < dc2 && r2 > 0.0);
+    }
+    m
 }

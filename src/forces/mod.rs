@@ -1259,19 +1259,24 @@ fn contacts_high(
     force: &mut [Vec2],
     cs: &mut ContactScratch,
 ) {
+    contacts_high_with(fp, pairs, pos, force, cs, select_high)
+}
+
+/// [`contacts_high`] given the selection pass: `select(block, pos, dc^2, cs)` stores the pairs
+/// of `block` in range (index in the block, separation, `r^2`) at the front of `cs`, in block
+/// order, and returns how many there are.
+#[inline(always)]
+fn contacts_high_with(
+    fp: &ForceParams,
+    pairs: &[(u32, u32)],
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    cs: &mut ContactScratch,
+    select: impl Fn(&[(u32, u32)], &[Vec2], Real, &mut ContactScratch) -> usize,
+) {
     let (dc, kc) = (fp.dc, fp.kc);
-    let dc2 = dc * dc;
     for block in pairs.chunks(CONTACT_BLOCK) {
-        let mut m = 0;
-        for (k, &(a, b)) in block.iter().enumerate() {
-            let d = pos[a as usize] - pos[b as usize];
-            let r2 = d.norm2();
-            cs.idx[m] = k as u32;
-            cs.dx[m] = d.x;
-            cs.dy[m] = d.y;
-            cs.r2[m] = r2;
-            m += usize::from(r2 < dc2 && r2 > 0.0);
-        }
+        let m = select(block, pos, dc * dc, cs);
         // force factor kc (dc - r) / r = kc (dc / r - 1), stored over r2 (as in `point_term`)
         for r2 in &mut cs.r2[..m] {
             *r2 = kc * (dc * rsqrt(*r2) - 1.0);
@@ -1285,7 +1290,24 @@ fn contacts_high(
     }
 }
 
-/// [`contacts_high`] compiled for AVX2.
+/// The selection pass of [`contacts_high`], branch-free (see [`contacts_high_with`]).
+#[inline(always)]
+fn select_high(block: &[(u32, u32)], pos: &[Vec2], dc2: Real, cs: &mut ContactScratch) -> usize {
+    let mut m = 0;
+    for (k, &(a, b)) in block.iter().enumerate() {
+        let d = pos[a as usize] - pos[b as usize];
+        let r2 = d.norm2();
+        cs.idx[m] = k as u32;
+        cs.dx[m] = d.x;
+        cs.dy[m] = d.y;
+        cs.r2[m] = r2;
+        m += usize::from(r2 < dc2 && r2 > 0.0);
+    }
+    m
+}
+
+/// [`contacts_high`] compiled for AVX2, with the selection in AVX2 intrinsics
+/// ([`avx2::select_high`]: the same values in the same order, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn contacts_high_avx2(
@@ -1295,7 +1317,9 @@ fn contacts_high_avx2(
     force: &mut [Vec2],
     cs: &mut ContactScratch,
 ) {
-    contacts_high(fp, pairs, pos, force, cs)
+    contacts_high_with(fp, pairs, pos, force, cs, |b, x, d, c| {
+        avx2::select_high(b, x, d, c)
+    })
 }
 
 /// Friction `zero`: each point against the other membrane's polygon, both ways.
@@ -1343,6 +1367,59 @@ pub fn inflation_net_force(fp: &ForceParams, pos: &[Vec2]) -> Vec2 {
 #[cfg(test)]
 mod tests {
     use super::RingIndex;
+
+    /// The AVX2 selection of friction `high`'s contacts stores exactly what the portable one
+    /// stores, bit for bit, for every block length (whole groups of 4 and every remainder) and
+    /// every pattern of pairs in range, out of range, at zero distance and at NaN.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn contact_selection_is_bitwise_the_same_on_every_instruction_set() {
+        use super::{CONTACT_BLOCK, ContactScratch, avx2, select_high};
+        use crate::math::Vec2;
+        use rand::{RngExt, SeedableRng};
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this machine: nothing to compare");
+            return;
+        }
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+        let mut pos: Vec<Vec2> = (0..500)
+            .map(|_| Vec2::new(rng.random::<f64>(), rng.random::<f64>()))
+            .collect();
+        pos[17] = pos[3]; // a pair at zero distance is not a contact
+        pos[41] = Vec2::new(f64::NAN, 0.5);
+        let dc2 = 0.3 * 0.3;
+        let mut counts = [0usize; 2];
+        for len in (0..=CONTACT_BLOCK)
+            .step_by(7)
+            .chain([1, 2, 3, 4, 5, CONTACT_BLOCK - 1])
+        {
+            let mut block: Vec<(u32, u32)> = (0..len)
+                .map(|_| (rng.random_range(0..500u32), rng.random_range(0..500u32)))
+                .collect();
+            if len > 2 {
+                block[0] = (3, 17);
+                block[1] = (41, 2);
+            }
+            let (mut p, mut v) = (ContactScratch::default(), ContactScratch::default());
+            let mp = select_high(&block, &pos, dc2, &mut p);
+            // SAFETY: AVX2 is present (checked above)
+            let mv = unsafe { avx2::select_high(&block, &pos, dc2, &mut v) };
+            assert_eq!(mp, mv, "block of {len}: pairs in range");
+            assert_eq!(p.idx[..mp], v.idx[..mv], "block of {len}: indices");
+            for (name, a, b) in [
+                ("dx", &p.dx, &v.dx),
+                ("dy", &p.dy, &v.dy),
+                ("r2", &p.r2, &v.r2),
+            ] {
+                let bits = |x: &[f64]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a[..mp]), bits(&b[..mv]), "block of {len}: {name}");
+            }
+            counts[0] += mp;
+            counts[1] += len - mp;
+        }
+        // both outcomes occur often
+        assert!(counts[0] > 300 && counts[1] > 300, "{counts:?}");
+    }
 
     #[test]
     fn ring_index_equals_division() {
