@@ -11,6 +11,7 @@
 //! remainder).
 
 use super::{ContactScratch, ForceParams, Kick, RingAcc, StatAcc};
+use crate::model::PressureLaw;
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use std::arch::x86_64::*;
 
@@ -80,6 +81,20 @@ fn component(
     lo[k] += a;
     up[k] += b;
     gh + (a - b)
+}
+
+/// [`ring_forces`] for the pressure law of `fp`.
+#[target_feature(enable = "avx2")]
+pub(super) fn ring_forces_for_law(
+    fp: &ForceParams,
+    ring: &[Vec2],
+    fring: &mut [Vec2],
+    acc: &mut RingAcc,
+) {
+    match fp.law {
+        PressureLaw::L0 => ring_forces::<false>(fp, ring, fring, acc),
+        PressureLaw::Area => ring_forces::<true>(fp, ring, fring, acc),
+    }
 }
 
 /// Springs, pressure and walls of one ring (overwrites `fring`), bitwise equal to

@@ -932,10 +932,7 @@ fn fused_avx2<const KEEP: bool, const BACK: bool>(
         acc,
         st,
         |x, v, f, a| avx2::kick_ring::<KEEP, BACK>(kick, x, v, f, a),
-        |x, f, a| match params.law {
-            PressureLaw::L0 => avx2::ring_forces::<false>(params, x, f, a),
-            PressureLaw::Area => avx2::ring_forces::<true>(params, x, f, a),
-        },
+        |x, f, a| avx2::ring_forces_for_law(params, x, f, a),
         |pr, x, f| match params.friction {
             Friction::High => contacts_high_avx2(params, pr, x, f, cs),
             Friction::Zero => contacts_zero(params, pr, x, f),
@@ -950,10 +947,7 @@ fn fused_avx2<const KEEP: bool, const BACK: bool>(
 fn rings_avx2(params: &ForceParams, pos: &[Vec2], force: &mut [Vec2], acc: &mut RingAcc) {
     let n = params.n_points;
     for (ring, fring) in pos.chunks_exact(n).zip(force.chunks_exact_mut(n)) {
-        match params.law {
-            PressureLaw::L0 => avx2::ring_forces::<false>(params, ring, fring, acc),
-            PressureLaw::Area => avx2::ring_forces::<true>(params, ring, fring, acc),
-        }
+        avx2::ring_forces_for_law(params, ring, fring, acc);
     }
 }
 
