@@ -11,8 +11,8 @@
 //! remainder).
 
 use super::{ContactScratch, ForceParams, Kick, RingAcc, StatAcc};
-use crate::model::PressureLaw;
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
+use crate::model::PressureLaw;
 use std::arch::x86_64::*;
 
 /// Constants of one ring pass, broadcast.
@@ -357,7 +357,7 @@ const SEL: [[i32; 4]; 16] = {
         let (mut s, mut p) = (0, 0);
         while p < 4 {
             if mask & (1 << p) != 0 {
-                t[mask][s] = p as i32;
+                t[mask][s] = p;
                 s += 1;
             }
             p += 1;
@@ -477,14 +477,5 @@ pub(super) fn select_high(
         }
         k += 4;
     }
-    for (k, &(a, b)) in block.iter().enumerate().skip(whole) {
-        let d = pos[a as usize] - pos[b as usize];
-        let r2 = d.norm2();
-        cs.idx[m] = k as u32;
-        cs.dx[m] = d.x;
-        cs.dy[m] = d.y;
-        cs.r2[m] = r2;
-        m += usize::from(r2 < dc2 && r2 > 0.0);
-    }
-    m
+    super::select_high_from(block, whole, m, pos, dc2, cs)
 }

@@ -1287,8 +1287,20 @@ fn contacts_high_with(
 /// The selection pass of [`contacts_high`], branch-free (see [`contacts_high_with`]).
 #[inline(always)]
 fn select_high(block: &[(u32, u32)], pos: &[Vec2], dc2: Real, cs: &mut ContactScratch) -> usize {
-    let mut m = 0;
-    for (k, &(a, b)) in block.iter().enumerate() {
+    select_high_from(block, 0, 0, pos, dc2, cs)
+}
+
+/// [`select_high`] of `block[from..]`, with `m` pairs already selected; returns the new count.
+#[inline(always)]
+fn select_high_from(
+    block: &[(u32, u32)],
+    from: usize,
+    mut m: usize,
+    pos: &[Vec2],
+    dc2: Real,
+    cs: &mut ContactScratch,
+) -> usize {
+    for (k, &(a, b)) in block.iter().enumerate().skip(from) {
         let d = pos[a as usize] - pos[b as usize];
         let r2 = d.norm2();
         cs.idx[m] = k as u32;
