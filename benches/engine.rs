@@ -69,6 +69,14 @@ fn tile(p: &Packing, k: usize) -> Packing {
     big
 }
 
+/// How many of the candidate `pairs` are closer than the contact range `dc`.
+fn pairs_in_range(pairs: &[(u32, u32)], pos: &[Vec2], dc: Real) -> usize {
+    pairs
+        .iter()
+        .filter(|&&(a, b)| (pos[a as usize] - pos[b as usize]).norm2() < dc * dc)
+        .count()
+}
+
 thread_local! {
     /// Candidate pairs per point in the list at the end of the last `throughput` run.
     static PAIRS_PER_POINT: std::cell::Cell<Real> = const { std::cell::Cell::new(0.0) };
@@ -155,13 +163,7 @@ fn throughput(
                 ts.push((t.elapsed().as_secs_f64() / start.len() as Real * 1e9).round());
             }
             eprintln!("list builds, ns per point: {ts:?}");
-            let dc2 = scene.dc() * scene.dc();
-            let active = ff
-                .nl
-                .pairs
-                .iter()
-                .filter(|&&(a, b)| (pack.pos[a as usize] - pack.pos[b as usize]).norm2() < dc2)
-                .count();
+            let active = pairs_in_range(&ff.nl.pairs, &pack.pos, scene.dc());
             eprintln!(
                 "pairs in range per point: {:.3}",
                 active as Real / start.len() as Real
@@ -356,13 +358,7 @@ fn main() {
         };
         // warm up: the first call builds the Verlet list
         ff.compute(&at60.pos, &mut f);
-        let dc2 = scene.dc() * scene.dc();
-        let in_range = ff
-            .nl
-            .pairs
-            .iter()
-            .filter(|&&(a, b)| (at60.pos[a as usize] - at60.pos[b as usize]).norm2() < dc2)
-            .count();
+        let in_range = pairs_in_range(&ff.nl.pairs, &at60.pos, scene.dc());
         println!();
         println!(
             "Dense packing (N = 50): {} points, {} candidate pairs in the Verlet list, {} in contact range.",
