@@ -8,7 +8,9 @@
 //! ## Module map (physics core first; nothing in it knows about files or the CLI)
 //!
 //! * [`math`]: `Real`, `Vec2`, polygon helpers; the units convention.
-//! * [`model`]: [`SceneParams`] (validated scene), [`Packing`] (SoA state), seeded placement.
+//! * [`params`]: the validated parameters ([`SceneParams`], [`Scenario`], ...) and the
+//!   [parameter registry](params::registry) that declares every input key once.
+//! * [`model`]: [`Packing`] (SoA state), seeded placement.
 //! * [`forces`]: springs, both pressure laws, contacts of both friction types, walls; the Verlet
 //!   list with a skin built from a cell list.
 //! * [`relax`]: FIRE 2.0 and damped Verlet; [`StopReason`] as data.
@@ -33,6 +35,7 @@ pub mod io;
 pub mod math;
 pub mod model;
 pub mod observables;
+pub mod params;
 pub mod plot;
 pub mod protocol;
 pub mod relax;
@@ -44,12 +47,13 @@ pub mod topology;
 
 pub use forces::{ForceField, ForceParams};
 pub use math::{Real, Vec2};
-pub use model::{Friction, Packing, PressureLaw, SceneParams};
+pub use model::Packing;
+pub use params::{Friction, PressureLaw, Scenario, SceneParams};
 pub use protocol::{
     Mode, ProtocolParams, ReplicaSummary, SimError, Stage, StepRecord, run_replica,
 };
 pub use relax::{Method, RelaxParams, StopReason};
-pub use spec::{Scenario, SpecError};
+pub use spec::SpecError;
 
 /// Version of the physics: bump by hand whenever results of a replica would change.
 pub const PHYSICS_VERSION: u32 = 5;

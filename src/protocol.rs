@@ -8,93 +8,17 @@
 
 use crate::forces::{ForceField, ForceParams};
 use crate::math::Real;
+use crate::model::Packing;
 use crate::model::placement::{PlacementError, place};
-use crate::model::{Packing, ParamError, PressureLaw, SceneParams, check_range};
 use crate::observables::{Observation, observe};
+use crate::params::SceneParams;
+pub use crate::params::{Mode, ParamError, ProtocolParams};
 use crate::relax::{
     RelaxContext, RelaxParams, StopReason, damped_step, damping_rate, md_step, relax,
 };
 use crate::topology::find_tangle;
 use serde::{Deserialize, Serialize};
 use std::fmt;
-
-/// How the pressure is raised.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// Relax to mechanical equilibrium at every pressure of the schedule.
-    Quasistatic,
-    /// Damped dynamics with P*l0 rising continuously at `rate`, recorded at the schedule.
-    Ramped,
-}
-
-impl fmt::Display for Mode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Mode::Quasistatic => "quasistatic",
-            Mode::Ramped => "ramped",
-        })
-    }
-}
-
-/// What a replica does after placement.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ProtocolParams {
-    /// Recorded pressures P*l0, non-decreasing (default: `0, 1, ..., 60`).
-    pub schedule: Vec<Real>,
-    /// Quasi-static or ramped (default: `quasistatic`).
-    pub mode: Mode,
-    /// Ramp rate of P*l0 per unit time (ramped only; default: `1`). Slower is closer to
-    /// quasi-static and proportionally more expensive.
-    pub rate: Real,
-    /// Relative box change dL/L of the compression protocol at the last pressure, or `None`
-    /// (default: `None`). K comes from central differences at L(1 - dL/L) and L(1 + dL/L).
-    pub compress: Option<Real>,
-}
-
-impl Default for ProtocolParams {
-    fn default() -> Self {
-        ProtocolParams {
-            schedule: (0..=60).map(|k| k as Real).collect(),
-            mode: Mode::Quasistatic,
-            rate: 1.0,
-            compress: None,
-        }
-    }
-}
-
-impl ProtocolParams {
-    /// Checks ranges; errors name the key.
-    pub fn validate(&self) -> Result<(), ParamError> {
-        if self.schedule.is_empty() || self.schedule.len() > 10_000_000 {
-            return Err(ParamError {
-                key: "protocol.p_l0",
-                message: format!("needs 1 to 1e7 pressures, got {}", self.schedule.len()),
-            });
-        }
-        for (k, w) in self.schedule.windows(2).enumerate() {
-            if !(w[1] >= w[0]) {
-                return Err(ParamError {
-                    key: "protocol.p_l0",
-                    message: format!(
-                        "pressures must be non-decreasing, got {} after {} (entry {})",
-                        w[1],
-                        w[0],
-                        k + 1
-                    ),
-                });
-            }
-        }
-        for &p in &self.schedule {
-            check_range("protocol.p_l0", p, 0.0, 1e9, false)?;
-        }
-        check_range("protocol.rate", self.rate, 0.0, 1e9, true)?;
-        if let Some(c) = self.compress {
-            check_range("protocol.compress", c, 0.0, 0.2, true)?;
-        }
-        Ok(())
-    }
-}
 
 /// Which part of the protocol a record belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -373,6 +297,5 @@ pub fn run_replica(
         r.pack = base;
         r.ff.params.box_size = l;
     }
-    let _ = PressureLaw::L0;
     Ok(finish(&r, summary))
 }

@@ -18,80 +18,10 @@
 
 use crate::forces::{ForceField, Kick, PassStats};
 use crate::math::{Real, Vec2};
-use crate::model::{Packing, ParamError, check_range};
+use crate::model::Packing;
+pub use crate::params::{Method, RelaxParams};
 use serde::{Deserialize, Serialize};
 use std::fmt;
-
-/// Which relaxer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// FIRE 2.0 with adaptive step.
-    Fire,
-    /// Velocity Verlet with viscous damping.
-    Damped,
-}
-
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Method::Fire => "fire",
-            Method::Damped => "damped",
-        })
-    }
-}
-
-/// Numerical parameters of relaxation (not physics: results must not depend on them beyond `tol`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RelaxParams {
-    /// Relaxer (default: `fire`).
-    pub method: Method,
-    /// Largest point force relative to the force scale P*l0 at convergence (default: `1e-6`).
-    pub tol: Real,
-    /// Step budget per relaxation (default: `1000000`).
-    pub max_steps: u64,
-    /// MD step in units of sqrt(m / k_max) (default: `0.1`). Larger is faster and less stable.
-    pub dt_frac: Real,
-    /// FIRE's largest step in units of the MD step (default: `5`). 10 folds stiff membranes.
-    pub fire_dt_max: Real,
-    /// Damping rate of `damped` and of ramped runs, in units of sqrt(k_max/m) (default: `0.02`).
-    pub damping: Real,
-    /// Verlet-list skin in units of d_c (default: `0.3`). Larger means fewer rebuilds but more
-    /// candidate pairs.
-    pub skin: Real,
-}
-
-impl Default for RelaxParams {
-    fn default() -> Self {
-        RelaxParams {
-            method: Method::Fire,
-            tol: 1e-6,
-            max_steps: 1_000_000,
-            dt_frac: 0.1,
-            fire_dt_max: 5.0,
-            damping: 0.02,
-            skin: 0.3,
-        }
-    }
-}
-
-impl RelaxParams {
-    /// Checks every range; the error names the key and the allowed range.
-    pub fn validate(&self) -> Result<(), ParamError> {
-        check_range("relax.tol", self.tol, 1e-15, 1.0, false)?;
-        if self.max_steps < 1 || self.max_steps > 1_000_000_000_000 {
-            return Err(ParamError {
-                key: "relax.max_steps",
-                message: format!("must be an integer in [1, 1e12], got {}", self.max_steps),
-            });
-        }
-        check_range("relax.dt_frac", self.dt_frac, 0.0, 1.0, true)?;
-        check_range("relax.fire_dt_max", self.fire_dt_max, 1.0, 20.0, false)?;
-        check_range("relax.damping", self.damping, 0.0, 10.0, true)?;
-        check_range("relax.skin", self.skin, 0.0, 10.0, true)?;
-        Ok(())
-    }
-}
 
 /// Why a relaxation (or a run) stopped.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,5 +1,6 @@
 //! Input files: the raw TOML of a scene (`[scene]`, `[protocol]`, `[relax]`), parsed with spans,
-//! then validated into [`SceneParams`], [`ProtocolParams`] and [`RelaxParams`].
+//! then checked key by key against the [parameter registry](crate::params::registry) into a
+//! [`Scenario`].
 //!
 //! Parse, then validate, then run: every error names the file, the line and column, the key and
 //! the allowed range, e.g. `sweeps/x.toml:7:10: 'scene.eps_l0': must be a finite number in
@@ -7,9 +8,9 @@
 //! default). The sweep layer reuses these tables as its base and axes.
 
 use crate::math::Real;
-use crate::model::{Friction, ParamError, PressureLaw, SceneParams};
-use crate::protocol::{Mode, ProtocolParams};
-use crate::relax::{Method, RelaxParams};
+pub use crate::params::Scenario;
+use crate::params::registry::{self, Key, Section};
+use crate::params::{ParamError, ProtocolParams, SceneParams};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -52,51 +53,8 @@ pub enum SpecError {
     },
 }
 
-/// Raw `[scene]` table.
-#[derive(Clone, Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)] // field meanings are documented on SceneParams
-pub struct SceneSpec {
-    pub n_membranes: Option<Spanned<i64>>,
-    pub n_points: Option<Spanned<i64>>,
-    pub r0: Option<Spanned<Real>>,
-    pub eps_l0: Option<Spanned<Real>>,
-    #[serde(rename = "box")]
-    pub box_size: Option<Spanned<Real>>,
-    pub friction: Option<Spanned<String>>,
-    pub pressure_law: Option<Spanned<String>>,
-    pub contact_range: Option<Spanned<Real>>,
-    pub contact_stiffness: Option<Spanned<Real>>,
-    pub wall_stiffness: Option<Spanned<Real>>,
-    pub mass: Option<Spanned<Real>>,
-    pub seed: Option<Spanned<i64>>,
-}
-
-/// Raw `[protocol]` table.
-#[derive(Clone, Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)] // documented on ProtocolParams
-pub struct ProtocolSpec {
-    /// `{ start, stop, step }` or a list of numbers.
-    pub p_l0: Option<Spanned<toml::Value>>,
-    pub mode: Option<Spanned<String>>,
-    pub rate: Option<Spanned<Real>>,
-    pub compress: Option<Spanned<Real>>,
-}
-
-/// Raw `[relax]` table.
-#[derive(Clone, Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)] // documented on RelaxParams
-pub struct RelaxSpec {
-    pub method: Option<Spanned<String>>,
-    pub tol: Option<Spanned<Real>>,
-    pub max_steps: Option<Spanned<i64>>,
-    pub dt_frac: Option<Spanned<Real>>,
-    pub fire_dt_max: Option<Spanned<Real>>,
-    pub damping: Option<Spanned<Real>>,
-    pub skin: Option<Spanned<Real>>,
-}
+/// A raw section table: key -> value with its position.
+pub type Table = BTreeMap<String, Spanned<toml::Value>>;
 
 /// A whole scene file.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -104,24 +62,13 @@ pub struct RelaxSpec {
 pub struct SceneFile {
     /// `[scene]`.
     #[serde(default)]
-    pub scene: SceneSpec,
+    pub scene: Table,
     /// `[protocol]`.
     #[serde(default)]
-    pub protocol: ProtocolSpec,
+    pub protocol: Table,
     /// `[relax]`.
     #[serde(default)]
-    pub relax: RelaxSpec,
-}
-
-/// A validated scene file.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Scenario {
-    /// Physics.
-    pub scene: SceneParams,
-    /// Protocol.
-    pub protocol: ProtocolParams,
-    /// Numerics.
-    pub relax: RelaxParams,
+    pub relax: Table,
 }
 
 /// Maps byte offsets to (line, column) and collects key spans during conversion.
@@ -190,207 +137,75 @@ impl<'a> Positions<'a> {
     pub fn from_param(&self, e: ParamError) -> SpecError {
         self.invalid(e.key, e.message)
     }
-
-    fn take<T: Clone>(&mut self, key: &'static str, v: &Option<Spanned<T>>) -> Option<T> {
-        v.as_ref().map(|s| {
-            self.spans.insert(key, s.span());
-            s.get_ref().clone()
-        })
-    }
-
-    fn take_count(
-        &mut self,
-        key: &'static str,
-        v: &Option<Spanned<i64>>,
-        lo: i64,
-        hi: i64,
-    ) -> Result<Option<i64>, SpecError> {
-        match self.take(key, v) {
-            Some(x) if x < lo || x > hi => {
-                Err(self.invalid(key, format!("must be an integer in [{lo}, {hi}], got {x}")))
-            }
-            other => Ok(other),
-        }
-    }
-
-    fn take_choice<T: Copy>(
-        &mut self,
-        key: &'static str,
-        v: &Option<Spanned<String>>,
-        choices: &[(&str, T)],
-    ) -> Result<Option<T>, SpecError> {
-        let Some(s) = self.take(key, v) else {
-            return Ok(None);
-        };
-        match choices.iter().find(|(name, _)| *name == s) {
-            Some((_, t)) => Ok(Some(*t)),
-            None => {
-                let names: Vec<String> = choices.iter().map(|(n, _)| format!("\"{n}\"")).collect();
-                Err(self.invalid(
-                    key,
-                    format!("must be one of {}, got \"{s}\"", names.join(", ")),
-                ))
-            }
-        }
-    }
 }
 
-/// Applies a raw `[scene]` table over `base`.
-pub fn apply_scene(
+/// Applies one raw section table over `target`: unknown keys are errors, then every key of the
+/// section that the table sets is parsed and checked ([`Key::parse`]), in registry order, and
+/// finally the whole section is validated (limits that combine keys).
+pub fn apply_section<T: 'static>(
     pos: &mut Positions,
-    spec: &SceneSpec,
-    base: &SceneParams,
-) -> Result<SceneParams, SpecError> {
+    section: Section,
+    keys: &'static [Key<T>],
+    table: &Table,
+    target: &mut T,
+    validate: impl Fn(&T) -> Result<(), ParamError>,
+) -> Result<(), SpecError> {
+    let name = section.name();
+    if let Some((k, v)) = table
+        .iter()
+        .find(|(k, _)| !keys.iter().any(|key| key.name == k.as_str()))
+    {
+        let known: Vec<&str> = keys.iter().map(|key| key.name).collect();
+        return Err(pos.invalid_span(
+            &v.span(),
+            &format!("{name}.{k}"),
+            format!("unknown key; [{name}] has {}", known.join(", ")),
+        ));
+    }
+    for key in keys {
+        if let Some(v) = table.get(key.name) {
+            pos.set_span(key.dotted, v.span());
+            let value = key
+                .parse(v.get_ref())
+                .map_err(|m| pos.invalid_span(&v.span(), key.dotted, m))?;
+            key.set(target, value);
+        }
+    }
+    validate(target).map_err(|e| pos.from_param(e))
+}
+
+/// Applies the three raw tables of a scene file over `base`.
+pub fn apply_scenario(
+    pos: &mut Positions,
+    raw: &SceneFile,
+    base: &Scenario,
+) -> Result<Scenario, SpecError> {
     let mut s = base.clone();
-    if let Some(v) = pos.take_count("scene.n_membranes", &spec.n_membranes, 1, 1_000_000)? {
-        s.n_membranes = v as usize;
-    }
-    if let Some(v) = pos.take_count("scene.n_points", &spec.n_points, 3, 65_536)? {
-        s.n_points = v as usize;
-    }
-    if let Some(v) = pos.take_count("scene.seed", &spec.seed, 0, i64::MAX)? {
-        s.seed = v as u64;
-    }
-    macro_rules! real {
-        ($key:literal, $field:ident, $dst:ident) => {
-            if let Some(v) = pos.take($key, &spec.$field) {
-                s.$dst = v;
-            }
-        };
-    }
-    real!("scene.r0", r0, r0);
-    real!("scene.eps_l0", eps_l0, eps_l0);
-    real!("scene.box", box_size, box_size);
-    real!("scene.contact_range", contact_range, contact_range);
-    real!(
-        "scene.contact_stiffness",
-        contact_stiffness,
-        contact_stiffness
-    );
-    real!("scene.wall_stiffness", wall_stiffness, wall_stiffness);
-    real!("scene.mass", mass, mass);
-    if let Some(f) = pos.take_choice(
-        "scene.friction",
-        &spec.friction,
-        &[("high", Friction::High), ("zero", Friction::Zero)],
-    )? {
-        s.friction = f;
-    }
-    if let Some(l) = pos.take_choice(
-        "scene.pressure_law",
-        &spec.pressure_law,
-        &[("l0", PressureLaw::L0), ("area", PressureLaw::Area)],
-    )? {
-        s.pressure_law = l;
-    }
-    s.validate().map_err(|e| pos.from_param(e))?;
+    apply_section(
+        pos,
+        Section::Scene,
+        registry::SCENE,
+        &raw.scene,
+        &mut s.scene,
+        SceneParams::validate,
+    )?;
+    apply_section(
+        pos,
+        Section::Protocol,
+        registry::PROTOCOL,
+        &raw.protocol,
+        &mut s.protocol,
+        ProtocolParams::validate,
+    )?;
+    apply_section(
+        pos,
+        Section::Relax,
+        registry::RELAX,
+        &raw.relax,
+        &mut s.relax,
+        crate::params::RelaxParams::validate,
+    )?;
     Ok(s)
-}
-
-/// The schedule of `p_l0 = { start, stop, step }` or `p_l0 = [ ... ]`.
-fn schedule(pos: &Positions, v: &toml::Value) -> Result<Vec<Real>, SpecError> {
-    let key = "protocol.p_l0";
-    let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as Real));
-    match v {
-        toml::Value::Array(a) => a
-            .iter()
-            .map(|x| {
-                num(x).ok_or_else(|| {
-                    pos.invalid(key, format!("list entries must be numbers, got {x}"))
-                })
-            })
-            .collect(),
-        toml::Value::Table(t) => {
-            for k in t.keys() {
-                if !["start", "stop", "step"].contains(&k.as_str()) {
-                    return Err(pos.invalid(
-                        key,
-                        format!("unknown key '{k}': a range has 'start', 'stop' and 'step'"),
-                    ));
-                }
-            }
-            let get = |k: &str| {
-                t.get(k)
-                    .and_then(num)
-                    .ok_or_else(|| pos.invalid(key, format!("a range needs a number '{k}'")))
-            };
-            let (a, b, st) = (get("start")?, get("stop")?, get("step")?);
-            if !(a.is_finite() && b.is_finite() && st.is_finite()) || st <= 0.0 || b < a {
-                return Err(pos.invalid(key, format!("range needs finite start <= stop and step > 0, got start = {a}, stop = {b}, step = {st}")));
-            }
-            let k = ((b - a) / st * (1.0 + 1e-12)).floor() as u64;
-            if k > 10_000_000 {
-                return Err(
-                    pos.invalid(key, format!("range has {k} pressures, at most 1e7 allowed"))
-                );
-            }
-            Ok((0..=k).map(|i| a + st * i as Real).collect())
-        }
-        other => Err(pos.invalid(
-            key,
-            format!("must be {{ start, stop, step }} or a list of numbers, got {other}"),
-        )),
-    }
-}
-
-/// Applies a raw `[protocol]` table over `base`.
-pub fn apply_protocol(
-    pos: &mut Positions,
-    spec: &ProtocolSpec,
-    base: &ProtocolParams,
-) -> Result<ProtocolParams, SpecError> {
-    let mut p = base.clone();
-    if let Some(v) = pos.take("protocol.p_l0", &spec.p_l0) {
-        p.schedule = schedule(pos, &v)?;
-    }
-    if let Some(m) = pos.take_choice(
-        "protocol.mode",
-        &spec.mode,
-        &[("quasistatic", Mode::Quasistatic), ("ramped", Mode::Ramped)],
-    )? {
-        p.mode = m;
-    }
-    if let Some(v) = pos.take("protocol.rate", &spec.rate) {
-        p.rate = v;
-    }
-    if let Some(v) = pos.take("protocol.compress", &spec.compress) {
-        p.compress = Some(v);
-    }
-    p.validate().map_err(|e| pos.from_param(e))?;
-    Ok(p)
-}
-
-/// Applies a raw `[relax]` table over `base`.
-pub fn apply_relax(
-    pos: &mut Positions,
-    spec: &RelaxSpec,
-    base: &RelaxParams,
-) -> Result<RelaxParams, SpecError> {
-    let mut r = base.clone();
-    if let Some(m) = pos.take_choice(
-        "relax.method",
-        &spec.method,
-        &[("fire", Method::Fire), ("damped", Method::Damped)],
-    )? {
-        r.method = m;
-    }
-    if let Some(v) = pos.take_count("relax.max_steps", &spec.max_steps, 1, 1_000_000_000_000)? {
-        r.max_steps = v as u64;
-    }
-    macro_rules! real {
-        ($key:literal, $field:ident) => {
-            if let Some(v) = pos.take($key, &spec.$field) {
-                r.$field = v;
-            }
-        };
-    }
-    real!("relax.tol", tol);
-    real!("relax.dt_frac", dt_frac);
-    real!("relax.fire_dt_max", fire_dt_max);
-    real!("relax.damping", damping);
-    real!("relax.skin", skin);
-    r.validate().map_err(|e| pos.from_param(e))?;
-    Ok(r)
 }
 
 /// Parses TOML text into `T`, mapping errors to [`SpecError::Parse`].
@@ -406,14 +221,7 @@ impl Scenario {
     pub fn from_str(text: &str, path: &Path) -> Result<Scenario, SpecError> {
         let raw: SceneFile = parse_toml(text, path)?;
         let mut pos = Positions::new(text, path);
-        let scene = apply_scene(&mut pos, &raw.scene, &SceneParams::default())?;
-        let protocol = apply_protocol(&mut pos, &raw.protocol, &ProtocolParams::default())?;
-        let relax = apply_relax(&mut pos, &raw.relax, &RelaxParams::default())?;
-        Ok(Scenario {
-            scene,
-            protocol,
-            relax,
-        })
+        apply_scenario(&mut pos, &raw, &Scenario::default())
     }
 
     /// Reads, parses and validates a scene file.
@@ -464,7 +272,7 @@ mod tests {
     }
 
     #[test]
-    fn issue_example_parses() {
+    fn full_scene_file_parses() {
         let s = parse(
             "[scene]\nn_membranes = 50\nn_points = 64\nr0 = 1.0\neps_l0 = 1000.0\nbox = 18.0\nfriction = \"high\"\npressure_law = \"l0\"\ncontact_range = 1.0\ncontact_stiffness = 10.0\nwall_stiffness = 10.0\nseed = 1\n[protocol]\np_l0 = { start = 0.0, stop = 60.0, step = 1.0 }\n[relax]\nmethod = \"fire\"\ntol = 1e-6\nmax_steps = 1000000\n",
         )
@@ -493,7 +301,19 @@ mod tests {
             "{e}"
         );
         let e = parse("[scene]\nepsl0 = 3\n").unwrap_err();
-        assert!(e.to_string().contains("unknown field `epsl0`"), "{e}");
+        assert!(
+            e.to_string().starts_with(
+                "x.toml:2:9: 'scene.epsl0': unknown key; [scene] has n_membranes, n_points,"
+            ),
+            "{e}"
+        );
+        let e = parse("[scene]\nn_points = 2.5\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "x.toml:2:12: 'scene.n_points': must be an integer, got 2.5"
+        );
+        let e = parse("[bogus]\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field `bogus`"), "{e}");
         let e = parse("[scene]\nn_points = 2\n").unwrap_err();
         assert_eq!(
             e.to_string(),

@@ -5,12 +5,12 @@
 //! (`l0` under law `l0`, the current spring length `2 r sin(pi/n)` under law `area`).
 
 use crate::math::Real;
-use crate::model::{PressureLaw, SceneParams};
+use crate::params::{PressureLaw, SceneParams};
 use std::f64::consts::PI;
 
 /// Pressure P at which law `area` has no equilibrium: `2 eps tan(pi/n)`.
 pub fn burst_pressure(scene: &SceneParams) -> Real {
-    2.0 * scene.eps() * (PI / scene.n_points as Real).tan()
+    scene.burst_pressure()
 }
 
 /// Exact equilibrium circumradius of an isolated regular n-gon at pressure force `p_l0` (MODEL.md

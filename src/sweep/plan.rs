@@ -7,39 +7,15 @@
 
 use super::seed::{derive_seed, sha256_hex};
 use super::spec::{AxisSpec, SweepFile};
-use crate::model::{Friction, PressureLaw, SceneParams};
-use crate::protocol::{Mode, ProtocolParams};
-use crate::relax::{Method, RelaxParams};
+pub use crate::params::RecordParams;
+use crate::params::registry::{self, AnyKey, Axis as KeyAxis, Section};
+use crate::params::{Mode, ProtocolParams, RelaxParams, Scenario, SceneParams};
 use crate::spec::{
-    Positions, SpecError, apply_protocol, apply_relax, apply_scene, parse_toml, scene_warnings,
+    Positions, SceneFile, SpecError, apply_scenario, apply_section, parse_toml, scene_warnings,
 };
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
 use std::path::Path;
-
-/// What each replica records besides the replicas and steps tables.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct RecordParams {
-    /// Per-membrane table (default: `true`).
-    pub membranes: bool,
-    /// Per-contact table (default: `true`).
-    pub contacts: bool,
-    /// Point positions every k-th record and at the last one; 0 for none (default: `0`).
-    pub snapshots_every: u32,
-    /// Snapshots only for the first K seeds of each grid point (default: all).
-    pub snapshot_seeds: Option<u32>,
-}
-
-impl Default for RecordParams {
-    fn default() -> Self {
-        RecordParams {
-            membranes: true,
-            contacts: true,
-            snapshots_every: 0,
-            snapshot_seeds: None,
-        }
-    }
-}
 
 /// One replica of the plan.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,58 +76,6 @@ pub struct Plan {
     pub warnings: Vec<String>,
 }
 
-const AXIS_KEYS: &[&str] = &[
-    "n_membranes",
-    "n_points",
-    "r0",
-    "eps_l0",
-    "box",
-    "friction",
-    "pressure_law",
-    "contact_range",
-    "contact_stiffness",
-    "wall_stiffness",
-    "mass",
-    "mode",
-    "rate",
-    "compress",
-    "method",
-    "tol",
-    "max_steps",
-    "dt_frac",
-    "fire_dt_max",
-    "damping",
-    "skin",
-];
-
-/// The dotted key validation uses for an axis key.
-fn dotted(key: &str) -> &'static str {
-    match key {
-        "n_membranes" => "scene.n_membranes",
-        "n_points" => "scene.n_points",
-        "r0" => "scene.r0",
-        "eps_l0" => "scene.eps_l0",
-        "box" => "scene.box",
-        "friction" => "scene.friction",
-        "pressure_law" => "scene.pressure_law",
-        "contact_range" => "scene.contact_range",
-        "contact_stiffness" => "scene.contact_stiffness",
-        "wall_stiffness" => "scene.wall_stiffness",
-        "mass" => "scene.mass",
-        "mode" => "protocol.mode",
-        "rate" => "protocol.rate",
-        "compress" => "protocol.compress",
-        "method" => "relax.method",
-        "tol" => "relax.tol",
-        "max_steps" => "relax.max_steps",
-        "dt_frac" => "relax.dt_frac",
-        "fire_dt_max" => "relax.fire_dt_max",
-        "damping" => "relax.damping",
-        "skin" => "relax.skin",
-        _ => "axes",
-    }
-}
-
 fn value_text(v: &toml::Value) -> String {
     match v {
         toml::Value::String(s) => s.clone(),
@@ -159,98 +83,9 @@ fn value_text(v: &toml::Value) -> String {
     }
 }
 
-/// Sets one parameter from an axis value; the error says what the key accepts.
-fn set_key(
-    s: &mut SceneParams,
-    p: &mut ProtocolParams,
-    r: &mut RelaxParams,
-    key: &str,
-    v: &toml::Value,
-) -> Result<(), String> {
-    let real = || {
-        v.as_float()
-            .or_else(|| v.as_integer().map(|i| i as f64))
-            .ok_or_else(|| format!("must be a number, got {v}"))
-    };
-    let int = |lo: i64, hi: i64| match v.as_integer() {
-        Some(i) if i >= lo && i <= hi => Ok(i),
-        Some(i) => Err(format!("must be an integer in [{lo}, {hi}], got {i}")),
-        None => Err(format!("must be an integer, got {v}")),
-    };
-    let choice = |names: &[&str]| match v.as_str() {
-        Some(x) if names.contains(&x) => Ok(x.to_string()),
-        _ => Err(format!(
-            "must be one of {}, got {v}",
-            names
-                .iter()
-                .map(|n| format!("\"{n}\""))
-                .collect::<Vec<_>>()
-                .join(", ")
-        )),
-    };
-    match key {
-        "n_membranes" => s.n_membranes = int(1, 1_000_000)? as usize,
-        "n_points" => s.n_points = int(3, 65_536)? as usize,
-        "max_steps" => r.max_steps = int(1, 1_000_000_000_000)? as u64,
-        "r0" => s.r0 = real()?,
-        "eps_l0" => s.eps_l0 = real()?,
-        "box" => s.box_size = real()?,
-        "contact_range" => s.contact_range = real()?,
-        "contact_stiffness" => s.contact_stiffness = real()?,
-        "wall_stiffness" => s.wall_stiffness = real()?,
-        "mass" => s.mass = real()?,
-        "rate" => p.rate = real()?,
-        "compress" => p.compress = Some(real()?),
-        "tol" => r.tol = real()?,
-        "dt_frac" => r.dt_frac = real()?,
-        "fire_dt_max" => r.fire_dt_max = real()?,
-        "damping" => r.damping = real()?,
-        "skin" => r.skin = real()?,
-        "friction" => {
-            s.friction = if choice(&["high", "zero"])? == "high" {
-                Friction::High
-            } else {
-                Friction::Zero
-            }
-        }
-        "pressure_law" => {
-            s.pressure_law = if choice(&["l0", "area"])? == "l0" {
-                PressureLaw::L0
-            } else {
-                PressureLaw::Area
-            }
-        }
-        "mode" => {
-            p.mode = if choice(&["quasistatic", "ramped"])? == "quasistatic" {
-                Mode::Quasistatic
-            } else {
-                Mode::Ramped
-            }
-        }
-        "method" => {
-            r.method = if choice(&["fire", "damped"])? == "fire" {
-                Method::Fire
-            } else {
-                Method::Damped
-            }
-        }
-        "seed" => {
-            return Err("cannot be an axis: use the top-level 'seeds' (a count or a list)".into());
-        }
-        "p_l0" => return Err("cannot be an axis: the schedule is part of [protocol]".into()),
-        other => {
-            return Err(format!(
-                "unknown parameter '{other}'; axes can vary: {}",
-                AXIS_KEYS.join(", ")
-            ));
-        }
-    }
-    Ok(())
-}
-
 /// One axis of the product: keys, their spans and their values (rows).
 struct Axis {
-    keys: Vec<String>,
+    keys: Vec<AnyKey>,
     key_spans: Vec<Range<usize>>,
     rows: Vec<Vec<(toml::Value, Range<usize>)>>,
 }
@@ -264,15 +99,29 @@ fn axis_from(
     let mut key_spans = Vec::new();
     let mut len = None;
     for (k, v) in group {
-        if !AXIS_KEYS.contains(&k.as_str()) {
-            let mut s0 = SceneParams::default();
-            let mut p0 = ProtocolParams::default();
-            let mut r0 = RelaxParams::default();
-            let msg = set_key(&mut s0, &mut p0, &mut r0, k, &toml::Value::Integer(0))
-                .err()
-                .unwrap_or_default();
-            return Err(pos.invalid_span(&v.span(), &format!("{what}.{k}"), msg));
-        }
+        let key = match registry::find(k) {
+            Some(key) if key.axis() == KeyAxis::Yes => key,
+            Some(key) => {
+                let KeyAxis::No(why) = key.axis() else {
+                    unreachable!("matched above")
+                };
+                return Err(pos.invalid_span(
+                    &v.span(),
+                    &format!("{what}.{k}"),
+                    format!("cannot be an axis: {why}"),
+                ));
+            }
+            None => {
+                return Err(pos.invalid_span(
+                    &v.span(),
+                    &format!("{what}.{k}"),
+                    format!(
+                        "unknown parameter '{k}'; axes can vary: {}",
+                        registry::axis_names().join(", ")
+                    ),
+                ));
+            }
+        };
         if v.get_ref().is_empty() {
             return Err(pos.invalid_span(
                 &v.span(),
@@ -294,7 +143,7 @@ fn axis_from(
             }
             _ => {}
         }
-        keys.push(k.to_string());
+        keys.push(key);
         key_spans.push(v.span());
     }
     let len = len.unwrap_or(0);
@@ -375,49 +224,30 @@ impl Plan {
                 other => return Err(pos.invalid_span(&sv.span(), "seeds", format!("must be a count in [1, 1000000] or a non-empty list of integers, got {other}"))),
             },
         }
-        let base_scene = apply_scene(&mut pos, &raw.scene, &SceneParams::default())?;
-        let base_proto = apply_protocol(&mut pos, &raw.protocol, &ProtocolParams::default())?;
-        let base_relax = apply_relax(&mut pos, &raw.relax, &RelaxParams::default())?;
-        if raw.scene.seed.is_some() {
+        let scene_tables = SceneFile {
+            scene: raw.scene.clone(),
+            protocol: raw.protocol.clone(),
+            relax: raw.relax.clone(),
+        };
+        let base = apply_scenario(&mut pos, &scene_tables, &Scenario::default())?;
+        if raw.scene.contains_key("seed") {
             return Err(pos.invalid(
                 "scene.seed",
                 "a sweep derives scene seeds: use the top-level 'seed' (master) and 'seeds'",
             ));
         }
-        let record = {
-            let r = &raw.record;
-            let every = match &r.snapshots_every {
-                Some(v) if !(0..=1_000_000).contains(v.get_ref()) => {
-                    return Err(pos.invalid_span(
-                        &v.span(),
-                        "record.snapshots_every",
-                        format!("must be an integer in [0, 1000000], got {}", v.get_ref()),
-                    ));
-                }
-                Some(v) => *v.get_ref() as u32,
-                None => 0,
-            };
-            let sseeds = match &r.snapshot_seeds {
-                Some(v) if !(1..=1_000_000).contains(v.get_ref()) => {
-                    return Err(pos.invalid_span(
-                        &v.span(),
-                        "record.snapshot_seeds",
-                        format!("must be an integer in [1, 1000000], got {}", v.get_ref()),
-                    ));
-                }
-                Some(v) => Some(*v.get_ref() as u32),
-                None => None,
-            };
-            RecordParams {
-                membranes: r.membranes.unwrap_or(true),
-                contacts: r.contacts.unwrap_or(true),
-                snapshots_every: every,
-                snapshot_seeds: sseeds,
-            }
-        };
+        let mut record = RecordParams::default();
+        apply_section(
+            &mut pos,
+            Section::Record,
+            registry::RECORD,
+            &raw.record,
+            &mut record,
+            RecordParams::validate,
+        )?;
         // axes: sorted keys, then zip groups in order
         let mut axes: Vec<Axis> = Vec::new();
-        let mut seen: Vec<String> = Vec::new();
+        let mut seen: Vec<&str> = Vec::new();
         for (k, v) in &raw.axes {
             axes.push(axis_from(&pos, &[(k, v)], "axes")?);
         }
@@ -430,14 +260,14 @@ impl Plan {
         }
         for a in &axes {
             for (k, sp) in a.keys.iter().zip(&a.key_spans) {
-                if seen.contains(k) {
+                if seen.contains(&k.name()) {
                     return Err(pos.invalid_span(
                         sp,
-                        k,
+                        k.name(),
                         "appears in more than one axis or zip group",
                     ));
                 }
-                seen.push(k.clone());
+                seen.push(k.name());
             }
         }
         let n_points: usize = axes.iter().map(|a| a.rows.len()).product();
@@ -455,21 +285,25 @@ impl Plan {
                 *d = rem % a.rows.len();
                 rem /= a.rows.len();
             }
-            let (mut s, mut p, mut r) =
-                (base_scene.clone(), base_proto.clone(), base_relax.clone());
+            let mut sc = base.clone();
             let mut axis_values = Vec::new();
             let mut vpos = Positions::new(text, path);
             for (a, &d) in axes.iter().zip(&digits) {
                 for (k, (v, sp)) in a.keys.iter().zip(&a.rows[d]) {
-                    set_key(&mut s, &mut p, &mut r, k, v)
-                        .map_err(|m| pos.invalid_span(sp, k, m))?;
-                    vpos.set_span(dotted(k), sp.clone());
-                    axis_values.push((k.clone(), value_text(v)));
+                    let value = k
+                        .parse(v)
+                        .map_err(|m| pos.invalid_span(sp, k.dotted(), m))?;
+                    k.set(&mut sc, value);
+                    vpos.set_span(k.dotted(), sp.clone());
+                    axis_values.push((k.name().to_string(), value_text(v)));
                 }
             }
-            s.validate().map_err(|e| vpos.from_param(e))?;
-            p.validate().map_err(|e| vpos.from_param(e))?;
-            r.validate().map_err(|e| vpos.from_param(e))?;
+            sc.validate().map_err(|e| vpos.from_param(e))?;
+            let Scenario {
+                scene: s,
+                protocol: p,
+                relax: r,
+            } = sc;
             for w in scene_warnings(&s, &p) {
                 let label = if axis_values.is_empty() {
                     String::new()
@@ -526,7 +360,7 @@ impl Plan {
         let summaries = axes
             .iter()
             .map(|a| AxisSummary {
-                keys: a.keys.clone(),
+                keys: a.keys.iter().map(|k| k.name().to_string()).collect(),
                 len: a.rows.len(),
                 values: a
                     .rows

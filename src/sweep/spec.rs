@@ -21,24 +21,13 @@
 //! snapshot_seeds = 1       # ... only for the first K seeds of each grid point (default: all)
 //! ```
 
-use crate::spec::{ProtocolSpec, RelaxSpec, SceneSpec};
+use crate::spec::Table;
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use toml::Spanned;
 
 /// An axis: a list of values of one key.
 pub type AxisSpec = Spanned<Vec<Spanned<toml::Value>>>;
-
-/// Raw `[record]`.
-#[derive(Clone, Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)] // documented in the module docs and on RecordParams
-pub struct RecordSpec {
-    pub membranes: Option<bool>,
-    pub contacts: Option<bool>,
-    pub snapshots_every: Option<Spanned<i64>>,
-    pub snapshot_seeds: Option<Spanned<i64>>,
-}
 
 /// A whole sweep file.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -50,15 +39,15 @@ pub struct SweepFile {
     pub seed: Option<Spanned<i64>>,
     pub seeds: Option<Spanned<toml::Value>>,
     #[serde(default)]
-    pub scene: SceneSpec,
+    pub scene: Table,
     #[serde(default)]
-    pub protocol: ProtocolSpec,
+    pub protocol: Table,
     #[serde(default)]
-    pub relax: RelaxSpec,
+    pub relax: Table,
     #[serde(default)]
     pub axes: BTreeMap<String, AxisSpec>,
     #[serde(default)]
     pub zip: Vec<BTreeMap<String, AxisSpec>>,
     #[serde(default)]
-    pub record: RecordSpec,
+    pub record: Table,
 }
