@@ -10,35 +10,54 @@
 //! and the two-sample KS distance between P(f/<f>) and the reference's. Cost is point-steps and
 //! wall time. Runs go in parallel (one per thread), each deterministic.
 
-use crate::protocol::{ProtocolParams, StepRecord, run_replica};
-use crate::relax::{Method, RelaxParams};
-use crate::{Friction, PressureLaw, SceneParams};
+use crate::io::schema::Cat;
+use crate::params::{Friction, Method, PressureLaw, ProtocolParams, RelaxParams, SceneParams};
+use crate::protocol::{StepRecord, run_replica};
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// One measured variant (one seed).
-#[derive(Clone, Debug, PartialEq)]
-#[allow(missing_docs)] // columns of the accuracy table, documented in the module docs
-pub struct AccuracyRow {
-    pub knob: &'static str,
-    pub value: f64,
-    pub label: String,
-    pub seed: u64,
-    pub stop: String,
-    pub unconverged: u32,
-    pub f_wall: f64,
-    pub porosity: f64,
-    pub z: f64,
-    pub area_mean: f64,
-    pub f_contact_mean: f64,
-    pub err_f_wall: f64,
-    pub err_porosity: f64,
-    pub err_z: f64,
-    pub err_area: f64,
-    pub err_f_contact: f64,
-    pub ks_pf: f64,
-    pub point_steps: u64,
-    pub wall_s: f64,
+crate::table! {
+    /// The accuracy table (`accuracy.parquet`): one measured variant per row.
+    pub struct Accuracy / AccuracyRow ("accuracy", "one row per knob value and seed") {
+        /// The numerical knob varied (`numerics` for the shared reference).
+        knob: Cat = "category",
+        /// Its value (0 and 1 for the two methods).
+        value: f64 = "1",
+        /// The variant as text.
+        label: String = "text",
+        /// Placement seed.
+        seed: u64 = "seed",
+        /// How the run ended.
+        stop: String = "text",
+        /// Relaxations that ran out of steps.
+        unconverged: u32 = "count",
+        /// F_w at the last inflation record.
+        f_wall: f64 = "F",
+        /// Porosity at the last inflation record.
+        porosity: f64 = "1",
+        /// Z at the last inflation record.
+        z: f64 = "contacts/membrane",
+        /// Mean membrane area at the last inflation record.
+        area_mean: f64 = "r0^2",
+        /// Mean contact force at the last inflation record.
+        f_contact_mean: f64 = "F",
+        /// Relative error of F_w against the reference.
+        err_f_wall: f64 = "relative",
+        /// Relative error of the porosity.
+        err_porosity: f64 = "relative",
+        /// Absolute error of Z.
+        err_z: f64 = "contacts/membrane",
+        /// Relative error of the mean area.
+        err_area: f64 = "relative",
+        /// Relative error of the mean contact force.
+        err_f_contact: f64 = "relative",
+        /// Two-sample KS distance between P(f/<f>) and the reference's.
+        ks_pf: f64 = "1",
+        /// Integration steps times points.
+        point_steps: u64 = "count",
+        /// Wall-clock seconds (timing).
+        wall_time_s: f64 = "s",
+    }
 }
 
 /// The default reference scene.
@@ -349,7 +368,7 @@ pub fn accuracy(
         let reference = find(job.knob, *seed).and_then(|r| r.last.as_ref());
         let (Some(last), Some(rf)) = (o.last.as_ref(), reference) else {
             rows.push(AccuracyRow {
-                knob: job.knob,
+                knob: Cat::from(job.knob),
                 value: job.value,
                 label: job.label.clone(),
                 seed: *seed,
@@ -367,14 +386,14 @@ pub fn accuracy(
                 err_f_contact: f64::NAN,
                 ks_pf: f64::NAN,
                 point_steps: o.point_steps,
-                wall_s: o.wall_s,
+                wall_time_s: o.wall_s,
             });
             continue;
         };
         let rel = |a: f64, b: f64| (a - b).abs() / b.abs().max(1e-300);
         let (a, b) = (&last.obs, &rf.obs);
         rows.push(AccuracyRow {
-            knob: job.knob,
+            knob: Cat::from(job.knob),
             value: job.value,
             label: job.label.clone(),
             seed: *seed,
@@ -392,49 +411,153 @@ pub fn accuracy(
             err_f_contact: rel(a.f_contact_mean, b.f_contact_mean),
             ks_pf: ks_two_sample(&normalised_forces(last), &normalised_forces(rf)),
             point_steps: o.point_steps,
-            wall_s: o.wall_s,
+            wall_time_s: o.wall_s,
         });
     }
     rows
 }
 
-/// The accuracy table as a record batch.
-pub fn rows_batch(rows: &[AccuracyRow]) -> arrow_array::RecordBatch {
-    let mut c = crate::io::tables::Cols::new();
-    c.dict("knob", rows.iter().map(|r| r.knob).collect());
-    c.f64("value", "1", rows.iter().map(|r| r.value).collect());
-    c.string("label", rows.iter().map(|r| r.label.clone()).collect());
-    c.u64("seed", "seed", rows.iter().map(|r| r.seed).collect());
-    c.string("stop", rows.iter().map(|r| r.stop.clone()).collect());
-    c.u32(
-        "unconverged",
-        "count",
-        rows.iter().map(|r| r.unconverged).collect(),
-    );
-    for (n, u, f) in [
-        (
-            "f_wall",
-            "F",
-            (|r: &AccuracyRow| r.f_wall) as fn(&AccuracyRow) -> f64,
-        ),
-        ("porosity", "1", |r| r.porosity),
-        ("z", "contacts/membrane", |r| r.z),
-        ("area_mean", "r0^2", |r| r.area_mean),
-        ("f_contact_mean", "F", |r| r.f_contact_mean),
-        ("err_f_wall", "relative", |r| r.err_f_wall),
-        ("err_porosity", "relative", |r| r.err_porosity),
-        ("err_z", "contacts/membrane", |r| r.err_z),
-        ("err_area", "relative", |r| r.err_area),
-        ("err_f_contact", "relative", |r| r.err_f_contact),
-        ("ks_pf", "1", |r| r.ks_pf),
-        ("wall_time_s", "s", |r| r.wall_s),
-    ] {
-        c.f64(n, u, rows.iter().map(f).collect());
+/// The mean over seeds of one variant (one knob value).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VariantSummary {
+    /// The knob.
+    pub knob: String,
+    /// Its value.
+    pub value: f64,
+    /// The variant as text.
+    pub label: String,
+    /// Seeds averaged.
+    pub seeds: usize,
+    /// Mean relative error of F_w.
+    pub err_f_wall: f64,
+    /// Mean relative error of the porosity.
+    pub err_porosity: f64,
+    /// Mean absolute error of Z.
+    pub err_z: f64,
+    /// Mean relative error of the mean area.
+    pub err_area: f64,
+    /// Mean relative error of the mean contact force.
+    pub err_f_contact: f64,
+    /// Mean KS distance of P(f/<f>).
+    pub ks_pf: f64,
+    /// Mean point-steps.
+    pub point_steps: f64,
+    /// Mean wall seconds.
+    pub wall_time_s: f64,
+    /// The distinct stop reasons, sorted.
+    pub stops: Vec<String>,
+}
+
+/// Means over seeds per (knob, value), in the order the variants first appear.
+pub fn summarise(rows: &[AccuracyRow]) -> Vec<VariantSummary> {
+    let mut keys: Vec<(&str, u64, &str)> = Vec::new();
+    for r in rows {
+        let k = (r.knob.as_str(), r.value.to_bits(), r.label.as_str());
+        if !keys.iter().any(|x| x.0 == k.0 && x.1 == k.1) {
+            keys.push(k);
+        }
     }
-    c.u64(
-        "point_steps",
-        "count",
-        rows.iter().map(|r| r.point_steps).collect(),
+    keys.into_iter()
+        .map(|(knob, vbits, label)| {
+            let g: Vec<&AccuracyRow> = rows
+                .iter()
+                .filter(|r| r.knob == knob && r.value.to_bits() == vbits)
+                .collect();
+            let m =
+                |f: fn(&AccuracyRow) -> f64| g.iter().map(|r| f(r)).sum::<f64>() / g.len() as f64;
+            let stops: std::collections::BTreeSet<String> =
+                g.iter().map(|r| r.stop.clone()).collect();
+            VariantSummary {
+                knob: knob.to_string(),
+                value: f64::from_bits(vbits),
+                label: label.to_string(),
+                seeds: g.len(),
+                err_f_wall: m(|r| r.err_f_wall),
+                err_porosity: m(|r| r.err_porosity),
+                err_z: m(|r| r.err_z),
+                err_area: m(|r| r.err_area),
+                err_f_contact: m(|r| r.err_f_contact),
+                ks_pf: m(|r| r.ks_pf),
+                point_steps: m(|r| r.point_steps as f64),
+                wall_time_s: m(|r| r.wall_time_s),
+                stops: stops.into_iter().collect(),
+            }
+        })
+        .collect()
+}
+
+/// The summary as the Markdown table of the README.
+pub fn markdown(summary: &[VariantSummary]) -> String {
+    let mut s = String::from(
+        "| knob | value | err F_w | err porosity | err Z | err area | err f_contact | KS P(f) | point-steps | wall s | stops |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    c.finish()
+    for v in summary {
+        s.push_str(&format!(
+            "| {} | {} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2} | {} |\n",
+            v.knob,
+            v.label,
+            v.err_f_wall,
+            v.err_porosity,
+            v.err_z,
+            v.err_area,
+            v.err_f_contact,
+            v.ks_pf,
+            v.point_steps,
+            v.wall_time_s,
+            v.stops.join(",")
+        ));
+    }
+    s
+}
+
+/// Writes `accuracy.parquet` (every row, with the study's settings as provenance) and the plot
+/// of the F_w error against cost (`accuracy.svg`, `accuracy.png`) into `out`; returns the files.
+pub fn save(
+    out: &std::path::Path,
+    rows: &[AccuracyRow],
+    provenance: &serde_json::Value,
+) -> Result<Vec<std::path::PathBuf>, crate::plot::PlotError> {
+    use crate::plot::figure::{Figure, Mark, Series};
+    let mut table = Accuracy::default();
+    for r in rows {
+        table.push(r.clone());
+    }
+    let path = out.join("accuracy.parquet");
+    crate::io::tables::write_parquet(
+        &path,
+        &crate::io::schema::plain_batch(&table),
+        &provenance.to_string(),
+    )?;
+    let mut series: std::collections::BTreeMap<String, Vec<(f64, f64)>> = Default::default();
+    for v in summarise(rows) {
+        if v.err_f_wall > 0.0 && v.err_f_wall.is_finite() && v.point_steps > 0.0 {
+            series
+                .entry(v.knob)
+                .or_default()
+                .push((v.point_steps.log10(), v.err_f_wall));
+        }
+    }
+    let fig = Figure {
+        title: "Error of F_w against cost (mean over seeds)".into(),
+        x_label: "log10(point-steps)".into(),
+        y_label: "relative error of F_w".into(),
+        log_y: true,
+        series: series
+            .into_iter()
+            .enumerate()
+            .map(|(i, (k, mut xy))| {
+                xy.sort_by(|a, b| a.0.total_cmp(&b.0));
+                Series {
+                    label: k,
+                    xy,
+                    err: None,
+                    mark: Mark::Points,
+                    color: i,
+                }
+            })
+            .collect(),
+    };
+    let mut files = fig.save(&out.join("accuracy"), (900, 640))?;
+    files.push(path);
+    Ok(files)
 }

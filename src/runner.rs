@@ -7,14 +7,13 @@
 //! permissions) stops the run at once with the path and cause; everything written before it
 //! stays. An interrupted run loses only the replicas in flight: rerunning skips what is done.
 
+use crate::io::dataset::{is_done, orphans, tables_for, write_manifest, write_plan_and_manifest};
 use crate::io::tables::{ReplicaOutput, batch, encode, provenance};
-use crate::io::{IoError, TABLES, check_writable, git_commit, part_path, read, write_atomic};
+use crate::io::{DataTable, IoError, check_writable, git_commit, part_path, write_atomic};
 use crate::protocol::run_replica;
 use crate::sweep::{Plan, RecordParams, ReplicaJob};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use serde_json::json;
-use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -47,9 +46,19 @@ pub struct RunOptions {
     pub progress: Progress,
     /// Seconds between log lines when not on a terminal.
     pub log_interval: Duration,
-    /// Test hook: exit the process abruptly after this many replicas were written (simulates a
-    /// kill; no manifest update).
-    pub stop_after: Option<usize>,
+    /// Called after each replica is written, with the number written so far by this run (from
+    /// the worker thread that wrote it).
+    pub on_written: Option<OnWritten>,
+}
+
+/// A callback of [`RunOptions::on_written`].
+#[derive(Clone)]
+pub struct OnWritten(pub std::sync::Arc<dyn Fn(usize) + Send + Sync>);
+
+impl std::fmt::Debug for OnWritten {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("OnWritten(..)")
+    }
 }
 
 impl RunOptions {
@@ -62,7 +71,7 @@ impl RunOptions {
             force: false,
             progress: Progress::Auto,
             log_interval: Duration::from_secs(30),
-            stop_after: None,
+            on_written: None,
         }
     }
 }
@@ -180,27 +189,6 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
     }
 }
 
-/// Tables a job writes.
-pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<&'static str> {
-    TABLES
-        .iter()
-        .copied()
-        .filter(|t| match *t {
-            "snapshots" => job.snapshots,
-            "contacts" => record.contacts,
-            "membranes" => record.membranes,
-            _ => true,
-        })
-        .collect()
-}
-
-/// True when every table the job needs is on disk (the replicas file is written last).
-pub fn is_done(out: &Path, job: &ReplicaJob, record: &RecordParams) -> bool {
-    tables_for(job, record)
-        .iter()
-        .all(|t| part_path(out, t, &job.id).exists())
-}
-
 /// Writes a replica's tables atomically, `replicas` last.
 pub fn write_replica(
     out: &Path,
@@ -216,104 +204,6 @@ pub fn write_replica(
         write_atomic(&path, &bytes)?;
     }
     Ok(())
-}
-
-/// Status of every replica of `plan` in `out`, read from the replicas table.
-pub fn replica_statuses(
-    out: &Path,
-    plan: &Plan,
-) -> Result<BTreeMap<String, (String, String)>, IoError> {
-    let mut m = BTreeMap::new();
-    let wanted: std::collections::BTreeSet<&str> =
-        plan.replicas.iter().map(|j| j.id.as_str()).collect();
-    for p in read::part_files(out, "replicas")? {
-        let Some(id) = read::part_id(&p) else {
-            continue;
-        };
-        if !wanted.contains(id.as_str()) {
-            continue;
-        }
-        let b = read::read_table(&p)?;
-        let get = |name: &str| -> String {
-            b.column_by_name(name)
-                .filter(|c| !c.is_empty())
-                .and_then(|c| arrow_cast_string(c, 0))
-                .unwrap_or_else(|| "?".into())
-        };
-        m.insert(id, (get("status"), get("stop")));
-    }
-    Ok(m)
-}
-
-/// Text of a dictionary or string cell.
-pub fn arrow_cast_string(c: &arrow_array::ArrayRef, row: usize) -> Option<String> {
-    use arrow_array::cast::AsArray;
-    use arrow_array::types::Int32Type;
-    use arrow_schema::DataType;
-    match c.data_type() {
-        DataType::Utf8 => Some(c.as_string::<i32>().value(row).to_string()),
-        DataType::Dictionary(_, _) => {
-            let d = c.as_dictionary::<Int32Type>();
-            let k = d.keys().value(row) as usize;
-            Some(d.values().as_string::<i32>().value(k).to_string())
-        }
-        _ => None,
-    }
-}
-
-/// Writes `_plan.json` (the expanded plan) and `_manifest.json` (status of every replica).
-pub fn write_plan_and_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
-    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
-    write_atomic(&out.join("_plan.json"), &plan_json)?;
-    write_manifest(out, plan, git)
-}
-
-/// Rewrites `_manifest.json` from the files on disk.
-pub fn write_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
-    let st = replica_statuses(out, plan)?;
-    let reps: Vec<_> = plan
-        .replicas
-        .iter()
-        .map(|j| {
-            let (status, stop) = match st.get(&j.id) {
-                Some((s, p)) if is_done(out, j, &plan.record) => (s.clone(), p.clone()),
-                _ => ("pending".to_string(), String::new()),
-            };
-            json!({ "index": j.index, "id": j.id, "point": j.point, "seed_index": j.seed_index, "seed": j.scene.seed, "status": status, "stop": stop, "axes": j.axis_values })
-        })
-        .collect();
-    let count = |s: &str| reps.iter().filter(|r| r["status"] == s).count();
-    let doc = json!({
-        "sweep": plan.name,
-        "plan_hash": plan.hash,
-        "engine_version": env!("CARGO_PKG_VERSION"),
-        "physics_version": crate::PHYSICS_VERSION,
-        "git_commit": git,
-        "n_replicas": plan.replicas.len(),
-        "done": count("done"),
-        "failed": count("failed"),
-        "pending": count("pending"),
-        "replicas": reps,
-    });
-    write_atomic(
-        &out.join("_manifest.json"),
-        serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
-    )
-}
-
-/// Part files under `out` whose replica is not in `plan`.
-pub fn orphans(out: &Path, plan: &Plan) -> Result<Vec<PathBuf>, IoError> {
-    let ids: std::collections::BTreeSet<&str> =
-        plan.replicas.iter().map(|j| j.id.as_str()).collect();
-    let mut v = Vec::new();
-    for t in TABLES {
-        for p in read::part_files(out, t)? {
-            if read::part_id(&p).is_none_or(|id| !ids.contains(id.as_str())) {
-                v.push(p);
-            }
-        }
-    }
-    Ok(v)
 }
 
 fn fmt_duration(s: f64) -> String {
@@ -351,10 +241,12 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         }
     }
     let out = &opts.out;
-    for t in TABLES {
-        check_writable(&out.join("data").join(t)).map_err(|source| RunError::Unwritable {
-            dir: out.clone(),
-            source,
+    for t in DataTable::ALL {
+        check_writable(&out.join("data").join(t.name())).map_err(|source| {
+            RunError::Unwritable {
+                dir: out.clone(),
+                source,
+            }
         })?;
     }
     let git = git_commit();
@@ -498,9 +390,8 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                 }
             }
             let w = written.fetch_add(1, Ordering::SeqCst) + 1;
-            if opts.stop_after.is_some_and(|k| w >= k) {
-                // test hook: die like a killed process, without finishing anything else
-                std::process::exit(3);
+            if let Some(cb) = &opts.on_written {
+                (cb.0)(w);
             }
         });
     });
@@ -524,77 +415,4 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     }
     manifest?;
     Ok(report)
-}
-
-/// Done, failed and pending replicas of the sweep in `out` (from `_plan.json` and the files).
-#[derive(Clone, Debug, PartialEq)]
-pub struct StatusReport {
-    /// Sweep name.
-    pub sweep: String,
-    /// Replicas planned.
-    pub planned: usize,
-    /// Written, status done.
-    pub done: usize,
-    /// Written, status failed.
-    pub failed: usize,
-    /// Not written.
-    pub pending: usize,
-    /// Failed replicas: id and stop reason.
-    pub failures: Vec<(String, String)>,
-    /// Part files of replicas not in the plan.
-    pub orphans: usize,
-    /// Leftover temporary files of interrupted writes.
-    pub temporaries: usize,
-}
-
-/// Reads the plan of `out` back (written by `run`).
-pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
-    let p = out.join("_plan.json");
-    let text = std::fs::read_to_string(&p).map_err(|source| IoError::Read {
-        path: p.clone(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| IoError::Format {
-        path: p,
-        message: e.to_string(),
-    })
-}
-
-/// The status of the dataset in `out`.
-pub fn status(out: &Path) -> Result<StatusReport, IoError> {
-    let plan = load_plan(out)?;
-    let st = replica_statuses(out, &plan)?;
-    let mut r = StatusReport {
-        sweep: plan.name.clone(),
-        planned: plan.replicas.len(),
-        done: 0,
-        failed: 0,
-        pending: 0,
-        failures: Vec::new(),
-        orphans: orphans(out, &plan)?.len(),
-        temporaries: 0,
-    };
-    for j in &plan.replicas {
-        match st.get(&j.id) {
-            Some((s, stop)) if is_done(out, j, &plan.record) => {
-                if s == "done" {
-                    r.done += 1;
-                } else {
-                    r.failed += 1;
-                    r.failures.push((j.id.clone(), stop.clone()));
-                }
-            }
-            _ => r.pending += 1,
-        }
-    }
-    for t in TABLES {
-        let d = out.join("data").join(t);
-        if let Ok(rd) = std::fs::read_dir(&d) {
-            r.temporaries += rd
-                .filter_map(Result::ok)
-                .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
-                .count();
-        }
-    }
-    Ok(r)
 }

@@ -15,10 +15,10 @@ fn rng(s: u64) -> Pcg64Mcg {
 fn each_model_recovers_its_parameters_within_errors() {
     let a = 0.5;
     let cases: [(Model, [f64; 2]); 4] = [
-        (Model::Exp, [1.3, 0.0]),
-        (Model::HalfNorm, [1.1, 0.0]),
-        (Model::TruncNorm, [0.8, 0.6]),
-        (Model::CExp, [1.2, 1.5]),
+        (Model::EXP, [1.3, 0.0]),
+        (Model::HALFNORM, [1.1, 0.0]),
+        (Model::TRUNCNORM, [0.8, 0.6]),
+        (Model::CEXP, [1.2, 1.5]),
     ];
     for (m, t) in cases {
         let mut hits = 0;
@@ -54,19 +54,19 @@ fn each_model_recovers_its_parameters_within_errors() {
 fn model_comparison_picks_the_truth_and_admits_small_samples() {
     let a = 0.5;
     for (truth, t, expect_sign) in [
-        (Model::Exp, [1.0, 0.0], 1.0),
-        (Model::HalfNorm, [1.0, 0.0], -1.0),
+        (Model::EXP, [1.0, 0.0], 1.0),
+        (Model::HALFNORM, [1.0, 0.0], -1.0),
     ] {
         let xs = sample(truth, a, t, 3000, &mut rng(7));
-        let e = fit_model(Model::Exp, a, &xs);
-        let h = fit_model(Model::HalfNorm, a, &xs);
+        let e = fit_model(Model::EXP, a, &xs);
+        let h = fit_model(Model::HALFNORM, a, &xs);
         let (_, z, p) = vuong(&e, &h, &xs);
         assert!(
             z * expect_sign > 0.0 && p < 1e-3,
             "{truth}: z = {z}, p = {p}"
         );
-        let c = fit_model(Model::CExp, a, &xs);
-        let beta_true = if truth == Model::Exp { 1.0 } else { 2.0 };
+        let c = fit_model(Model::CEXP, a, &xs);
+        let beta_true = if truth == Model::EXP { 1.0 } else { 2.0 };
         assert!(
             (c.theta[1] - beta_true).abs() < 3.0 * c.se[1] + 0.05,
             "{truth}: beta = {} +- {}",
@@ -77,10 +77,10 @@ fn model_comparison_picks_the_truth_and_admits_small_samples() {
     // 12 samples cannot tell the two apart
     let mut inconclusive = 0;
     for s in 0..20 {
-        let xs = sample(Model::Exp, 0.5, [1.0, 0.0], 12, &mut rng(1000 + s));
+        let xs = sample(Model::EXP, 0.5, [1.0, 0.0], 12, &mut rng(1000 + s));
         let (_, _, p) = vuong(
-            &fit_model(Model::Exp, 0.5, &xs),
-            &fit_model(Model::HalfNorm, 0.5, &xs),
+            &fit_model(Model::EXP, 0.5, &xs),
+            &fit_model(Model::HALFNORM, 0.5, &xs),
             &xs,
         );
         if p >= 0.05 {
@@ -95,7 +95,7 @@ fn model_comparison_picks_the_truth_and_admits_small_samples() {
 
 #[test]
 fn spec_rows_verdicts_bootstrap_and_reruns() {
-    let xs = sample(Model::Exp, 0.0, [1.0, 0.0], 3000, &mut rng(3));
+    let xs = sample(Model::EXP, 0.0, [1.0, 0.0], 3000, &mut rng(3));
     let cluster: Vec<u32> = (0..xs.len()).map(|i| (i % 10) as u32).collect();
     let spec = FitSpec {
         n_boot: 40,
@@ -105,8 +105,8 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
     }
     .check()
     .unwrap();
-    let rows = spec.fit(&xs, &cluster, &mut rng(5));
-    let again = spec.fit(&xs, &cluster, &mut rng(5));
+    let rows = spec.fit(&xs, &cluster, 5);
+    let again = spec.fit(&xs, &cluster, 5);
     assert_eq!(rows, again, "same seed, same rows");
     assert_eq!(rows.len(), 4 * 5, "4 fixed cuts + ks_min, 4 models each");
     let exp1 = rows
@@ -144,7 +144,7 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
     }
     .check()
     .unwrap();
-    let rows = spec.fit(&xs, &cluster, &mut rng(1));
+    let rows = spec.fit(&xs, &cluster, 1);
     assert!(rows.iter().all(|r| r.status == "too_few" && r.n_tail == 0));
     // bad specs are rejected with the key
     let e = FitSpec {
@@ -162,12 +162,12 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
 #[test]
 fn ks_distance_is_small_for_the_true_model() {
     let xs = {
-        let mut v = sample(Model::HalfNorm, 1.0, [1.0, 0.0], 5000, &mut rng(9));
+        let mut v = sample(Model::HALFNORM, 1.0, [1.0, 0.0], 5000, &mut rng(9));
         v.sort_by(f64::total_cmp);
         v
     };
-    let h = fit_model(Model::HalfNorm, 1.0, &xs);
-    let e = fit_model(Model::Exp, 1.0, &xs);
+    let h = fit_model(Model::HALFNORM, 1.0, &xs);
+    let e = fit_model(Model::EXP, 1.0, &xs);
     assert!(ks_distance(&h, &xs) < 0.03);
     assert!(ks_distance(&e, &xs) > ks_distance(&h, &xs));
 }

@@ -21,7 +21,7 @@ fn run(
     };
     let s = run_replica(scene, &proto, rp, |r, _| recs.push(r.clone())).unwrap();
     for r in &recs {
-        let j = softgrain::cli::record_json(r);
+        let j = softgrain::io::tables::record_json(r);
         for (k, v) in j.as_object().unwrap() {
             if let Some(x) = v.as_f64() {
                 assert!(x.is_finite(), "record {} key {k} = {x}", r.step);

@@ -95,7 +95,7 @@ fn area_law_bursts_just_above_limit_and_holds_just_below() {
     assert_eq!(recs.len(), 2);
     assert_eq!(sum.failed_at_p_l0, Some(1.01 * pb));
     for r in &recs {
-        let j = softgrain::cli::record_json(r);
+        let j = softgrain::io::tables::record_json(r);
         for (k, v) in j.as_object().unwrap() {
             if let Some(x) = v.as_f64() {
                 assert!(x.is_finite(), "{k} = {x}");
@@ -434,8 +434,8 @@ fn reruns_are_bitwise_identical() {
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         let (jx, jy) = (
-            softgrain::cli::record_json(x).to_string(),
-            softgrain::cli::record_json(y).to_string(),
+            softgrain::io::tables::record_json(x).to_string(),
+            softgrain::io::tables::record_json(y).to_string(),
         );
         assert_eq!(jx, jy, "record {} differs", x.step);
         for (cx, cy) in x.obs.contacts.iter().zip(&y.obs.contacts) {

@@ -160,7 +160,7 @@ fn missing_snapshots_give_a_clear_error() {
         e.contains("recorded no snapshots") && e.contains("snapshots_every"),
         "{e}"
     );
-    let plan = softgrain::runner::load_plan(&dir).unwrap();
+    let plan = softgrain::io::dataset::load_plan(&dir).unwrap();
     let e = load_frames(&dir, Some(&plan.replicas[0].id))
         .unwrap_err()
         .to_string();

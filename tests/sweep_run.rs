@@ -5,8 +5,9 @@
 
 use arrow_array::Array;
 use arrow_schema::DataType;
-use softgrain::io::{TABLES, read};
-use softgrain::runner::{Progress, RunError, RunOptions, run_plan, status};
+use softgrain::io::dataset::status;
+use softgrain::io::{DataTable, read};
+use softgrain::runner::{Progress, RunError, RunOptions, run_plan};
 use softgrain::sweep::Plan;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -52,7 +53,7 @@ const TIMING: &[&str] = &["wall_time_s", "finished_at"];
 
 /// Every data column of every part file of `a` equals `b`'s, bit for bit (timing aside).
 fn assert_same_dataset(a: &Path, b: &Path) {
-    for t in TABLES {
+    for t in DataTable::ALL {
         let fa = read::part_files(a, t).unwrap();
         let fb = read::part_files(b, t).unwrap();
         let names = |v: &Vec<PathBuf>| {
@@ -130,7 +131,10 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
         .status()
         .unwrap();
     assert_eq!(killed.code(), Some(3), "the hook exits abruptly");
-    assert_eq!(read::part_files(&out, "replicas").unwrap().len(), 3);
+    assert_eq!(
+        read::part_files(&out, DataTable::Replicas).unwrap().len(),
+        3
+    );
     let s = status(&out).unwrap();
     assert_eq!((s.done + s.failed, s.pending), (3, 5));
     let resumed = Command::new(bin)
@@ -154,8 +158,8 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
     run(&fresh, 2, None);
     assert_same_dataset(&out, &fresh);
     // no partial or temporary file anywhere
-    for t in TABLES {
-        for e in std::fs::read_dir(out.join("data").join(t)).unwrap() {
+    for t in DataTable::ALL {
+        for e in std::fs::read_dir(out.join("data").join(t.name())).unwrap() {
             let n = e.unwrap().file_name().to_string_lossy().to_string();
             assert!(
                 n.starts_with("part-") && n.ends_with(".parquet"),
@@ -171,7 +175,7 @@ fn files_read_back_with_schema_units_and_provenance() {
     let out = tmp("schema");
     let rep = run(&out, 2, None);
     let p = plan();
-    let steps = read::part_files(&out, "steps").unwrap();
+    let steps = read::part_files(&out, DataTable::Steps).unwrap();
     assert_eq!(steps.len(), 8);
     let b = &read::read_table(&steps[0]).unwrap();
     let sch = b.schema();
@@ -220,14 +224,14 @@ fn files_read_back_with_schema_units_and_provenance() {
     }
     // 3 inflation records + 2 compression records
     assert_eq!(b.num_rows(), 5);
-    let reps = read::part_files(&out, "replicas").unwrap();
+    let reps = read::part_files(&out, DataTable::Replicas).unwrap();
     let rb = &read::read_table(&reps[0]).unwrap();
     assert_eq!(
         rb.schema()
             .field_with_name("finished_at")
             .unwrap()
             .data_type(),
-        &softgrain::io::tables::timestamp_type()
+        &<softgrain::io::schema::Utc as softgrain::io::schema::ColumnType>::data_type()
     );
     let prov = read::file_metadata(&steps[0], "softgrain.provenance")
         .unwrap()
@@ -281,16 +285,16 @@ fn failed_replicas_are_recorded_and_the_sweep_goes_on() {
     let s = status(&out).unwrap();
     assert_eq!((s.done, s.failed, s.pending), (4, 4, 0));
     assert!(s.failures.iter().all(|(_, stop)| stop == "burst"));
-    for f in read::part_files(&out, "steps").unwrap() {
+    for f in read::part_files(&out, DataTable::Steps).unwrap() {
         let b = &read::read_table(&f).unwrap();
         let failed = b.column_by_name("replica_failed").unwrap();
         let failed = failed
             .as_any()
             .downcast_ref::<arrow_array::BooleanArray>()
             .unwrap();
-        let law =
-            softgrain::runner::arrow_cast_string(b.column_by_name("pressure_law").unwrap(), 0)
-                .unwrap();
+        let law = softgrain::io::schema::texts(b.column_by_name("pressure_law").unwrap().as_ref())
+            .unwrap()[0]
+            .clone();
         assert_eq!(failed.value(0), law == "area");
         if law == "area" {
             assert_eq!(b.num_rows(), 2, "records before the burst are kept");

@@ -1,4 +1,6 @@
-//! Data on disk: Parquet tables of a replica ([`tables`]), atomic writes and provenance.
+//! Data on disk: the dataset schema ([`schema`]), writing a replica's tables ([`tables`]),
+//! reading them back ([`read`]), the dataset directory with its plan and manifest
+//! ([`dataset`]), atomic writes and provenance.
 //!
 //! Layout: `<out>/data/<table>/part-<replica_id>.parquet` for the tables `replicas`, `steps`,
 //! `membranes`, `contacts`, `snapshots`; `<out>/_plan.json` (the expanded plan) and
@@ -7,7 +9,10 @@
 //! a crash leaves either the old state or the complete new file, never a partial one. Readers
 //! (pandas, Polars, DuckDB, and [`read`]) ignore dot- and underscore-prefixed names.
 
+pub mod agg_schema;
+pub mod dataset;
 pub mod read;
+pub mod schema;
 pub mod tables;
 
 use std::fs::{self, File};
@@ -120,13 +125,11 @@ pub fn git_commit() -> String {
     }
 }
 
-/// Names of the per-replica tables, in the order they are written (replicas last: its file marks
-/// the replica as done).
-pub const TABLES: &[&str] = &["snapshots", "contacts", "membranes", "steps", "replicas"];
+pub use schema::DataTable;
 
 /// Path of a replica's part file in `table`.
-pub fn part_path(out: &Path, table: &str, replica_id: &str) -> PathBuf {
+pub fn part_path(out: &Path, table: DataTable, replica_id: &str) -> PathBuf {
     out.join("data")
-        .join(table)
+        .join(table.name())
         .join(format!("part-{replica_id}.parquet"))
 }

@@ -1,15 +1,17 @@
 //! Reading the dataset back: list part files (ignoring dot- and underscore-prefixed names) and
-//! read them as Arrow record batches.
+//! read them as typed tables ([`read`]) or as plain Arrow record batches ([`read_table`]).
 
 use super::IoError;
-use arrow_array::RecordBatch;
+use super::schema::{DataTable, Table};
+use arrow_array::{RecordBatch, RecordBatchReader};
+use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
 /// Part files of `table` under `out`, sorted by name.
-pub fn part_files(out: &Path, table: &str) -> Result<Vec<PathBuf>, IoError> {
-    let dir = out.join("data").join(table);
+pub fn part_files(out: &Path, table: DataTable) -> Result<Vec<PathBuf>, IoError> {
+    let dir = out.join("data").join(table.name());
     if !dir.exists() {
         return Ok(Vec::new());
     }
@@ -56,19 +58,53 @@ fn open(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
 
 /// A whole file as one batch (an empty batch with the file's schema when it has no rows).
 pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
+    collect(path, open(path)?)
+}
+
+fn collect(
+    path: &Path,
+    builder: ParquetRecordBatchReaderBuilder<File>,
+) -> Result<RecordBatch, IoError> {
     let perr = |e: String| IoError::Parquet {
         path: path.to_path_buf(),
         message: e,
     };
-    let builder = open(path)?;
-    let schema = builder.schema().clone();
-    let batches = builder
+    let reader = builder
         .with_batch_size(65_536)
         .build()
-        .map_err(|e| perr(e.to_string()))?
+        .map_err(|e| perr(e.to_string()))?;
+    let schema = reader.schema();
+    let batches = reader
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| perr(e.to_string()))?;
     arrow_select::concat::concat_batches(&schema, &batches).map_err(|e| perr(e.to_string()))
+}
+
+/// The own columns of table `T` from a file (only those columns are decoded); the error names
+/// the file and the first column that is missing or of another type.
+pub fn read<T: Table>(path: &Path) -> Result<T, IoError> {
+    let builder = open(path)?;
+    let names: Vec<&str> = T::columns().iter().map(|c| c.name).collect();
+    let fields = builder.schema().fields();
+    let mut roots = Vec::with_capacity(names.len());
+    for n in &names {
+        match fields.iter().position(|f| f.name() == n) {
+            Some(i) => roots.push(i),
+            None => {
+                return Err(IoError::Format {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "no column '{n}' (a {} table has {})",
+                        T::NAME,
+                        names.join(", ")
+                    ),
+                });
+            }
+        }
+    }
+    let mask = ProjectionMask::roots(builder.parquet_schema(), roots);
+    let b = collect(path, builder.with_projection(mask))?;
+    T::from_batch(&b, path)
 }
 
 /// The key-value metadata `key` of a file.

@@ -1,31 +1,25 @@
-//! The per-replica Parquet tables and their schemas.
+//! Writing a replica's tables: from what the simulation produced ([`ReplicaOutput`]) to the
+//! typed tables of [`super::schema`], and from there to zstd-compressed Parquet with provenance.
 //!
 //! Every table carries every parameter of its replica as a typed column (no values hidden in
-//! directory names): `replica_id`, `sweep`, the scene, protocol and relaxation parameters, `seed`,
-//! `seed_index`, `point`. Text columns with few values are dictionary-encoded (pandas reads
-//! them as categoricals). Each field has a `unit` in its metadata: `r0` (length), `F` (force, the
-//! unit of `E = eps*l0` and `P*l0`), `F/r0`, `r0^2`, `F*r0` (energy), `1` (dimensionless),
-//! `count`, `s` (wall-clock seconds). Timing columns are `wall_time_s` and `finished_at`; they
-//! are the only columns that differ between reruns.
+//! directory names). Timing columns are `wall_time_s` and `finished_at`; they are the only
+//! columns that differ between reruns.
 
 use super::IoError;
+use super::schema::{
+    Cat, Contacts, ContactsRow, DataTable, Membranes, MembranesRow, Replicas, ReplicasRow,
+    Snapshots, SnapshotsRow, Steps, StepsRow, Utc, replica_batch,
+};
 use crate::Vec2;
 use crate::protocol::{ReplicaSummary, StepRecord};
 use crate::relax::StopReason;
 use crate::sweep::ReplicaJob;
-use arrow_array::types::Int32Type;
-use arrow_array::{
-    ArrayRef, BooleanArray, DictionaryArray, Float64Array, RecordBatch, StringArray,
-    TimestampMicrosecondArray, UInt32Array, UInt64Array,
-};
-use arrow_schema::{DataType, Field, Schema, TimeUnit};
+use arrow_array::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
-use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Arc;
 
 /// Everything one replica produced.
 #[derive(Clone, Debug)]
@@ -70,299 +64,146 @@ impl ReplicaOutput {
     }
 }
 
-/// A table under construction: typed columns with units (shared by the aggregate tables).
-pub struct Cols {
-    fields: Vec<Field>,
-    arrays: Vec<ArrayRef>,
-}
-
-fn meta(unit: &str) -> HashMap<String, String> {
-    HashMap::from([("unit".to_string(), unit.to_string())])
-}
-
-#[allow(missing_docs)] // one method per column type
-impl Cols {
-    pub fn new() -> Self {
-        Cols {
-            fields: Vec::new(),
-            arrays: Vec::new(),
+impl StepsRow {
+    /// The row of one record; `replica_failed` says whether the replica ended with a fatal stop.
+    pub fn from_record(r: &StepRecord, replica_failed: bool) -> Self {
+        let o = &r.obs;
+        StepsRow {
+            step: r.step,
+            stage: Cat(r.stage.to_string()),
+            p_l0: r.p_l0,
+            box_current: r.box_size,
+            f_wall: o.f_wall,
+            f_wall_left: o.f_wall_left,
+            f_wall_right: o.f_wall_right,
+            f_wall_bottom: o.f_wall_bottom,
+            f_wall_top: o.f_wall_top,
+            p_wall: o.p_wall,
+            f_inflation_net_x: o.f_inflation_net_x,
+            f_inflation_net_y: o.f_inflation_net_y,
+            area_fraction: o.area_fraction,
+            porosity: o.porosity,
+            area_mean: o.area_mean,
+            z: o.z,
+            z_wall: o.z_wall,
+            n_contacts: o.n_contacts,
+            f_contact_mean: o.f_contact_mean,
+            residual: o.residual,
+            relax_steps: r.relax_steps,
+            stop: Cat::from(r.stop.name()),
+            energy: o.energy,
+            energy_elastic: o.energy_elastic,
+            stretch_max: o.stretch_max,
+            replica_failed,
         }
     }
-    pub fn push(&mut self, name: &str, unit: &str, nullable: bool, a: ArrayRef) {
-        self.fields
-            .push(Field::new(name, a.data_type().clone(), nullable).with_metadata(meta(unit)));
-        self.arrays.push(a);
-    }
-    pub fn f64(&mut self, name: &str, unit: &str, v: Vec<f64>) {
-        self.push(name, unit, false, Arc::new(Float64Array::from(v)));
-    }
-    pub fn opt_f64(&mut self, name: &str, unit: &str, v: Vec<Option<f64>>) {
-        self.push(name, unit, true, Arc::new(Float64Array::from(v)));
-    }
-    pub fn u32(&mut self, name: &str, unit: &str, v: Vec<u32>) {
-        self.push(name, unit, false, Arc::new(UInt32Array::from(v)));
-    }
-    pub fn u64(&mut self, name: &str, unit: &str, v: Vec<u64>) {
-        self.push(name, unit, false, Arc::new(UInt64Array::from(v)));
-    }
-    pub fn bool(&mut self, name: &str, v: Vec<bool>) {
-        self.push(name, "1", false, Arc::new(BooleanArray::from(v)));
-    }
-    pub fn dict(&mut self, name: &str, v: Vec<&str>) {
-        let a: DictionaryArray<Int32Type> = v.into_iter().collect();
-        self.push(name, "category", false, Arc::new(a));
-    }
-    pub fn string(&mut self, name: &str, v: Vec<String>) {
-        self.push(name, "text", false, Arc::new(StringArray::from(v)));
-    }
-    pub fn timestamp(&mut self, name: &str, v: Vec<i64>) {
-        self.push(
-            name,
-            "UTC",
-            false,
-            Arc::new(TimestampMicrosecondArray::from(v).with_timezone("UTC")),
-        );
-    }
-    pub fn finish(self) -> RecordBatch {
-        let schema = Arc::new(Schema::new(self.fields));
-        RecordBatch::try_new(schema, self.arrays)
-            .expect("columns of equal length and matching types")
-    }
 }
 
-/// The parameter columns every table repeats, `n` rows.
-fn params(c: &mut Cols, o: &ReplicaOutput, n: usize) {
-    let j = &o.job;
-    let (s, p, r) = (&j.scene, &j.protocol, &j.relax);
-    let rep = |v: f64| vec![v; n];
-    c.dict("replica_id", vec![j.id.as_str(); n]);
-    c.dict("sweep", vec![o.sweep.as_str(); n]);
-    c.u32("point", "index", vec![j.point as u32; n]);
-    c.u32("seed_index", "index", vec![j.seed_index; n]);
-    c.u64("seed", "seed", vec![s.seed; n]);
-    let friction = s.friction.to_string();
-    let law = s.pressure_law.to_string();
-    let mode = p.mode.to_string();
-    let method = r.method.to_string();
-    c.dict("friction", vec![friction.as_str(); n]);
-    c.dict("pressure_law", vec![law.as_str(); n]);
-    c.u32("n_membranes", "count", vec![s.n_membranes as u32; n]);
-    c.u32("n_points", "count", vec![s.n_points as u32; n]);
-    c.f64("r0", "r0", rep(s.r0));
-    c.f64("eps_l0", "F", rep(s.eps_l0));
-    c.f64("box", "r0", rep(s.box_size));
-    c.f64("contact_range", "l0", rep(s.contact_range));
-    c.f64("contact_stiffness", "eps", rep(s.contact_stiffness));
-    c.f64("wall_stiffness", "eps", rep(s.wall_stiffness));
-    c.f64("mass", "m", rep(s.mass));
-    c.dict("mode", vec![mode.as_str(); n]);
-    c.f64("rate", "F/time", rep(p.rate));
-    c.opt_f64("compress", "1", vec![p.compress; n]);
-    c.dict("method", vec![method.as_str(); n]);
-    c.f64("tol", "1", rep(r.tol));
-    c.u64("max_steps", "count", vec![r.max_steps; n]);
-    c.f64("dt_frac", "sqrt(m/k_max)", rep(r.dt_frac));
-    c.f64("fire_dt_max", "dt_md", rep(r.fire_dt_max));
-    c.f64("damping", "sqrt(k_max/m)", rep(r.damping));
-    c.f64("skin", "d_c", rep(r.skin));
+/// The record of one step as the jsonl lines of `softgrain scene` print it: the own columns of
+/// the steps table, under the same names, except `replica_failed` (not known while a replica
+/// runs; a failed scene ends with an error instead).
+pub fn record_json(r: &StepRecord) -> serde_json::Value {
+    let mut v = serde_json::to_value(StepsRow::from_record(r, false)).expect("a row serialises");
+    if let Some(m) = v.as_object_mut() {
+        m.remove("replica_failed");
+    }
+    v
 }
 
 /// The `replicas` table: one row.
-pub fn replicas_batch(o: &ReplicaOutput) -> RecordBatch {
-    let mut c = Cols::new();
-    params(&mut c, o, 1);
+pub fn replicas_table(o: &ReplicaOutput) -> Replicas {
     let sum = o.summary.as_ref().ok();
-    c.dict("status", vec![o.status()]);
-    c.dict("stop", vec![o.stop_name()]);
-    c.string("stop_message", vec![o.stop_message()]);
-    c.u32("n_records", "count", vec![o.records.len() as u32]);
-    c.u32(
-        "n_unconverged",
-        "count",
-        vec![sum.map_or(0, |s| s.n_unconverged)],
-    );
-    c.u64(
-        "total_steps",
-        "count",
-        vec![sum.map_or(0, |s| s.total_steps)],
-    );
-    c.u64(
-        "point_steps",
-        "count",
-        vec![sum.map_or(0, |s| s.point_steps)],
-    );
-    c.opt_f64(
-        "failed_at_p_l0",
-        "F",
-        vec![sum.and_then(|s| s.failed_at_p_l0)],
-    );
-    c.opt_f64(
-        "bulk_modulus",
-        "F/r0",
-        vec![sum.and_then(|s| s.bulk_modulus)],
-    );
-    c.u32("physics_version", "version", vec![crate::PHYSICS_VERSION]);
-    c.f64("wall_time_s", "s", vec![o.wall_time_s]);
-    c.timestamp("finished_at", vec![o.finished_at_us]);
-    c.finish()
+    let mut t = Replicas::default();
+    t.push(ReplicasRow {
+        status: Cat::from(o.status()),
+        stop: Cat::from(o.stop_name()),
+        stop_message: o.stop_message(),
+        n_records: o.records.len() as u32,
+        n_unconverged: sum.map_or(0, |s| s.n_unconverged),
+        total_steps: sum.map_or(0, |s| s.total_steps),
+        point_steps: sum.map_or(0, |s| s.point_steps),
+        failed_at_p_l0: sum.and_then(|s| s.failed_at_p_l0),
+        bulk_modulus: sum.and_then(|s| s.bulk_modulus),
+        physics_version: crate::PHYSICS_VERSION,
+        wall_time_s: o.wall_time_s,
+        finished_at: Utc(o.finished_at_us),
+    });
+    t
 }
 
 /// The `steps` table: one row per record.
-pub fn steps_batch(o: &ReplicaOutput) -> RecordBatch {
-    let rs = &o.records;
-    let n = rs.len();
-    let mut c = Cols::new();
-    params(&mut c, o, n);
-    let f = |g: &dyn Fn(&StepRecord) -> f64| rs.iter().map(g).collect::<Vec<f64>>();
-    c.u32("step", "index", rs.iter().map(|r| r.step).collect());
-    let stages: Vec<String> = rs.iter().map(|r| r.stage.to_string()).collect();
-    c.dict("stage", stages.iter().map(|s| s.as_str()).collect());
-    c.f64("p_l0", "F", f(&|r| r.p_l0));
-    c.f64("box_current", "r0", f(&|r| r.box_size));
-    c.f64("f_wall", "F", f(&|r| r.obs.f_wall));
-    c.f64("f_wall_left", "F", f(&|r| r.obs.f_wall_left));
-    c.f64("f_wall_right", "F", f(&|r| r.obs.f_wall_right));
-    c.f64("f_wall_bottom", "F", f(&|r| r.obs.f_wall_bottom));
-    c.f64("f_wall_top", "F", f(&|r| r.obs.f_wall_top));
-    c.f64("p_wall", "F/r0", f(&|r| r.obs.p_wall));
-    c.f64("f_inflation_net_x", "F", f(&|r| r.obs.f_inflation_net_x));
-    c.f64("f_inflation_net_y", "F", f(&|r| r.obs.f_inflation_net_y));
-    c.f64("area_fraction", "1", f(&|r| r.obs.area_fraction));
-    c.f64("porosity", "1", f(&|r| r.obs.porosity));
-    c.f64("area_mean", "r0^2", f(&|r| r.obs.area_mean));
-    c.f64("z", "contacts/membrane", f(&|r| r.obs.z));
-    c.f64("z_wall", "wall contacts/membrane", f(&|r| r.obs.z_wall));
-    c.u32(
-        "n_contacts",
-        "count",
-        rs.iter().map(|r| r.obs.n_contacts).collect(),
-    );
-    c.f64("f_contact_mean", "F", f(&|r| r.obs.f_contact_mean));
-    c.f64("residual", "F", f(&|r| r.obs.residual));
-    c.u64(
-        "relax_steps",
-        "count",
-        rs.iter().map(|r| r.relax_steps).collect(),
-    );
-    c.dict("stop", rs.iter().map(|r| r.stop.name()).collect());
-    c.opt_f64("energy", "F*r0", rs.iter().map(|r| r.obs.energy).collect());
-    c.f64("energy_elastic", "F*r0", f(&|r| r.obs.energy_elastic));
-    c.f64("stretch_max", "l0", f(&|r| r.obs.stretch_max));
-    c.bool("replica_failed", vec![o.status() == "failed"; n]);
-    c.finish()
+pub fn steps_table(o: &ReplicaOutput) -> Steps {
+    let failed = o.status() == "failed";
+    let mut t = Steps::default();
+    for r in &o.records {
+        t.push(StepsRow::from_record(r, failed));
+    }
+    t
 }
 
 /// The `membranes` table: one row per record and membrane.
-pub fn membranes_batch(o: &ReplicaOutput) -> RecordBatch {
-    let rows: Vec<(&StepRecord, &crate::observables::MembraneObs)> = o
-        .records
-        .iter()
-        .flat_map(|r| r.obs.membranes.iter().map(move |m| (r, m)))
-        .collect();
-    let mut c = Cols::new();
-    params(&mut c, o, rows.len());
-    c.u32("step", "index", rows.iter().map(|(r, _)| r.step).collect());
-    c.f64("p_l0", "F", rows.iter().map(|(r, _)| r.p_l0).collect());
-    c.u32(
-        "membrane",
-        "index",
-        rows.iter().map(|(_, m)| m.membrane).collect(),
-    );
-    c.f64("area", "r0^2", rows.iter().map(|(_, m)| m.area).collect());
-    c.f64(
-        "perimeter",
-        "r0",
-        rows.iter().map(|(_, m)| m.perimeter).collect(),
-    );
-    c.f64(
-        "reduced_area",
-        "1",
-        rows.iter().map(|(_, m)| m.reduced_area).collect(),
-    );
-    c.f64("cx", "r0", rows.iter().map(|(_, m)| m.cx).collect());
-    c.f64("cy", "r0", rows.iter().map(|(_, m)| m.cy).collect());
-    c.u32(
-        "n_contacts",
-        "count",
-        rows.iter().map(|(_, m)| m.n_contacts).collect(),
-    );
-    c.u32(
-        "n_wall_contacts",
-        "count",
-        rows.iter().map(|(_, m)| m.n_wall_contacts).collect(),
-    );
-    c.opt_f64("f_a", "F", rows.iter().map(|(_, m)| m.f_a).collect());
-    c.finish()
+pub fn membranes_table(o: &ReplicaOutput) -> Membranes {
+    let mut t = Membranes::default();
+    for r in &o.records {
+        for m in &r.obs.membranes {
+            t.push(MembranesRow {
+                step: r.step,
+                p_l0: r.p_l0,
+                membrane: m.membrane,
+                area: m.area,
+                perimeter: m.perimeter,
+                reduced_area: m.reduced_area,
+                cx: m.cx,
+                cy: m.cy,
+                n_contacts: m.n_contacts,
+                n_wall_contacts: m.n_wall_contacts,
+                f_a: m.f_a,
+            });
+        }
+    }
+    t
 }
 
 /// The `contacts` table: one row per record and contacting pair (the force j exerts on i).
-pub fn contacts_batch(o: &ReplicaOutput) -> RecordBatch {
-    let rows: Vec<(&StepRecord, &crate::observables::ContactObs)> = o
-        .records
-        .iter()
-        .flat_map(|r| r.obs.contacts.iter().map(move |k| (r, k)))
-        .collect();
-    let mut c = Cols::new();
-    params(&mut c, o, rows.len());
-    c.u32("step", "index", rows.iter().map(|(r, _)| r.step).collect());
-    c.f64("p_l0", "F", rows.iter().map(|(r, _)| r.p_l0).collect());
-    c.f64(
-        "z",
-        "contacts/membrane",
-        rows.iter().map(|(r, _)| r.obs.z).collect(),
-    );
-    c.u32("i", "index", rows.iter().map(|(_, k)| k.i).collect());
-    c.u32("j", "index", rows.iter().map(|(_, k)| k.j).collect());
-    c.f64("fx", "F", rows.iter().map(|(_, k)| k.fx).collect());
-    c.f64("fy", "F", rows.iter().map(|(_, k)| k.fy).collect());
-    c.f64("f", "F", rows.iter().map(|(_, k)| k.f).collect());
-    c.f64(
-        "f_normal",
-        "F",
-        rows.iter().map(|(_, k)| k.f_normal).collect(),
-    );
-    c.f64(
-        "f_tangential",
-        "F",
-        rows.iter().map(|(_, k)| k.f_tangential).collect(),
-    );
-    c.u32(
-        "terms",
-        "count",
-        rows.iter().map(|(_, k)| k.terms).collect(),
-    );
-    c.finish()
+pub fn contacts_table(o: &ReplicaOutput) -> Contacts {
+    let mut t = Contacts::default();
+    for r in &o.records {
+        for k in &r.obs.contacts {
+            t.push(ContactsRow {
+                step: r.step,
+                p_l0: r.p_l0,
+                z: r.obs.z,
+                i: k.i,
+                j: k.j,
+                fx: k.fx,
+                fy: k.fy,
+                f: k.f,
+                f_normal: k.f_normal,
+                f_tangential: k.f_tangential,
+                terms: k.terms,
+            });
+        }
+    }
+    t
 }
 
 /// The `snapshots` table: one row per snapshot and point.
-pub fn snapshots_batch(o: &ReplicaOutput) -> RecordBatch {
+pub fn snapshots_table(o: &ReplicaOutput) -> Snapshots {
     let n = o.job.scene.n_points;
-    let total: usize = o.snapshots.iter().map(|s| s.2.len()).sum();
-    let mut c = Cols::new();
-    params(&mut c, o, total);
-    let mut step = Vec::with_capacity(total);
-    let mut p = Vec::with_capacity(total);
-    let mut mem = Vec::with_capacity(total);
-    let mut pt = Vec::with_capacity(total);
-    let mut x = Vec::with_capacity(total);
-    let mut y = Vec::with_capacity(total);
+    let mut t = Snapshots::default();
     for (s, pl0, pos) in &o.snapshots {
         for (i, q) in pos.iter().enumerate() {
-            step.push(*s);
-            p.push(*pl0);
-            mem.push((i / n) as u32);
-            pt.push((i % n) as u32);
-            x.push(q.x);
-            y.push(q.y);
+            t.push(SnapshotsRow {
+                step: *s,
+                p_l0: *pl0,
+                membrane: (i / n) as u32,
+                vertex: (i % n) as u32,
+                x: q.x,
+                y: q.y,
+            });
         }
     }
-    c.u32("step", "index", step);
-    c.f64("p_l0", "F", p);
-    c.u32("membrane", "index", mem);
-    c.u32("point", "index", pt);
-    c.f64("x", "r0", x);
-    c.f64("y", "r0", y);
-    c.finish()
+    t
 }
 
 /// The provenance record stored in every file's key-value metadata (`softgrain.provenance`).
@@ -383,6 +224,12 @@ pub fn provenance(o: &ReplicaOutput, plan_hash: &str, git: &str) -> String {
         "stop": o.stop_message(),
     })
     .to_string()
+}
+
+/// Writes a batch to `path` as Parquet ([`encode`]), atomically.
+pub fn write_parquet(path: &Path, batch: &RecordBatch, provenance: &str) -> Result<(), IoError> {
+    let bytes = encode(batch, provenance, path)?;
+    super::write_atomic(path, &bytes)
 }
 
 /// Encodes a batch as a zstd-compressed Parquet file with the provenance in its metadata.
@@ -412,21 +259,17 @@ pub fn encode(
     Ok(buf)
 }
 
-/// The table batch by name.
-pub fn batch(table: &str, o: &ReplicaOutput) -> RecordBatch {
+/// The record batch of `table` for one replica: identity and parameter columns, then the
+/// table's own.
+pub fn batch(table: DataTable, o: &ReplicaOutput) -> RecordBatch {
+    let (j, s) = (&o.job, o.sweep.as_str());
     match table {
-        "replicas" => replicas_batch(o),
-        "steps" => steps_batch(o),
-        "membranes" => membranes_batch(o),
-        "contacts" => contacts_batch(o),
-        "snapshots" => snapshots_batch(o),
-        other => panic!("unknown table {other}"),
+        DataTable::Replicas => replica_batch(j, s, &replicas_table(o)),
+        DataTable::Steps => replica_batch(j, s, &steps_table(o)),
+        DataTable::Membranes => replica_batch(j, s, &membranes_table(o)),
+        DataTable::Contacts => replica_batch(j, s, &contacts_table(o)),
+        DataTable::Snapshots => replica_batch(j, s, &snapshots_table(o)),
     }
-}
-
-/// Data type of a column as Parquet stores it (for schema checks).
-pub fn timestamp_type() -> DataType {
-    DataType::Timestamp(TimeUnit::Microsecond, Some("UTC".into()))
 }
 
 /// Stop reasons that a step record can carry.

@@ -903,10 +903,19 @@ impl AnyKey {
     }
     /// Its value in `s`.
     pub fn get(self, s: &Scenario) -> Value {
+        self.get_in(&s.scene, &s.protocol, &s.relax)
+    }
+    /// Its value in the section structs of a scenario.
+    pub fn get_in(
+        self,
+        scene: &SceneParams,
+        protocol: &ProtocolParams,
+        relax: &RelaxParams,
+    ) -> Value {
         match self {
-            AnyKey::Scene(k) => k.get(&s.scene),
-            AnyKey::Protocol(k) => k.get(&s.protocol),
-            AnyKey::Relax(k) => k.get(&s.relax),
+            AnyKey::Scene(k) => k.get(scene),
+            AnyKey::Protocol(k) => k.get(protocol),
+            AnyKey::Relax(k) => k.get(relax),
         }
     }
     /// Sets it in `s` (the value must come from [`AnyKey::parse`] or pass [`AnyKey::check`]).

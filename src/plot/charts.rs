@@ -204,7 +204,7 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
                 color: k,
             });
             // fitted tails at f_min = 1, scaled by the tail fraction so they sit on P(f)
-            for (m, style) in [(Model::Exp, Mark::Dashed), (Model::HalfNorm, Mark::Line)] {
+            for (m, style) in [(Model::EXP, Mark::Dashed), (Model::HALFNORM, Mark::Line)] {
                 let r = (0..tpt.len()).find(|&i| {
                     tpt[i] as u32 == *id
                         && tkind[i] == "p_l0"

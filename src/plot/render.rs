@@ -5,9 +5,9 @@
 //! the contact force, with colour bars and the pressure in the caption.
 
 use super::{PlotError, register_font};
-use crate::aggregate::columns::f64s;
-use crate::io::{part_path, read};
-use crate::runner::load_plan;
+use crate::io::dataset::load_plan;
+use crate::io::schema::{Contacts, Membranes, Snapshots, Steps, Table};
+use crate::io::{DataTable, part_path, read};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -64,7 +64,7 @@ pub fn load_frames(
             ))
         })?,
     };
-    let sp = part_path(dir, "snapshots", &job.id);
+    let sp = part_path(dir, DataTable::Snapshots, &job.id);
     if !sp.exists() {
         return Err(PlotError::Missing(format!(
             "replica {} has no snapshots table ({} missing): {}",
@@ -77,75 +77,53 @@ pub fn load_frames(
             }
         )));
     }
-    let s = read::read_table(&sp)?;
-    let (ss, sm, sx, sy, sp_l0) = (
-        f64s(&s, "step", &sp)?,
-        f64s(&s, "membrane", &sp)?,
-        f64s(&s, "x", &sp)?,
-        f64s(&s, "y", &sp)?,
-        f64s(&s, "p_l0", &sp)?,
-    );
+    let snaps: Snapshots = read::read(&sp)?;
     let nm = job.scene.n_membranes;
-    let stp = part_path(dir, "steps", &job.id);
-    let st = read::read_table(&stp)?;
-    let (st_step, st_box, st_z) = (
-        f64s(&st, "step", &stp)?,
-        f64s(&st, "box_current", &stp)?,
-        f64s(&st, "z", &stp)?,
-    );
-    let mp = part_path(dir, "membranes", &job.id);
-    let mem = if mp.exists() {
-        Some(read::read_table(&mp)?)
+    let steps: Steps = read::read(&part_path(dir, DataTable::Steps, &job.id))?;
+    let mp = part_path(dir, DataTable::Membranes, &job.id);
+    let mem: Option<Membranes> = if mp.exists() {
+        Some(read::read(&mp)?)
     } else {
         None
     };
-    let cp = part_path(dir, "contacts", &job.id);
-    let con = if cp.exists() {
-        Some(read::read_table(&cp)?)
+    let cp = part_path(dir, DataTable::Contacts, &job.id);
+    let con: Option<Contacts> = if cp.exists() {
+        Some(read::read(&cp)?)
     } else {
         None
     };
     let mut frames = Vec::new();
     let mut i = 0;
-    while i < ss.len() {
-        let step = ss[i] as u32;
+    while i < snaps.len() {
+        let step = snaps.step[i];
         let mut rings = vec![Vec::new(); nm];
-        let p_l0 = sp_l0[i];
-        while i < ss.len() && ss[i] as u32 == step {
-            rings[sm[i] as usize].push((sx[i], sy[i]));
+        let p_l0 = snaps.p_l0[i];
+        while i < snaps.len() && snaps.step[i] == step {
+            let m = snaps.membrane[i] as usize;
+            if m >= nm {
+                return Err(PlotError::Missing(format!(
+                    "{}: membrane {m} in a scene of {nm} membranes",
+                    sp.display()
+                )));
+            }
+            rings[m].push((snaps.x[i], snaps.y[i]));
             i += 1;
         }
-        let k = st_step.iter().position(|s| *s as u32 == step);
-        let box_size = k.map_or(job.scene.box_size, |k| st_box[k]);
-        let z = k.map_or(0.0, |k| st_z[k]);
+        let k = steps.step.iter().position(|s| *s == step);
+        let box_size = k.map_or(job.scene.box_size, |k| steps.box_current[k]);
+        let z = k.map_or(0.0, |k| steps.z[k]);
         let mut area = vec![f64::NAN; nm];
         let mut n_contacts = vec![0u32; nm];
         if let Some(m) = &mem {
-            let (ms, mm, ma, mc) = (
-                f64s(m, "step", &mp)?,
-                f64s(m, "membrane", &mp)?,
-                f64s(m, "area", &mp)?,
-                f64s(m, "n_contacts", &mp)?,
-            );
-            for r in 0..ms.len() {
-                if ms[r] as u32 == step {
-                    area[mm[r] as usize] = ma[r];
-                    n_contacts[mm[r] as usize] = mc[r] as u32;
-                }
+            for r in (0..m.len()).filter(|&r| m.step[r] == step && (m.membrane[r] as usize) < nm) {
+                area[m.membrane[r] as usize] = m.area[r];
+                n_contacts[m.membrane[r] as usize] = m.n_contacts[r];
             }
         }
         let mut contacts = Vec::new();
         if let Some(c) = &con {
-            let (cs, ci, cj, cf) = (
-                f64s(c, "step", &cp)?,
-                f64s(c, "i", &cp)?,
-                f64s(c, "j", &cp)?,
-                f64s(c, "f", &cp)?,
-            );
-            for r in 0..cs.len() {
-                if cs[r] as u32 == step {
-                    contacts.push((ci[r] as u32, cj[r] as u32, cf[r]));
-                }
+            for r in (0..c.len()).filter(|&r| c.step[r] == step) {
+                contacts.push((c.i[r], c.j[r], c.f[r]));
             }
         }
         for (k, r) in rings.iter().enumerate() {

@@ -40,6 +40,22 @@ pub struct ReplicaJob {
     pub snapshots: bool,
 }
 
+impl ReplicaJob {
+    /// Its parameters as one scenario.
+    pub fn scenario(&self) -> Scenario {
+        Scenario {
+            scene: self.scene.clone(),
+            protocol: self.protocol.clone(),
+            relax: self.relax.clone(),
+        }
+    }
+
+    /// The value of a registry key for this replica.
+    pub fn value(&self, k: AnyKey) -> registry::Value {
+        k.get_in(&self.scene, &self.protocol, &self.relax)
+    }
+}
+
 /// A summary of one axis (or zip group) for display.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AxisSummary {

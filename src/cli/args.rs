@@ -1,0 +1,238 @@
+//! The raw command line: one argument struct per subcommand (clap). Conversion into validated
+//! library options happens in [`super::commands`].
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+/// softgrain: ensembles of 2D soft-grain packings (Åström & Karttunen, PRE 73, 062301).
+#[derive(Debug, Parser)]
+#[command(name = "softgrain", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Expand a sweep and show its replicas, axes and estimated cost (no simulation).
+    Plan(PlanArgs),
+    /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped).
+    Run(RunArgs),
+    /// Done, failed and pending replicas of a dataset.
+    Status(StatusArgs),
+    /// Aggregate a dataset: force histograms, tail fits, area distributions, curves, bulk moduli
+    /// into <DIR>/agg/*.parquet (reads files only, never simulates).
+    Aggregate(AggregateArgs),
+    /// Tail fits (exp, halfnorm, truncnorm, cexp) of any numeric column of any Parquet file.
+    Fit(FitFileArgs),
+    /// Draw a packing with its force-chain network (SVG and PNG) from the snapshots table.
+    Render(RenderArgs),
+    /// An animated GIF of a replica's inflation, one frame per recorded pressure.
+    Movie(MovieArgs),
+    /// The standard plots of an aggregated dataset into <DIR>/plots/ (SVG and PNG).
+    Plot(PlotArgs),
+    /// Speed against error: vary every numerical knob on a reference scene, measure the error of
+    /// each observable against a tightly converged reference, and its cost.
+    Accuracy(AccuracyArgs),
+    /// Run one replica of a scene file and print one record per recorded pressure.
+    Scene(SceneArgs),
+    /// Every input key (scene, protocol, relax, record) with its allowed values, default, unit
+    /// and meaning, as a Markdown table.
+    Keys,
+    /// Every table of a dataset and its columns with type, unit and meaning, as Markdown.
+    Schema,
+}
+
+/// `softgrain plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Sweep file (default: the built-in demo sweep, sweeps/demo.toml).
+    pub sweep: Option<PathBuf>,
+    /// List every replica.
+    #[arg(long)]
+    pub list: bool,
+}
+
+/// `softgrain run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Sweep file (default: the built-in demo sweep, sweeps/demo.toml).
+    pub sweep: Option<PathBuf>,
+    /// Dataset directory (default: results/<sweep name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Worker threads (default: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Run shard I of N (0-based): replicas whose plan index is I mod N. Defaults to
+    /// SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT when those are set.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Redo replicas that are already written.
+    #[arg(long)]
+    pub force: bool,
+    /// Log lines instead of a progress bar, every this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    pub log_every: Option<f64>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Test hook: exit abruptly (code 3) after writing this many replicas, like a killed run.
+    #[arg(long, hide = true)]
+    pub stop_after: Option<usize>,
+}
+
+/// `softgrain status`.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    /// Dataset directory (as written by `run`).
+    pub dir: PathBuf,
+}
+
+/// Tail-fit settings shared by `aggregate` and `fit`.
+#[derive(Debug, Clone, Args)]
+pub struct FitArgs {
+    /// Cuts f_min of the tail (in units of the force scale), repeatable.
+    #[arg(long = "f-min", num_args = 1.., default_values_t = [0.5, 1.0, 1.5, 2.0])]
+    pub f_min: Vec<f64>,
+    /// Do not add the KS-minimising cut.
+    #[arg(long)]
+    pub no_ks_cut: bool,
+    /// Minimum tail sample for a fit.
+    #[arg(long, default_value_t = 50)]
+    pub min_tail: usize,
+    /// Parametric-bootstrap draws for the KS p-value.
+    #[arg(long, default_value_t = 100)]
+    pub n_boot: usize,
+    /// Cluster-bootstrap resamples (replicas) for intervals.
+    #[arg(long, default_value_t = 100)]
+    pub n_cluster_boot: usize,
+    /// Seed of the bootstrap draws.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `softgrain aggregate`.
+#[derive(Debug, Args)]
+pub struct AggregateArgs {
+    /// Dataset directory (as written by `run`).
+    pub dir: PathBuf,
+    /// Tail-fit settings.
+    #[command(flatten)]
+    pub fit: FitArgs,
+    /// Equal-width P*l0 bins per grid point.
+    #[arg(long, default_value_t = 4)]
+    pub p_bins: usize,
+    /// Width of the Z bins.
+    #[arg(long, default_value_t = 0.5)]
+    pub z_bin_width: f64,
+}
+
+/// `softgrain fit`.
+#[derive(Debug, Args)]
+pub struct FitFileArgs {
+    /// A Parquet file.
+    pub file: PathBuf,
+    /// The column to fit.
+    #[arg(long)]
+    pub column: String,
+    /// Column of cluster ids (e.g. replica_id) for the cluster bootstrap; default: each
+    /// sample is its own cluster.
+    #[arg(long)]
+    pub cluster: Option<String>,
+    /// Divide the column by its mean first (the f / <f> convention).
+    #[arg(long)]
+    pub normalize: bool,
+    /// Tail-fit settings.
+    #[command(flatten)]
+    pub fit: FitArgs,
+    /// Write the long-format table here (Parquet).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `softgrain render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Replica id (or a unique prefix); default: the first replica with snapshots.
+    #[arg(long)]
+    pub replica: Option<String>,
+    /// Record index to draw.
+    #[arg(long, conflicts_with = "p_l0")]
+    pub step: Option<u32>,
+    /// Draw the record nearest this pressure (default: the last inflation record).
+    #[arg(long)]
+    pub p_l0: Option<f64>,
+    /// What shades the membranes.
+    #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
+    pub color: crate::plot::render::Shade,
+    /// Output file stem (default: <DIR>/plots/packing-<replica>-<step>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `softgrain movie`.
+#[derive(Debug, Args)]
+pub struct MovieArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Replica id (or a unique prefix); default: the first replica with snapshots.
+    #[arg(long)]
+    pub replica: Option<String>,
+    /// What shades the membranes.
+    #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
+    pub color: crate::plot::render::Shade,
+    /// Milliseconds per frame.
+    #[arg(long, default_value_t = 250)]
+    pub delay: u32,
+    /// Output file (default: <DIR>/plots/inflation-<replica>.gif).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `softgrain plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Dataset directory (after `softgrain aggregate`).
+    pub dir: PathBuf,
+}
+
+/// `softgrain accuracy`.
+#[derive(Debug, Args)]
+pub struct AccuracyArgs {
+    /// Reference scene file (default: 16 membranes, n = 32, E = 300, friction high, P*l0 0..30).
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Output directory (accuracy.parquet and the error-against-cost plot).
+    #[arg(long, default_value = "results/accuracy")]
+    pub out: PathBuf,
+    /// Seeds (placements) per variant.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Fewer values per knob.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// `softgrain scene`.
+#[derive(Debug, Args)]
+pub struct SceneArgs {
+    /// Scene file (TOML with [scene], [protocol], [relax]).
+    pub file: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// Record format of `scene`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Aligned columns for reading.
+    Table,
+    /// One JSON object per line: the columns of the steps table.
+    Jsonl,
+}

@@ -1,0 +1,516 @@
+//! One handler per subcommand: convert the raw arguments into validated library options, call
+//! the library, print. Nothing here computes results.
+
+use super::args::{
+    AccuracyArgs, AggregateArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs, RenderArgs,
+    RunArgs, SceneArgs, StatusArgs,
+};
+use crate::aggregate::fit::{FitSpec, ValidFitSpec};
+use crate::params::Scenario;
+use crate::protocol::{StepRecord, run_replica};
+use crate::runner::{OnWritten, Progress, RunOptions, run_plan};
+use crate::sweep::Plan;
+use anyhow::{Context, Result, bail};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+impl FitArgs {
+    /// The checked fit specification.
+    pub fn spec(&self) -> Result<ValidFitSpec> {
+        Ok(FitSpec {
+            cuts: self.f_min.clone(),
+            ks_min_cut: !self.no_ks_cut,
+            min_tail: self.min_tail,
+            n_boot: self.n_boot,
+            n_cluster_boot: self.n_cluster_boot,
+            seed: self.seed,
+        }
+        .check()?)
+    }
+}
+
+fn load_plan(sweep: Option<&Path>) -> Result<Plan> {
+    Ok(match sweep {
+        Some(p) => Plan::from_file(p)?,
+        None => Plan::demo(),
+    })
+}
+
+fn human_secs(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else {
+        format!("{:.1} h", s / 3600.0)
+    }
+}
+
+/// `softgrain plan`.
+pub fn plan(a: PlanArgs) -> Result<()> {
+    let plan = load_plan(a.sweep.as_deref())?;
+    println!("sweep '{}': {}", plan.name, plan.description);
+    println!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
+    for ax in &plan.axes {
+        let vals: Vec<String> = ax.values.iter().map(|r| r.join("/")).collect();
+        println!(
+            "  axis {} ({} values): {}",
+            ax.keys.join(" + "),
+            ax.len,
+            vals.join(", ")
+        );
+    }
+    let pts: u64 = plan.replicas.iter().map(|j| j.scene.n_total() as u64).sum();
+    println!(
+        "{} grid points x {} seeds = {} replicas, {} points in all",
+        plan.n_points,
+        plan.seeds_per_point,
+        plan.replicas.len(),
+        pts
+    );
+    let cost = plan.estimated_point_steps();
+    println!(
+        "estimated cost: {:.2e} point-steps (~{} on one core at 5e7 point-steps/s; a rough estimate, {:.0e} steps per relaxation)",
+        cost,
+        human_secs(cost / 5e7),
+        crate::sweep::plan::STEPS_PER_RELAXATION
+    );
+    let r = &plan.record;
+    let mut records = vec!["steps", "replicas"];
+    if r.membranes {
+        records.push("membranes");
+    }
+    if r.contacts {
+        records.push("contacts");
+    }
+    let snaps = if r.snapshots_every > 0 {
+        format!(
+            ", snapshots every {} records for {} replicas",
+            r.snapshots_every,
+            plan.replicas.iter().filter(|j| j.snapshots).count()
+        )
+    } else {
+        String::new()
+    };
+    println!("records: {}{snaps}", records.join(", "));
+    for w in &plan.warnings {
+        println!("warning: {w}");
+    }
+    if a.list {
+        for j in &plan.replicas {
+            let axes: Vec<String> = j
+                .axis_values
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect();
+            println!(
+                "  {:>5} {} seed {:>20} {}",
+                j.index,
+                j.id,
+                j.scene.seed,
+                axes.join(" ")
+            );
+        }
+    }
+    Ok(())
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let (a, b) = s
+        .split_once('/')
+        .with_context(|| format!("--shard '{s}': expected I/N, e.g. 0/4"))?;
+    let i: usize = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard '{s}': I must be a non-negative integer"))?;
+    let n: usize = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--shard '{s}': N must be a positive integer"))?;
+    if n == 0 || i >= n {
+        bail!("--shard '{s}': need 0 <= I < N");
+    }
+    Ok((i, n))
+}
+
+impl RunArgs {
+    /// The run options for `plan`: output directory, shard (from `--shard`, else from Slurm's
+    /// array variables), progress.
+    fn options(&self, plan: &Plan) -> Result<RunOptions> {
+        let out = self
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+        let shard = match &self.shard {
+            Some(s) => Some(parse_shard(s)?),
+            None => match (
+                std::env::var("SLURM_ARRAY_TASK_ID"),
+                std::env::var("SLURM_ARRAY_TASK_COUNT"),
+            ) {
+                (Ok(i), Ok(n)) => Some(
+                    parse_shard(&format!("{i}/{n}"))
+                        .context("from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT")?,
+                ),
+                _ => None,
+            },
+        };
+        let mut opts = RunOptions::new(out);
+        opts.threads = self.threads;
+        opts.shard = shard;
+        opts.force = self.force;
+        if self.quiet {
+            opts.progress = Progress::Quiet;
+        } else if let Some(s) = self.log_every {
+            if !(s.is_finite() && s > 0.0) {
+                bail!("--log-every must be a positive number of seconds, got {s}");
+            }
+            opts.progress = Progress::Log;
+            opts.log_interval = std::time::Duration::from_secs_f64(s);
+        }
+        if let Some(k) = self.stop_after {
+            // the hidden test hook: die like a killed process, finishing nothing else
+            opts.on_written = Some(OnWritten(std::sync::Arc::new(move |w| {
+                if w >= k {
+                    std::process::exit(3);
+                }
+            })));
+        }
+        Ok(opts)
+    }
+}
+
+/// `softgrain run`.
+pub fn run(a: RunArgs) -> Result<()> {
+    let plan = load_plan(a.sweep.as_deref())?;
+    let opts = a.options(&plan)?;
+    for w in &plan.warnings {
+        eprintln!("warning: {w}");
+    }
+    let r = run_plan(&plan, &opts)?;
+    let orphans = if r.orphans > 0 {
+        format!(
+            "; {} part files of replicas not in this plan (older sweeps) remain in the dataset",
+            r.orphans
+        )
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in this shard; {:.1} s wall, {:.2e} point-steps ({:.2e}/s); parquet {:.1}% of replica time{orphans}",
+        opts.out.display(),
+        r.done,
+        r.failed,
+        r.skipped,
+        r.selected,
+        r.wall_s,
+        r.point_steps as f64,
+        r.point_steps as f64 / r.wall_s.max(1e-9),
+        100.0 * r.write_s / (r.sim_s + r.write_s).max(1e-12),
+    );
+    Ok(())
+}
+
+/// `softgrain status`.
+pub fn status(a: StatusArgs) -> Result<()> {
+    let s = crate::io::dataset::status(&a.dir)?;
+    println!(
+        "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending",
+        s.sweep,
+        a.dir.display(),
+        s.planned,
+        s.done,
+        s.failed,
+        s.pending
+    );
+    for (id, stop) in &s.failures {
+        println!("  failed {id}: {stop}");
+    }
+    if s.orphans > 0 {
+        println!(
+            "  {} part files belong to replicas not in the plan",
+            s.orphans
+        );
+    }
+    if s.temporaries > 0 {
+        println!(
+            "  {} temporary files of interrupted writes (ignored by readers; safe to delete)",
+            s.temporaries
+        );
+    }
+    Ok(())
+}
+
+fn table_header() -> String {
+    format!(
+        "{:>5} {:>8} {:>9} {:>12} {:>10} {:>7} {:>11} {:>10} {:>9} {:>10}",
+        "step",
+        "stage",
+        "p_l0",
+        "f_wall",
+        "porosity",
+        "z",
+        "f_contact",
+        "residual",
+        "steps",
+        "stop"
+    )
+}
+
+fn table_row(r: &StepRecord) -> String {
+    let o = &r.obs;
+    format!(
+        "{:>5} {:>8} {:>9.3} {:>12.5e} {:>10.6} {:>7.3} {:>11.5e} {:>10.3e} {:>9} {:>10}",
+        r.step,
+        r.stage.to_string(),
+        r.p_l0,
+        o.f_wall,
+        o.porosity,
+        o.z,
+        o.f_contact_mean,
+        o.residual,
+        r.relax_steps,
+        r.stop.name()
+    )
+}
+
+/// `softgrain scene`.
+pub fn scene(a: SceneArgs) -> Result<()> {
+    let sc = Scenario::from_file(&a.file)?;
+    for w in sc.warnings() {
+        eprintln!("warning: {w}");
+    }
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    if a.format == Format::Table {
+        writeln!(out, "{}", table_header())?;
+    }
+    let mut io_err: Option<std::io::Error> = None;
+    let summary = run_replica(&sc.scene, &sc.protocol, &sc.relax, |rec, _| {
+        let line = match a.format {
+            Format::Table => table_row(rec),
+            Format::Jsonl => crate::io::tables::record_json(rec).to_string(),
+        };
+        if io_err.is_none() {
+            if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+                io_err = Some(e);
+            }
+        }
+    })
+    .with_context(|| format!("scene {}", a.file.display()))?;
+    if let Some(e) = io_err {
+        return Err(e).context("writing records");
+    }
+    eprintln!(
+        "stop: {} | records: {} | unconverged: {} | integration steps: {} | point-steps: {}{}",
+        summary.stop,
+        summary.n_records,
+        summary.n_unconverged,
+        summary.total_steps,
+        summary.point_steps,
+        summary
+            .bulk_modulus
+            .map(|k| format!(" | bulk modulus K = {k:.6}"))
+            .unwrap_or_default()
+    );
+    if summary.stop.is_fatal() {
+        bail!(
+            "scene {} failed at P*l0 = {}: {}",
+            a.file.display(),
+            summary
+                .failed_at_p_l0
+                .map_or_else(|| "?".into(), |p| p.to_string()),
+            summary.stop
+        );
+    }
+    Ok(())
+}
+
+/// `softgrain aggregate`.
+pub fn aggregate(a: AggregateArgs) -> Result<()> {
+    if a.p_bins == 0 || a.p_bins > 1000 {
+        bail!("--p-bins must be in [1, 1000], got {}", a.p_bins);
+    }
+    if !(a.z_bin_width.is_finite() && a.z_bin_width > 0.0) {
+        bail!("--z-bin-width must be > 0, got {}", a.z_bin_width);
+    }
+    let opts = crate::aggregate::AggregateOptions {
+        fit: a.fit.spec()?.spec().clone(),
+        p_bins: a.p_bins,
+        z_bin_width: a.z_bin_width,
+        ..Default::default()
+    };
+    let t = std::time::Instant::now();
+    let r = crate::aggregate::aggregate(&a.dir, &opts)
+        .with_context(|| format!("aggregating {}", a.dir.display()))?;
+    eprintln!(
+        "[softgrain] aggregated {} replicas ({} skipped: failed or missing), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s",
+        r.replicas,
+        r.skipped,
+        r.contacts,
+        r.zero_contacts,
+        r.unconverged_records,
+        t.elapsed().as_secs_f64()
+    );
+    for f in &r.files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
+
+/// `softgrain fit`.
+pub fn fit(a: FitFileArgs) -> Result<()> {
+    use crate::io::agg_schema::TailFits;
+    let spec = a.fit.spec()?;
+    let fit = crate::aggregate::columns::fit_column(
+        &a.file,
+        &a.column,
+        a.cluster.as_deref(),
+        a.normalize,
+        &spec,
+    )?;
+    println!(
+        "{} samples of '{}' from {} ({} non-finite dropped), {} clusters",
+        fit.n,
+        a.column,
+        a.file.display(),
+        fit.dropped,
+        fit.clusters
+    );
+    println!(
+        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+        "f_min",
+        "rule",
+        "model",
+        "n",
+        "p1",
+        "p1_se",
+        "p2",
+        "p2_se",
+        "loglik",
+        "d_aic",
+        "ks_d",
+        "gof_p",
+        "vs",
+        "vuong_z/lr_p",
+        "verdict"
+    );
+    let o = |x: Option<f64>| x.map_or_else(|| "-".into(), |v| format!("{v:.4}"));
+    for r in &fit.rows {
+        let cmp = match (r.vuong_r_norm, r.nested_lr_p) {
+            (Some(z), _) => format!(
+                "z={z:.2} p={}",
+                r.vuong_p.map(|p| format!("{p:.2e}")).unwrap_or_default()
+            ),
+            (None, Some(p)) => format!("lr p={p:.2e}"),
+            _ => "-".into(),
+        };
+        println!(
+            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+            r.f_min,
+            r.f_min_rule,
+            r.model,
+            r.n_tail,
+            o(r.p1),
+            o(r.p1_se),
+            o(r.p2),
+            o(r.p2_se),
+            o(r.loglik),
+            o(r.d_aic),
+            o(r.ks_d),
+            o(r.gof_p),
+            r.vs_model,
+            cmp,
+            if r.status == "ok" {
+                &r.verdict
+            } else {
+                &r.status
+            }
+        );
+    }
+    if let Some(out) = &a.out {
+        let mut t = TailFits::default();
+        for r in fit.rows {
+            t.push(r);
+        }
+        let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": a.file.display().to_string(), "column": a.column, "normalize": a.normalize, "seed": a.fit.seed }).to_string();
+        crate::io::tables::write_parquet(out, &crate::io::schema::plain_batch(&t), &prov)?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// `softgrain render`.
+pub fn render(a: RenderArgs) -> Result<()> {
+    use crate::plot::render;
+    let (id, label, frames) = render::load_frames(&a.dir, a.replica.as_deref())?;
+    let f = render::pick(&frames, a.step, a.p_l0)?;
+    let base = a
+        .out
+        .unwrap_or_else(|| a.dir.join("plots").join(format!("packing-{id}-{}", f.step)));
+    if let Some(d) = base.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    for p in render::render(f, &label, a.color, &base)? {
+        println!("{}", p.display());
+    }
+    Ok(())
+}
+
+/// `softgrain movie`.
+pub fn movie(a: MovieArgs) -> Result<()> {
+    use crate::plot::render;
+    let (id, label, frames) = render::load_frames(&a.dir, a.replica.as_deref())?;
+    let path = a
+        .out
+        .unwrap_or_else(|| a.dir.join("plots").join(format!("inflation-{id}.gif")));
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    println!(
+        "{}",
+        render::movie(&frames, &label, a.color, &path, a.delay)?.display()
+    );
+    Ok(())
+}
+
+/// `softgrain plot`.
+pub fn plot(dir: &Path) -> Result<()> {
+    for p in crate::plot::charts::plot_dataset(dir)? {
+        println!("{}", p.display());
+    }
+    Ok(())
+}
+
+/// `softgrain accuracy`.
+pub fn accuracy(a: AccuracyArgs) -> Result<()> {
+    use crate::accuracy::{accuracy, default_scene, markdown, save, summarise};
+    if !(1..=100).contains(&a.seeds) {
+        bail!("--seeds must be in [1, 100], got {}", a.seeds);
+    }
+    let sc = match &a.scene {
+        Some(p) => Scenario::from_file(p)?,
+        None => {
+            let (scene, protocol) = default_scene();
+            Scenario {
+                scene,
+                protocol,
+                relax: Default::default(),
+            }
+        }
+    };
+    crate::io::check_writable(&a.out)?;
+    let seeds: Vec<u64> = (1..=a.seeds).collect();
+    let t = std::time::Instant::now();
+    let rows = accuracy(&sc.scene, &sc.protocol, &sc.relax, &seeds, a.quick);
+    eprintln!(
+        "[softgrain] accuracy: {} runs in {:.1} s",
+        rows.len(),
+        t.elapsed().as_secs_f64()
+    );
+    print!("{}", markdown(&summarise(&rows)));
+    let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "scene": sc.scene, "protocol": sc.protocol, "relax": sc.relax, "seeds": seeds });
+    for p in save(&a.out, &rows, &prov)? {
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,276 @@
+//! The aggregate tables (`<dir>/agg/<table>.parquet`), declared once for `aggregate`, which
+//! writes them, and for `plot`, `fit` and users, who read them.
+//!
+//! Every aggregate table starts with the grid-point columns ([`super::schema::point_columns`]:
+//! `point` and every parameter but the seed). The force tables then carry the [`FitGroups`]
+//! columns (which pressure or Z bin, which normalisation), followed by their own.
+
+use super::schema::Cat;
+
+/// The aggregate tables.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum AggTable {
+    /// Ensemble curves against P*l0 with theory.
+    Curves,
+    /// P(f) histograms.
+    ForceHist,
+    /// Tail fits.
+    TailFits,
+    /// Reduced-area distributions.
+    AreaDist,
+    /// Reduced-area histograms.
+    AreaHist,
+    /// Bulk moduli.
+    BulkModulus,
+}
+
+impl AggTable {
+    /// Every aggregate table, in write order.
+    pub const ALL: [AggTable; 6] = [
+        AggTable::Curves,
+        AggTable::ForceHist,
+        AggTable::TailFits,
+        AggTable::AreaDist,
+        AggTable::AreaHist,
+        AggTable::BulkModulus,
+    ];
+
+    /// The file stem under `agg/`.
+    pub fn name(self) -> &'static str {
+        match self {
+            AggTable::Curves => "curves",
+            AggTable::ForceHist => "force_hist",
+            AggTable::TailFits => "tail_fits",
+            AggTable::AreaDist => "area_dist",
+            AggTable::AreaHist => "area_hist",
+            AggTable::BulkModulus => "bulk_modulus",
+        }
+    }
+
+    /// The file of this table in the dataset `dir`.
+    pub fn path(self, dir: &std::path::Path) -> std::path::PathBuf {
+        dir.join("agg").join(format!("{}.parquet", self.name()))
+    }
+}
+
+crate::table! {
+    /// `curves`: ensemble means of the step observables against P*l0, with theory beside them.
+    pub struct Curves / CurvesRow ("curves", "one row per grid point and recorded P*l0") {
+        /// Pressure force P*l0.
+        p_l0: f64 = "F",
+        /// Replicas averaged.
+        n_replicas: u32 = "count",
+        /// Mean total wall force F_w over replicas.
+        f_wall_mean: f64 = "F",
+        /// Its standard error (null with one replica).
+        f_wall_se: Option<f64> = "F",
+        /// Mean porosity.
+        porosity_mean: f64 = "1",
+        /// Its standard error.
+        porosity_se: Option<f64> = "1",
+        /// Mean Z.
+        z_mean: f64 = "contacts/membrane",
+        /// Its standard error.
+        z_se: Option<f64> = "contacts/membrane",
+        /// Mean of the mean contact force.
+        f_contact_mean_mean: f64 = "F",
+        /// Its standard error.
+        f_contact_mean_se: Option<f64> = "F",
+        /// Mean membrane area.
+        area_mean_mean: f64 = "r0^2",
+        /// Its standard error.
+        area_mean_se: Option<f64> = "r0^2",
+        /// Mean wall pressure p_w.
+        p_wall_mean: f64 = "F/r0",
+        /// Its standard error.
+        p_wall_se: Option<f64> = "F/r0",
+        /// Dilute space filling N pi r_e^2 / L^2 (the paper's circle form, exact r_e; null at burst).
+        tau_d: Option<f64> = "1",
+        /// Dilute porosity 1 - tau_d.
+        porosity_d: Option<f64> = "1",
+        /// Exact equilibrium radius of an isolated membrane (null at burst).
+        r_e: Option<f64> = "r0",
+        /// The paper's pressure force at which the dilute porosity reaches zero.
+        p_tau_l: f64 = "F",
+        /// The exact P*l0 at which N pi r_e^2 = L^2.
+        p_tau_l0_exact: f64 = "F",
+        /// P*l0 at which a square arrangement first touches the walls.
+        p_q_l0: f64 = "F",
+        /// Wall force of the dense square arrangement, F_sq = P l n_w.
+        f_sq: f64 = "F",
+        /// Predicted mean contact force F_a at the mean area and Z (null when Z = 0).
+        f_a: Option<f64> = "F",
+    }
+}
+
+crate::table! {
+    /// Which contacts a force group holds: a P*l0 or Z bin of one grid point, under one
+    /// normalisation.
+    pub struct FitGroups / FitGroupsRow ("fit_groups", "one row per force group") {
+        /// `p_l0` (bins of the recorded pressures) or `z` (bins of Z).
+        bin_kind: Cat = "category",
+        /// Bin index.
+        bin_index: u32 = "index",
+        /// Lower bin edge (P*l0 or Z).
+        bin_lo: f64 = "F or contacts/membrane",
+        /// Upper bin edge.
+        bin_hi: f64 = "F or contacts/membrane",
+        /// `mean` (f / <f> of its packing) or `fa` (f / F_a of its two membranes).
+        normalisation: Cat = "category",
+        /// Contacts in the group (zero-force contacts dropped).
+        n_samples: u64 = "count",
+    }
+}
+
+crate::table! {
+    /// `force_hist` (after the grid-point and [`FitGroups`] columns): P(f) histograms.
+    pub struct ForceHist / ForceHistRow ("force_hist", "one row per force group, scale and bin") {
+        /// `lin` (equal-width bins) or `log` (equal bins per decade).
+        scale: Cat = "category",
+        /// Bin index.
+        bin: u32 = "index",
+        /// Lower bin edge (normalised force).
+        x_lo: f64 = "1",
+        /// Upper bin edge.
+        x_hi: f64 = "1",
+        /// Contacts in the bin.
+        count: u64 = "count",
+        /// Probability density (integrates to 1 over the bins).
+        density: f64 = "1",
+        /// Fraction of contacts at or above the lower edge.
+        ccdf: f64 = "1",
+    }
+}
+
+crate::table! {
+    /// `tail_fits` (after the grid-point and [`FitGroups`] columns in `agg/`; alone from
+    /// `softgrain fit`): maximum-likelihood tail fits, long format (FITS.md).
+    pub struct TailFits / TailFitsRow ("tail_fits", "one row per force group, cut and model") {
+        /// Cut a of the tail x >= a (normalised force).
+        f_min: f64 = "1",
+        /// `fixed` or `ks_min` (the quantile cut minimising cexp's KS distance).
+        f_min_rule: Cat = "category",
+        /// `exp`, `halfnorm`, `truncnorm` or `cexp`.
+        model: Cat = "category",
+        /// Samples in the tail.
+        n_tail: u64 = "count",
+        /// Replicas (clusters) in the tail.
+        n_replicas: u64 = "count",
+        /// Name of the first parameter (lambda, sigma, mu, f0).
+        p1_name: Cat = "category",
+        /// First parameter.
+        p1: Option<f64> = "1",
+        /// Its standard error from the observed Fisher information.
+        p1_se: Option<f64> = "1",
+        /// Lower end of its 95% cluster-bootstrap interval.
+        p1_lo: Option<f64> = "1",
+        /// Upper end of that interval.
+        p1_hi: Option<f64> = "1",
+        /// Name of the second parameter (sigma, beta; empty for one-parameter models).
+        p2_name: Cat = "category",
+        /// Second parameter.
+        p2: Option<f64> = "1",
+        /// Its standard error.
+        p2_se: Option<f64> = "1",
+        /// Lower end of its 95% cluster-bootstrap interval.
+        p2_lo: Option<f64> = "1",
+        /// Upper end of that interval.
+        p2_hi: Option<f64> = "1",
+        /// Log-likelihood of the tail sample.
+        loglik: Option<f64> = "1",
+        /// AIC = 2k - 2 loglik.
+        aic: Option<f64> = "1",
+        /// BIC = k ln n - 2 loglik.
+        bic: Option<f64> = "1",
+        /// AIC minus the smallest AIC of the cut.
+        d_aic: Option<f64> = "1",
+        /// BIC minus the smallest BIC of the cut.
+        d_bic: Option<f64> = "1",
+        /// KS distance of the tail against the fit.
+        ks_d: Option<f64> = "1",
+        /// Parametric-bootstrap p-value of the KS distance (refitting each draw).
+        gof_p: Option<f64> = "1",
+        /// Parametric-bootstrap draws.
+        n_boot: u64 = "count",
+        /// The model this row is compared with.
+        vs_model: Cat = "category",
+        /// Vuong's log-likelihood ratio R against vs_model.
+        vuong_r: Option<f64> = "1",
+        /// Normalised Vuong statistic R / (sigma sqrt n).
+        vuong_r_norm: Option<f64> = "1",
+        /// Two-sided Vuong p-value.
+        vuong_p: Option<f64> = "1",
+        /// Lower end of the 95% cluster-bootstrap interval of vuong_r_norm.
+        vuong_norm_lo: Option<f64> = "1",
+        /// Upper end of that interval.
+        vuong_norm_hi: Option<f64> = "1",
+        /// Nested likelihood-ratio p-value (cexp against exp).
+        nested_lr_p: Option<f64> = "1",
+        /// The better model, or `inconclusive` when p >= 0.05.
+        verdict: Cat = "category",
+        /// Mean over replicas of per-replica fits of the first parameter.
+        rep_p1_mean: Option<f64> = "1",
+        /// Their standard deviation.
+        rep_p1_sd: Option<f64> = "1",
+        /// Replicas fitted (at least 10 tail samples each).
+        rep_n: u64 = "count",
+        /// `ok`, `too_few`, `bound_hit` or `no_converge`.
+        status: Cat = "category",
+    }
+}
+
+crate::table! {
+    /// `area_dist`: the distribution of reduced areas N a_i / L^2 per grid point and pressure.
+    pub struct AreaDist / AreaDistRow ("area_dist", "one row per grid point and P*l0") {
+        /// Pressure force P*l0.
+        p_l0: f64 = "F",
+        /// Membranes in the sample (over replicas).
+        n: u64 = "count",
+        /// Mean reduced area.
+        reduced_area_mean: f64 = "1",
+        /// Standard deviation of the reduced area.
+        reduced_area_sd: f64 = "1",
+        /// Mean of the maximum-likelihood Gaussian.
+        gauss_mu: f64 = "1",
+        /// Width of the maximum-likelihood Gaussian.
+        gauss_sigma: f64 = "1",
+        /// KS distance of the sample against that Gaussian.
+        ks_d: f64 = "1",
+    }
+}
+
+crate::table! {
+    /// `area_hist`: histograms of reduced areas.
+    pub struct AreaHist / AreaHistRow ("area_hist", "one row per grid point, P*l0 and bin") {
+        /// Pressure force P*l0.
+        p_l0: f64 = "F",
+        /// Lower bin edge (reduced area).
+        x_lo: f64 = "1",
+        /// Upper bin edge.
+        x_hi: f64 = "1",
+        /// Membranes in the bin.
+        count: u64 = "count",
+        /// Probability density.
+        density: f64 = "1",
+    }
+}
+
+crate::table! {
+    /// `bulk_modulus`: K from the compression protocol, per grid point.
+    pub struct BulkModulus / BulkModulusRow ("bulk_modulus", "one row per grid point with a compression") {
+        /// Replicas with a bulk modulus.
+        n_replicas: u32 = "count",
+        /// P*l0 of the compression (the last of the schedule).
+        p_l0: Option<f64> = "F",
+        /// Mean K = -V dp_w/dV.
+        k_mean: f64 = "F/r0",
+        /// Its standard error.
+        k_se: Option<f64> = "F/r0",
+        /// K / E.
+        k_over_e: f64 = "1/r0",
+        /// Its standard error.
+        k_over_e_se: Option<f64> = "1/r0",
+        /// The free-energy prediction E / (2 r0).
+        k_theory: f64 = "F/r0",
+    }
+}
