@@ -1,4 +1,4 @@
-//! Engine benchmark (issue 2): prints a table. Run with `cargo bench --bench engine`.
+//! Engine benchmark: prints a table. Run with `cargo bench --bench engine` (`-- --quick` for a fast look).
 //!
 //! Bench scene: N = 50, n = 64, E = 1000, L = 18, friction high, law l0, d_c = 2 l0, k_c = 10 eps,
 //! dense at P*l0 = 60. Measures, single-threaded:

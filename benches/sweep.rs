@@ -1,4 +1,4 @@
-//! Sweep-engine benchmark (issue 3): prints a table. Run with `cargo bench --bench sweep`.
+//! Sweep-engine benchmark: prints a table. Run with `cargo bench --bench sweep`.
 //!
 //! Runs the built-in demo sweep with 1 thread and with 2 threads into scratch directories and
 //! reports replicas per second, the speed-up, and the share of replica time spent building,

@@ -49,6 +49,17 @@ pub struct RunOptions {
     /// Called after each replica is written, with the number written so far by this run (from
     /// the worker thread that wrote it).
     pub on_written: Option<OnWritten>,
+    /// Order in which replicas are started.
+    pub schedule: Schedule,
+}
+
+/// Order in which the runner starts replicas (results do not depend on it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Schedule {
+    /// Longest expected first ([`expected_cost`]), the default.
+    LongestFirst,
+    /// Plan order.
+    PlanOrder,
 }
 
 /// A callback of [`RunOptions::on_written`].
@@ -72,6 +83,7 @@ impl RunOptions {
             progress: Progress::Auto,
             log_interval: Duration::from_secs(30),
             on_written: None,
+            schedule: Schedule::LongestFirst,
         }
     }
 }
@@ -217,19 +229,24 @@ fn fmt_duration(s: f64) -> String {
     }
 }
 
-/// A relative cost estimate for scheduling: points x recorded pressures x steps per unit time
-/// (1/dt grows with sqrt(k_max)) x 2 for friction `zero` (three terms per pair, a longer list).
+/// Cost per point-step of friction `zero` relative to `high`: 3.8 on the demo sweep
+/// (`softgrain run`, wall_time_s / point_steps of its replicas, 2026-12-15).
+const ZERO_FRICTION_COST: f64 = 3.8;
+
+/// A relative cost estimate for scheduling the longest replicas first: points x recorded
+/// pressures x steps per unit time (1/dt_md grows with sqrt(k_max / m)) x the cost per
+/// point-step of the friction type. On the demo sweep it orders the four kinds of replica as
+/// their measured wall times do.
 pub fn expected_cost(j: &ReplicaJob) -> f64 {
-    let zero = if j.scene.friction == crate::Friction::Zero {
-        2.0
-    } else {
-        1.0
+    let friction = match j.scene.friction {
+        crate::Friction::Zero => ZERO_FRICTION_COST,
+        crate::Friction::High => 1.0,
     };
     j.scene.n_total() as f64
         * j.protocol.schedule.len() as f64
         * (j.scene.k_max() / j.scene.mass).sqrt()
         / j.relax.dt_frac
-        * zero
+        * friction
 }
 
 /// Runs the plan into `opts.out`.
@@ -335,63 +352,80 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             }
         )
     };
+    // Longest expected first, each worker taking the next replica when it is free (greedy
+    // list scheduling): the expensive replicas do not run alone at the end of a sweep. The order
+    // of work never reaches the data.
+    let mut queue = todo.clone();
+    if opts.schedule == Schedule::LongestFirst {
+        queue.sort_by(|a, b| {
+            expected_cost(b)
+                .total_cmp(&expected_cost(a))
+                .then(a.index.cmp(&b.index))
+        });
+    }
+    let next = AtomicUsize::new(0);
     pool.install(|| {
-        todo.par_iter().with_max_len(1).for_each(|job| {
-            if abort.load(Ordering::SeqCst) {
-                return;
-            }
-            let o = simulate(job, &plan.name, &plan.record);
-            let tw = Instant::now();
-            if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
-                abort.store(true, Ordering::SeqCst);
-                first_error.lock().expect("lock").get_or_insert(e);
-                return;
-            }
-            let wsec = tw.elapsed().as_secs_f64();
-            {
-                let mut t = times.lock().expect("lock");
-                t.0 += o.wall_time_s;
-                t.1 += wsec;
-            }
-            let ps = o.summary.as_ref().map_or(0, |s| s.point_steps);
-            let ps_total = point_steps.fetch_add(ps, Ordering::SeqCst) + ps;
-            let (nd, nf) = if o.status() == "done" {
-                (
-                    done.fetch_add(1, Ordering::SeqCst) + 1,
-                    failed.load(Ordering::SeqCst),
-                )
-            } else {
-                let nf = failed.fetch_add(1, Ordering::SeqCst) + 1;
-                if opts.progress != Progress::Quiet {
-                    let msg = format!(
-                        "[softgrain] replica {} ({}) failed: {}",
-                        job.id,
-                        job.index,
-                        o.stop_message()
-                    );
-                    match &bar {
-                        Some(b) => b.println(msg),
-                        None => eprintln!("{msg}"),
+        (0..threads).into_par_iter().with_max_len(1).for_each(|_| {
+            loop {
+                if abort.load(Ordering::SeqCst) {
+                    return;
+                }
+                let Some(job) = queue.get(next.fetch_add(1, Ordering::SeqCst)).copied() else {
+                    return;
+                };
+                let o = simulate(job, &plan.name, &plan.record);
+                let tw = Instant::now();
+                if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
+                    abort.store(true, Ordering::SeqCst);
+                    first_error.lock().expect("lock").get_or_insert(e);
+                    return;
+                }
+                let wsec = tw.elapsed().as_secs_f64();
+                {
+                    let mut t = times.lock().expect("lock");
+                    t.0 += o.wall_time_s;
+                    t.1 += wsec;
+                }
+                let ps = o.summary.as_ref().map_or(0, |s| s.point_steps);
+                let ps_total = point_steps.fetch_add(ps, Ordering::SeqCst) + ps;
+                let (nd, nf) = if o.status() == "done" {
+                    (
+                        done.fetch_add(1, Ordering::SeqCst) + 1,
+                        failed.load(Ordering::SeqCst),
+                    )
+                } else {
+                    let nf = failed.fetch_add(1, Ordering::SeqCst) + 1;
+                    if opts.progress != Progress::Quiet {
+                        let msg = format!(
+                            "[softgrain] replica {} ({}) failed: {}",
+                            job.id,
+                            job.index,
+                            o.stop_message()
+                        );
+                        match &bar {
+                            Some(b) => b.println(msg),
+                            None => eprintln!("{msg}"),
+                        }
+                    }
+                    (done.load(Ordering::SeqCst), nf)
+                };
+                if let Some(b) = &bar {
+                    b.set_message(format!(
+                        "({nf} failed, {:.2e} pt-steps/s)",
+                        ps_total as f64 / t0.elapsed().as_secs_f64().max(1e-9)
+                    ));
+                    b.inc(1);
+                } else if log {
+                    let mut l = last_log.lock().expect("lock");
+                    if l.elapsed() >= opts.log_interval || nd + nf == total {
+                        *l = Instant::now();
+                        eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
                     }
                 }
-                (done.load(Ordering::SeqCst), nf)
-            };
-            if let Some(b) = &bar {
-                b.set_message(format!(
-                    "({nf} failed, {:.2e} pt-steps/s)",
-                    ps_total as f64 / t0.elapsed().as_secs_f64().max(1e-9)
-                ));
-                b.inc(1);
-            } else if log {
-                let mut l = last_log.lock().expect("lock");
-                if l.elapsed() >= opts.log_interval || nd + nf == total {
-                    *l = Instant::now();
-                    eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
+                let w = written.fetch_add(1, Ordering::SeqCst) + 1;
+                if let Some(cb) = &opts.on_written {
+                    (cb.0)(w);
                 }
-            }
-            let w = written.fetch_add(1, Ordering::SeqCst) + 1;
-            if let Some(cb) = &opts.on_written {
-                (cb.0)(w);
             }
         });
     });

@@ -1,4 +1,4 @@
-//! Hard corners of the model (issue 6): each ends with the right stop reason or a clear error,
+//! Hard corners of the model: each ends with the right stop reason or a clear error,
 //! with finite records, within a bounded number of steps.
 
 mod common;

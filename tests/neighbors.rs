@@ -269,7 +269,7 @@ fn single_sweep_equals_kick_then_compute_bit_for_bit() {
                 };
                 let fp = ForceParams::new(&scene, 10.0);
                 let mut a = ForceField::new(fp, 0.3 * fp.dc);
-                a.isa = isa;
+                a.set_isa(isa);
                 let mut vel: Vec<Vec2> = (0..pos.len())
                     .map(|_| {
                         use rand::RngExt;

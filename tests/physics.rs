@@ -538,10 +538,34 @@ fn ring_forces_reference(fp: &ForceParams, pos: &[Vec2]) -> Vec<Vec2> {
     f
 }
 
-#[test]
-fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_sum() {
+/// Every instruction set this CPU runs; fails when the build machine had AVX2 and this one does
+/// not, so that a cross-ISA test never passes by comparing one set with itself.
+fn every_isa() -> Vec<softgrain::forces::Isa> {
     let isas = softgrain::forces::Isa::available();
-    eprintln!("instruction sets compared: {isas:?}");
+    assert!(
+        isas.len() >= 2,
+        "built where AVX2 runs, tested where it does not: {isas:?}"
+    );
+    isas
+}
+
+#[test]
+#[cfg_attr(
+    not(softgrain_host_avx2),
+    ignore = "this CPU has no AVX2: only the portable kernels run here, nothing to compare them with"
+)]
+fn ring_pass_is_bitwise_the_same_on_every_instruction_set() {
+    ring_pass_checks(&every_isa());
+}
+
+#[test]
+fn ring_pass_matches_the_plain_sum() {
+    ring_pass_checks(&[softgrain::forces::Isa::Portable]);
+}
+
+/// The ring pass and the fused step on each of `isas` (same bits as the first), and the
+/// portable forces against the plain sum of MODEL.md's terms.
+fn ring_pass_checks(isas: &[softgrain::forces::Isa]) {
     // n = 24 fills whole blocks of four points; n = 13, 14 and 15 leave one, two and three
     // points over in every ring (and odd n starts every other ring mid-vector).
     for n in [24usize, 13, 14, 15] {
@@ -562,9 +586,9 @@ fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_
                 }
                 let fp = ForceParams::new(&scene, 15.0);
                 let mut results = Vec::new();
-                for &isa in &isas {
+                for &isa in isas {
                     let mut ff = ForceField::new(fp, 0.5 * fp.dc);
-                    ff.isa = isa;
+                    ff.set_isa(isa);
                     let mut f = vec![Vec2::ZERO; pack.len()];
                     ff.compute(&pack.pos, &mut f);
                     let walls = ff.walls;
@@ -610,6 +634,7 @@ fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_
                 // switched off (contact stiffness 0)
                 let fp0 = ForceParams { kc: 0.0, ..fp };
                 let mut ff = ForceField::new(fp0, 0.5 * fp.dc);
+                ff.set_isa(isas[0]);
                 let mut f = vec![Vec2::ZERO; pack.len()];
                 ff.compute(&pack.pos, &mut f);
                 let want = ring_forces_reference(&fp0, &pack.pos);
@@ -626,7 +651,20 @@ fn ring_pass_is_bitwise_the_same_on_every_instruction_set_and_matches_the_plain_
 }
 
 #[test]
+#[cfg_attr(
+    not(softgrain_host_avx2),
+    ignore = "this CPU has no AVX2: only the portable kernels run here, nothing to compare them with"
+)]
 fn fire_reductions_are_bitwise_the_same_on_every_instruction_set() {
+    fire_reduction_checks(&every_isa());
+}
+
+#[test]
+fn fire_reductions_match_plain_sums() {
+    fire_reduction_checks(&[softgrain::forces::Isa::Portable]);
+}
+
+fn fire_reduction_checks(isas: &[softgrain::forces::Isa]) {
     // FIRE's F.v, sum |F|^2, sum |v|^2 and max |F|^2 over the rings in the list's order: the
     // same bits on every instruction set, for rings that fill the eight lanes and rings that
     // leave a remainder, equal to plain sums up to rounding, and NaN when a force is NaN.
@@ -645,9 +683,9 @@ fn fire_reductions_are_bitwise_the_same_on_every_instruction_set() {
             .map(|_| Vec2::new(g.random::<f64>() - 0.5, g.random::<f64>() - 0.5))
             .collect();
         let mut out = Vec::new();
-        for isa in softgrain::forces::Isa::available() {
+        for &isa in isas {
             let mut ff = ForceField::new(fp, 0.3 * fp.dc);
-            ff.isa = isa;
+            ff.set_isa(isa);
             let mut f = vec![Vec2::ZERO; pack.len()];
             ff.compute(&pack.pos, &mut f);
             let st = ff.stats(&f, &vel);

@@ -123,3 +123,25 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
     assert_eq!(e.len(), 2);
     assert!(p.warnings.is_empty(), "{:?}", p.warnings);
 }
+
+/// Replica ids and derived seeds are part of every dataset on disk: a change to the canonical
+/// form of the parameters (field names, order, choice names) or to PHYSICS_VERSION shows up here.
+#[test]
+fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
+    let p = Plan::demo();
+    assert_eq!(p.hash, "9448e17e7e8e531d");
+    let first: Vec<(&str, u64)> = p.replicas[..5]
+        .iter()
+        .map(|j| (j.id.as_str(), j.scene.seed))
+        .collect();
+    assert_eq!(
+        first,
+        [
+            ("cf5b45401bc67e4d", 6669856832231343333),
+            ("e96eadec8e7e7d9a", 3362342309780530945),
+            ("2a79f73f3c056427", 954261278627204515),
+            ("396c8713977ba717", 1208571739702799274),
+            ("aa15e11f984e422f", 8830448271848720892),
+        ]
+    );
+}

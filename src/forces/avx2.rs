@@ -10,9 +10,13 @@
 //! give identical bits (`tests/physics.rs` checks it on whole rings and on rings with a
 //! remainder).
 
-use super::{ContactScratch, ForceParams, Kick, RingAcc, StatAcc};
+use super::ForceParams;
+use super::contacts::{ContactScratch, contacts_high_with, select_high_from};
+use super::reduce::{StatAcc, stats_remainder};
+use super::ring::{RingAcc, SpringConsts, WallConsts, spring, wall_component};
+use super::step::{Kick, kick_one};
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
-use crate::model::PressureLaw;
+use crate::params::PressureLaw;
 use std::arch::x86_64::*;
 
 /// Constants of one ring pass, broadcast.
@@ -46,61 +50,18 @@ fn consts<const AREA: bool>(fp: &ForceParams) -> Consts {
     }
 }
 
-/// The scalar spring of the portable pass: `(g_s, h_s, l_s^2)` of the spring from `p` to `q`.
-#[inline(always)]
-fn spring<const AREA: bool>(fp: &ForceParams, p: Vec2, q: Vec2) -> ([Real; 2], [Real; 2], Real) {
-    let (x, y) = (q.x - p.x, q.y - p.y);
-    let d2 = x * x + y * y;
-    let inv = 1.0 / d2.sqrt();
-    let t = fp.eps * (1.0 - fp.l0 * inv);
-    let qq = if AREA {
-        0.5 * fp.p
-    } else {
-        0.5 * fp.p * fp.l0 * inv
-    };
-    let (ax, ay) = (x * t, y * t);
-    let (wx, wy) = (y * qq, -x * qq);
-    ([ax + wx, ay + wy], [wx - ax, wy - ay], d2)
-}
-
-/// The scalar wall term of one component, as in the portable pass: returns the force component
-/// and adds the wall pushes to lane `k`.
-#[inline(always)]
-fn component(
-    fp: &ForceParams,
-    c: Real,
-    gh: Real,
-    k: usize,
-    lo: &mut [Real; 4],
-    up: &mut [Real; 4],
-) -> Real {
-    let h = 0.5 * fp.dc;
-    let hi = fp.box_size - h;
-    let pos0 = |g: Real| if g > 0.0 { g } else { 0.0 };
-    let (a, b) = (fp.kw * pos0(h - c), fp.kw * pos0(c - hi));
-    lo[k] += a;
-    up[k] += b;
-    gh + (a - b)
-}
-
-/// [`ring_forces`] for the pressure law of `fp`.
+/// Springs, pressure and walls of one ring (overwrites `fring`) for the pressure law of `fp`,
+/// bitwise equal to the portable [`super::ring::ring_forces`].
 #[target_feature(enable = "avx2")]
-pub(super) fn ring_forces_for_law(
-    fp: &ForceParams,
-    ring: &[Vec2],
-    fring: &mut [Vec2],
-    acc: &mut RingAcc,
-) {
+pub(super) fn ring_forces(fp: &ForceParams, ring: &[Vec2], fring: &mut [Vec2], acc: &mut RingAcc) {
     match fp.law {
-        PressureLaw::L0 => ring_forces::<false>(fp, ring, fring, acc),
-        PressureLaw::Area => ring_forces::<true>(fp, ring, fring, acc),
+        PressureLaw::L0 => ring_forces_law::<false>(fp, ring, fring, acc),
+        PressureLaw::Area => ring_forces_law::<true>(fp, ring, fring, acc),
     }
 }
 
-/// Springs, pressure and walls of one ring (overwrites `fring`), bitwise equal to
-/// [`super::ring_forces`].
 #[target_feature(enable = "avx2")]
-pub(super) fn ring_forces<const AREA: bool>(
+fn ring_forces_law<const AREA: bool>(
     fp: &ForceParams,
     ring: &[Vec2],
     fring: &mut [Vec2],
@@ -109,11 +70,13 @@ pub(super) fn ring_forces<const AREA: bool>(
     let n = ring.len();
     assert!(n >= 3 && fring.len() == n);
     let c = consts::<AREA>(fp);
+    let (springs, wall) = (SpringConsts::new(fp), WallConsts::new(fp));
     let xs = flat(ring);
     let fs = flat_mut(fring);
     let nb = n / 4;
     // h of the closing spring n-1, which acts on point 0, in the upper lane
-    let (_, hl, _) = spring::<AREA>(fp, ring[n - 1], ring[0]);
+    let d = ring[0] - ring[n - 1];
+    let (_, hl, _) = spring::<AREA>(&springs, d.x, d.y);
     let mut hprev = _mm256_set_pd(hl[1], hl[0], 0.0, 0.0);
     let mut lo = c.zero;
     let mut up = c.zero;
@@ -185,26 +148,17 @@ pub(super) fn ring_forces<const AREA: bool>(
     };
     let mut l2m = bigger(bigger(lm_a[0], lm_a[1]), bigger(lm_a[2], lm_a[3]));
     for i in 4 * nb..n {
-        let (g, h, d2) = spring::<AREA>(fp, ring[i], ring[(i + 1) % n]);
+        let d = ring[(i + 1) % n] - ring[i];
+        let (g, h, d2) = spring::<AREA>(&springs, d.x, d.y);
         l2m = bigger(l2m, d2);
         let k0 = (2 * i) % 4;
         for cc in 0..2 {
-            fs[2 * i + cc] = component(
-                fp,
-                xs[2 * i + cc],
-                g[cc] + hp[cc],
-                k0 + cc,
-                &mut lo_a,
-                &mut up_a,
-            );
+            let j = 2 * i + cc;
+            fs[j] = wall_component(&wall, xs[j], g[cc] + hp[cc], k0 + cc, &mut lo_a, &mut up_a);
         }
         hp = h;
     }
-    acc.walls.left += lo_a[0] + lo_a[2];
-    acc.walls.bottom += lo_a[1] + lo_a[3];
-    acc.walls.right += up_a[0] + up_a[2];
-    acc.walls.top += up_a[1] + up_a[3];
-    acc.l2max = bigger(acc.l2max, l2m);
+    acc.add_ring(&lo_a, &up_a, l2m);
 }
 
 /// Walls of one chunk `(x, y, x, y)` at positions `x` added to the spring forces `gh`.
@@ -273,7 +227,7 @@ pub(super) fn kick_ring<const KEEP: bool, const BACK: bool>(
     unsafe { _mm256_storeu_pd(acc.step2.as_mut_ptr(), stv) };
     // m is even: a remainder is one (x, y) pair, in lanes 0 and 1
     for j in whole..m {
-        let e = super::kick_one::<KEEP, BACK>(k, &mut xs[j], &mut vs[j], fs[j]);
+        let e = kick_one::<KEEP, BACK>(k, &mut xs[j], &mut vs[j], fs[j]);
         acc.step2[j - whole] = bigger(acc.step2[j - whole], e * e);
     }
 }
@@ -333,19 +287,7 @@ pub(super) fn stats_ring(acc: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
         _mm256_storeu_pd(acc.fm.as_mut_ptr(), fm);
     }
     // the remainder: whole points (x, y pairs), in lanes from 0, as in the portable body
-    for (k, (f, v)) in f[whole..]
-        .chunks_exact(2)
-        .zip(v[whole..].chunks_exact(2))
-        .enumerate()
-    {
-        let q = [f[0] * f[0], f[1] * f[1]];
-        for c in 0..2 {
-            acc.fv[2 * k + c] += f[c] * v[c];
-            acc.ff[2 * k + c] += q[c];
-            acc.vv[2 * k + c] += v[c] * v[c];
-        }
-        acc.fm[k] = bigger(acc.fm[k], q[0] + q[1]);
-    }
+    stats_remainder(acc, &f[whole..], &v[whole..]);
 }
 
 /// For each set of selected pairs of a group of 4 (bit p of the mask = pair p in range), the
@@ -414,7 +356,23 @@ const PAIR_MASK: [usize; 16] = {
     t
 };
 
-/// The selection pass of friction `high`'s contacts (`super::select_high`), 4 pairs at a time:
+/// Friction `high`'s contacts of `pairs` with the selection in AVX2 intrinsics
+/// ([`select_high`]: the same values in the same order as the portable selection, so the same
+/// bits); the force factors and the accumulation are the portable code, compiled for AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) fn contacts_high(
+    fp: &ForceParams,
+    pairs: &[(u32, u32)],
+    pos: &[Vec2],
+    force: &mut [Vec2],
+    cs: &mut ContactScratch,
+) {
+    contacts_high_with(fp, pairs, pos, force, cs, |b, x, d, c| {
+        select_high(b, x, d, c)
+    })
+}
+
+/// The selection pass of friction `high`'s contacts (`super::contacts::select_high`), 4 pairs at a time:
 /// the separations of 4 pairs in two vectors, `r^2` by one horizontal add, the in-range test
 /// as a lane mask, and the pairs in range moved to the front by a table permutation and stored
 /// together. Every value is the portable pass's (`dx^2 + dy^2` in the same order), stored at the
@@ -477,5 +435,5 @@ pub(super) fn select_high(
         }
         k += 4;
     }
-    super::select_high_from(block, whole, m, pos, dc2, cs)
+    select_high_from(block, whole, m, pos, dc2, cs)
 }

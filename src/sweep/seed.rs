@@ -33,8 +33,12 @@ mod tests {
 
     #[test]
     fn derived_seeds_are_stable_and_distinct() {
-        // Pinned value: a change here changes every derived seed (bump PHYSICS_VERSION).
-        assert_eq!(derive_seed(1, "abc", 0), derive_seed(1, "abc", 0));
+        // Pinned values (computed independently: SHA-256 of the tag, the little-endian master
+        // seed, the point hash and the little-endian index; the first 8 bytes, little-endian,
+        // shifted right by one). A change here changes every derived seed and every replica id.
+        assert_eq!(derive_seed(1, "abc", 0), 4624844145695805181);
+        assert_eq!(derive_seed(1, "abc", 1), 8385911250239261705);
+        assert_eq!(derive_seed(2026, "0123abcd", 3), 3631866024553976627);
         assert_ne!(derive_seed(1, "abc", 0), derive_seed(1, "abc", 1));
         assert_ne!(derive_seed(1, "abc", 0), derive_seed(2, "abc", 0));
         assert_eq!(
