@@ -1,10 +1,11 @@
-//! The accuracy study runs end to end on a tiny scene: every knob appears, references have zero
-//! error against themselves, tighter tolerances are not worse than looser ones, and the
-//! two-sample KS distance is correct on known samples.
+//! The accuracy study runs end to end on a tiny scene: every knob appears, its rows are what
+//! independent runs of the same settings give (errors against an independently run reference),
+//! tighter tolerances are not worse than looser ones, and the two-sample KS distance is correct
+//! on known samples.
 
 use softgrain::SceneParams;
 use softgrain::accuracy::{accuracy, ks_two_sample};
-use softgrain::protocol::ProtocolParams;
+use softgrain::protocol::{ProtocolParams, run_replica};
 use softgrain::relax::RelaxParams;
 
 #[test]
@@ -33,14 +34,42 @@ fn tiny_accuracy_study() {
     ] {
         assert!(rows.iter().any(|r| r.knob == knob), "{knob} missing");
     }
-    for r in rows.iter().filter(|r| r.label.starts_with("reference")) {
-        assert_eq!(
-            (r.err_f_wall, r.err_z, r.ks_pf),
-            (0.0, 0.0, 0.0),
-            "{}",
-            r.label
-        );
-    }
+    // the rows are what independent runs of their settings give: the shared reference (tol
+    // 1e-10, dt_frac 0.05) and one variant, with the variant's error computed against it
+    let last = |rp: &RelaxParams| {
+        let mut last = None;
+        run_replica(&SceneParams { seed: 1, ..scene.clone() }, &proto, rp, |r, _| {
+            if r.stage == softgrain::Stage::Inflate {
+                last = Some(r.obs.clone());
+            }
+        })
+        .unwrap();
+        last.unwrap()
+    };
+    let reference = last(&RelaxParams {
+        tol: 1e-10,
+        dt_frac: 0.05,
+        ..Default::default()
+    });
+    let loose = last(&RelaxParams {
+        tol: 1e-4,
+        ..Default::default()
+    });
+    let row = |knob: &str, value: f64| {
+        rows.iter()
+            .find(|r| r.knob == knob && r.value.to_bits() == value.to_bits())
+            .unwrap_or_else(|| panic!("no row {knob} = {value}"))
+    };
+    assert_eq!(row("numerics", 0.0).f_wall.to_bits(), reference.f_wall.to_bits());
+    let r = row("tol", 1e-4);
+    assert_eq!(r.f_wall.to_bits(), loose.f_wall.to_bits());
+    let want = (loose.f_wall - reference.f_wall).abs() / reference.f_wall.abs();
+    assert_eq!(r.err_f_wall.to_bits(), want.to_bits());
+    assert!(r.err_f_wall > 0.0, "a tolerance of 1e-4 must be measurably off the reference");
+    assert_eq!(
+        r.err_z.to_bits(),
+        (loose.z - reference.z).abs().to_bits()
+    );
     let tol = |t: f64| {
         rows.iter()
             .find(|r| r.knob == "tol" && r.value == t)

@@ -67,7 +67,48 @@ fn scene_jsonl_has_documented_keys() {
         }
         assert_eq!(v["p_l0"].as_f64().unwrap(), 10.0 * k as f64);
         assert_eq!(v["stop"], "converged");
+        // one schema: the record's keys are the steps table's own columns (less
+        // replica_failed, which is not known while the replica runs)
+        use softgrain::io::schema::{Steps, Table};
+        let mut want: Vec<&str> = Steps::columns()
+            .iter()
+            .map(|c| c.name)
+            .filter(|n| *n != "replica_failed")
+            .collect();
+        let mut got: Vec<&str> = v.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        want.sort_unstable();
+        got.sort_unstable();
+        assert_eq!(got, want, "line {k}");
     }
+}
+
+/// README's key table and the data dictionary are what `softgrain keys` and `softgrain schema`
+/// print: the registry and the schema are their one source.
+#[test]
+fn readme_key_table_and_data_dictionary_are_generated() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let between = |file: &str, tag: &str| -> String {
+        let text = std::fs::read_to_string(root.join(file)).unwrap();
+        let (open, close) = (format!("<!-- {tag} -->\n"), format!("<!-- /{tag} -->"));
+        let a = text.find(&open).unwrap_or_else(|| panic!("{file}: no {open}")) + open.len();
+        let b = text[a..].find(&close).unwrap_or_else(|| panic!("{file}: no {close}")) + a;
+        text[a..b].to_string()
+    };
+    let run = |cmd: &str| {
+        let out = bin().arg(cmd).output().unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap()
+    };
+    assert_eq!(
+        between("README.md", "keys"),
+        run("keys"),
+        "README.md's key table is stale: paste `softgrain keys` between the markers"
+    );
+    assert_eq!(
+        between("src/doc/dataset.md", "schema"),
+        run("schema"),
+        "src/doc/dataset.md is stale: paste `softgrain schema` between the markers"
+    );
 }
 
 #[test]
