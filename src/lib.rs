@@ -26,6 +26,10 @@
 //! the units of `E = eps*l0` and `P*l0`.
 #![warn(missing_docs)]
 #![deny(clippy::float_cmp)]
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    reason = "NaN must fail range checks and comparisons: `!(x > 0.0)` is true for NaN, `x <= 0.0` is not"
+)]
 
 pub mod accuracy;
 pub mod aggregate;

@@ -160,14 +160,14 @@ fn check(
             residual: Real::INFINITY,
         });
     }
-    if steps % 256 == 0 {
-        if let Some(m) = escaped(pack) {
-            return Some(RelaxOutcome {
-                stop: StopReason::Diverged(m),
-                steps,
-                residual: fmax,
-            });
-        }
+    if steps.is_multiple_of(256)
+        && let Some(m) = escaped(pack)
+    {
+        return Some(RelaxOutcome {
+            stop: StopReason::Diverged(m),
+            steps,
+            residual: fmax,
+        });
     }
     if fmax < tol_abs {
         return Some(RelaxOutcome {

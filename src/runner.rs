@@ -252,10 +252,10 @@ pub fn expected_cost(j: &ReplicaJob) -> f64 {
 /// Runs the plan into `opts.out`.
 pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     let t0 = Instant::now();
-    if let Some((i, n)) = opts.shard {
-        if n == 0 || i >= n {
-            return Err(RunError::Shard { i, n });
-        }
+    if let Some((i, n)) = opts.shard
+        && (n == 0 || i >= n)
+    {
+        return Err(RunError::Shard { i, n });
     }
     let out = &opts.out;
     for t in DataTable::ALL {

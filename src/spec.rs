@@ -246,10 +246,10 @@ impl Scenario {
 pub fn scene_warnings(scene: &SceneParams, protocol: &ProtocolParams) -> Vec<String> {
     let mut w = Vec::new();
     let pmax = protocol.schedule.iter().cloned().fold(0.0, Real::max);
-    if let Some(pb) = scene.burst_p_l0() {
-        if pmax >= pb {
-            w.push(format!("law 'area' bursts at P*l0 = {pb:.4}; the schedule reaches {pmax}: the run will stop as burst"));
-        }
+    if let Some(pb) = scene.burst_p_l0()
+        && pmax >= pb
+    {
+        w.push(format!("law 'area' bursts at P*l0 = {pb:.4}; the schedule reaches {pmax}: the run will stop as burst"));
     }
     if let Some(re) = crate::theory::equilibrium_radius(scene, pmax) {
         let stretch = re / scene.r0;

@@ -38,11 +38,19 @@ fn tiny_accuracy_study() {
     // 1e-10, dt_frac 0.05) and one variant, with the variant's error computed against it
     let last = |rp: &RelaxParams| {
         let mut last = None;
-        run_replica(&SceneParams { seed: 1, ..scene.clone() }, &proto, rp, |r, _| {
-            if r.stage == softgrain::Stage::Inflate {
-                last = Some(r.obs.clone());
-            }
-        })
+        run_replica(
+            &SceneParams {
+                seed: 1,
+                ..scene.clone()
+            },
+            &proto,
+            rp,
+            |r, _| {
+                if r.stage == softgrain::Stage::Inflate {
+                    last = Some(r.obs.clone());
+                }
+            },
+        )
         .unwrap();
         last.unwrap()
     };
@@ -60,16 +68,19 @@ fn tiny_accuracy_study() {
             .find(|r| r.knob == knob && r.value.to_bits() == value.to_bits())
             .unwrap_or_else(|| panic!("no row {knob} = {value}"))
     };
-    assert_eq!(row("numerics", 0.0).f_wall.to_bits(), reference.f_wall.to_bits());
+    assert_eq!(
+        row("numerics", 0.0).f_wall.to_bits(),
+        reference.f_wall.to_bits()
+    );
     let r = row("tol", 1e-4);
     assert_eq!(r.f_wall.to_bits(), loose.f_wall.to_bits());
     let want = (loose.f_wall - reference.f_wall).abs() / reference.f_wall.abs();
     assert_eq!(r.err_f_wall.to_bits(), want.to_bits());
-    assert!(r.err_f_wall > 0.0, "a tolerance of 1e-4 must be measurably off the reference");
-    assert_eq!(
-        r.err_z.to_bits(),
-        (loose.z - reference.z).abs().to_bits()
+    assert!(
+        r.err_f_wall > 0.0,
+        "a tolerance of 1e-4 must be measurably off the reference"
     );
+    assert_eq!(r.err_z.to_bits(), (loose.z - reference.z).abs().to_bits());
     let tol = |t: f64| {
         rows.iter()
             .find(|r| r.knob == "tol" && r.value == t)

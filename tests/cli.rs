@@ -90,8 +90,14 @@ fn readme_key_table_and_data_dictionary_are_generated() {
     let between = |file: &str, tag: &str| -> String {
         let text = std::fs::read_to_string(root.join(file)).unwrap();
         let (open, close) = (format!("<!-- {tag} -->\n"), format!("<!-- /{tag} -->"));
-        let a = text.find(&open).unwrap_or_else(|| panic!("{file}: no {open}")) + open.len();
-        let b = text[a..].find(&close).unwrap_or_else(|| panic!("{file}: no {close}")) + a;
+        let a = text
+            .find(&open)
+            .unwrap_or_else(|| panic!("{file}: no {open}"))
+            + open.len();
+        let b = text[a..]
+            .find(&close)
+            .unwrap_or_else(|| panic!("{file}: no {close}"))
+            + a;
         text[a..b].to_string()
     };
     let run = |cmd: &str| {

@@ -32,12 +32,11 @@ fn each_model_recovers_its_parameters_within_errors() {
             if within {
                 hits += 1;
             }
-            for i in 0..m.k() {
+            for (i, ti) in t.iter().enumerate().take(m.k()) {
                 assert!(
-                    (f.theta[i] - t[i]).abs() <= 5.0 * f.se[i],
-                    "{m} param {i}: {} vs {} (se {})",
+                    (f.theta[i] - ti).abs() <= 5.0 * f.se[i],
+                    "{m} param {i}: {} vs {ti} (se {})",
                     f.theta[i],
-                    t[i],
                     f.se[i]
                 );
             }

@@ -828,10 +828,10 @@ impl ValidFitSpec {
         let mut rng = self.rng(stream);
         let s = &self.0;
         let mut cuts: Vec<(f64, &'static str)> = s.cuts.iter().map(|&c| (c, "fixed")).collect();
-        if s.ks_min_cut {
-            if let Some(c) = self.ks_min_cut(xs) {
-                cuts.push((c, "ks_min"));
-            }
+        if s.ks_min_cut
+            && let Some(c) = self.ks_min_cut(xs)
+        {
+            cuts.push((c, "ks_min"));
         }
         let mut rows = Vec::new();
         for (a, rule) in cuts {

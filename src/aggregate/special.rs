@@ -139,7 +139,7 @@ pub fn inv_ln_upper_gamma(s: f64, target: f64) -> f64 {
         // d ln Gamma(s, y) / d ln y = -y^s e^-y / Gamma(s, y)
         let deriv = -(s * t - y - g).exp();
         let mut next = t - f / deriv;
-        if !(next > lo && next < hi) || !next.is_finite() {
+        if !(next > lo && next < hi && next.is_finite()) {
             next = 0.5 * (lo + hi);
         }
         if (next - t).abs() < 1e-13 * (1.0 + t.abs()) {

@@ -290,10 +290,10 @@ pub fn scene(a: SceneArgs) -> Result<()> {
             Format::Table => table_row(rec),
             Format::Jsonl => crate::io::tables::record_json(rec).to_string(),
         };
-        if io_err.is_none() {
-            if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
-                io_err = Some(e);
-            }
+        if io_err.is_none()
+            && let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush())
+        {
+            io_err = Some(e);
         }
     })
     .with_context(|| format!("scene {}", a.file.display()))?;

@@ -175,7 +175,7 @@ pub(super) fn ring_forces<const AREA: bool>(
 ) {
     let n = ring.len();
     let len = sc.dx.len();
-    debug_assert!(len >= n && len % LANES == 0 && sc.g.len() == 2 * len);
+    debug_assert!(len >= n && len.is_multiple_of(LANES) && sc.g.len() == 2 * len);
     let sc_consts = SpringConsts::new(fp);
     let wall = WallConsts::new(fp);
 

@@ -28,7 +28,7 @@ impl RingIndex {
 
     /// `i mod n`, for `i < 2^32`.
     #[inline(always)]
-    pub fn rem(self, i: usize) -> usize {
+    pub fn modulo(self, i: usize) -> usize {
         debug_assert!(i as u64 <= u32::MAX as u64);
         let low = self.m.wrapping_mul(i as u64);
         ((low as u128 * self.n as u128) >> 64) as usize
@@ -37,7 +37,7 @@ impl RingIndex {
     /// Index of the next point on the same ring as point `i`.
     #[inline(always)]
     pub fn next(self, i: usize) -> usize {
-        if self.rem(i + 1) == 0 {
+        if self.modulo(i + 1) == 0 {
             i + 1 - self.n as usize
         } else {
             i + 1
@@ -110,7 +110,7 @@ mod tests {
             let ri = RingIndex::new(n);
             let probe = (0..5000usize).chain((0..64).map(|k| u32::MAX as usize - k));
             for i in probe {
-                assert_eq!(ri.rem(i), i % n, "{i} mod {n}");
+                assert_eq!(ri.modulo(i), i % n, "{i} mod {n}");
                 if i < u32::MAX as usize {
                     let next = if (i + 1) % n == 0 { i + 1 - n } else { i + 1 };
                     assert_eq!(ri.next(i), next, "next of {i} on rings of {n}");

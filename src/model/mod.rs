@@ -44,7 +44,7 @@ impl Packing {
     /// A packing at rest from positions (membrane-major, each membrane counter-clockwise).
     pub fn from_positions(n_points: usize, box_size: Real, pos: Vec<Vec2>) -> Self {
         assert!(
-            n_points >= 3 && pos.len() % n_points == 0,
+            n_points >= 3 && pos.len().is_multiple_of(n_points),
             "positions must fill whole membranes"
         );
         let np = pos.len();

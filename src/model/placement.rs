@@ -217,10 +217,9 @@ fn lattice(margin: Real, span: Real, min_sep: Real) -> (Vec<Vec2>, Real) {
     };
     // Hexagonal lattice: rows min_sep*sqrt(3)/2 apart, odd rows shifted by half a step.
     let mut hex = Vec::new();
-    let hex_jitter;
     let rows = fit(min_sep * 3f64.sqrt() / 2.0);
     let cols = fit(min_sep);
-    if rows > 1 && cols > 1 && span > 0.0 {
+    let hex_jitter = if rows > 1 && cols > 1 && span > 0.0 {
         let dy = span / (rows - 1) as Real;
         let dx = (span - 0.5 * min_sep) / (cols - 1).max(1) as Real;
         let dx = dx.max(min_sep);
@@ -234,10 +233,10 @@ fn lattice(margin: Real, span: Real, min_sep: Real) -> (Vec<Vec2>, Real) {
             }
         }
         let nearest = dx.min((0.25 * dx * dx + dy * dy).sqrt());
-        hex_jitter = 0.5 * (nearest - min_sep).max(0.0);
+        0.5 * (nearest - min_sep).max(0.0)
     } else {
-        hex_jitter = 0.0;
-    }
+        0.0
+    };
     if hex.len() > square.len() {
         (hex, hex_jitter * 0.999)
     } else {

@@ -697,7 +697,7 @@ impl Kind {
                     .ok_or_else(|| format!("must be true or false, got {v}"))?,
             ),
             Kind::Choice(names) => match v.as_str().and_then(|s| names.iter().find(|n| **n == s)) {
-                Some(n) => Value::Choice(*n),
+                Some(n) => Value::Choice(n),
                 None => return Err(format!("must be one of {}, got {v}", quoted(names))),
             },
             Kind::Schedule => Value::Schedule(parse_schedule(v)?),

@@ -32,7 +32,10 @@ pub type AxisSpec = Spanned<Vec<Spanned<toml::Value>>>;
 /// A whole sweep file.
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-#[allow(missing_docs)] // documented in the module docs
+#[allow(
+    missing_docs,
+    reason = "the keys are documented in the module docs and the README"
+)]
 pub struct SweepFile {
     pub name: Option<Spanned<String>>,
     pub description: Option<String>,
