@@ -20,17 +20,17 @@ crate::table! {
     /// The accuracy table (`accuracy.parquet`): one measured variant per row.
     pub struct Accuracy / AccuracyRow ("accuracy", "one row per knob value and seed") {
         /// The numerical knob varied (`numerics` for the shared reference).
-        knob: Cat = "category",
+        knob: Cat = "category" in KNOBS,
         /// Its value (0 and 1 for the two methods).
         value: f64 = "1",
         /// The variant as text.
         label: String = "text",
         /// Placement seed.
-        seed: u64 = "seed",
+        seed: i64 = "seed",
         /// How the run ended.
         stop: String = "text",
         /// Relaxations that ran out of steps.
-        unconverged: u32 = "count",
+        unconverged: i32 = "count",
         /// F_w at the last inflation record.
         f_wall: f64 = "F",
         /// Porosity at the last inflation record.
@@ -54,11 +54,22 @@ crate::table! {
         /// Two-sample KS distance between P(f/<f>) and the reference's.
         ks_pf: f64 = "1",
         /// Integration steps times points.
-        point_steps: u64 = "count",
+        point_steps: i64 = "count",
         /// Wall-clock seconds (timing).
         wall_time_s: f64 = "s",
     }
 }
+
+/// The knobs the study varies (`numerics` is the shared reference of the relaxation knobs).
+pub const KNOBS: &[&str] = &[
+    "numerics",
+    "method",
+    "dt_frac",
+    "fire_dt_max",
+    "tol",
+    "contact_stiffness",
+    "n_points",
+];
 
 /// The default reference scene.
 pub fn default_scene() -> (SceneParams, ProtocolParams) {
@@ -371,9 +382,9 @@ pub fn accuracy(
                 knob: Cat::from(job.knob),
                 value: job.value,
                 label: job.label.clone(),
-                seed: *seed,
+                seed: *seed as i64,
                 stop: o.stop.clone(),
-                unconverged: o.unconverged,
+                unconverged: o.unconverged as i32,
                 f_wall: f64::NAN,
                 porosity: f64::NAN,
                 z: f64::NAN,
@@ -385,7 +396,7 @@ pub fn accuracy(
                 err_area: f64::NAN,
                 err_f_contact: f64::NAN,
                 ks_pf: f64::NAN,
-                point_steps: o.point_steps,
+                point_steps: o.point_steps as i64,
                 wall_time_s: o.wall_s,
             });
             continue;
@@ -396,9 +407,9 @@ pub fn accuracy(
             knob: Cat::from(job.knob),
             value: job.value,
             label: job.label.clone(),
-            seed: *seed,
+            seed: *seed as i64,
             stop: o.stop.clone(),
-            unconverged: o.unconverged,
+            unconverged: o.unconverged as i32,
             f_wall: a.f_wall,
             porosity: a.porosity,
             z: a.z,
@@ -410,7 +421,7 @@ pub fn accuracy(
             err_area: rel(a.area_mean, b.area_mean),
             err_f_contact: rel(a.f_contact_mean, b.f_contact_mean),
             ks_pf: ks_two_sample(&normalised_forces(last), &normalised_forces(rf)),
-            point_steps: o.point_steps,
+            point_steps: o.point_steps as i64,
             wall_time_s: o.wall_s,
         });
     }

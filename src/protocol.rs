@@ -30,6 +30,11 @@ pub enum Stage {
     Compress,
 }
 
+impl Stage {
+    /// Every stage's name.
+    pub const NAMES: &'static [&'static str] = &["inflate", "compress"];
+}
+
 impl fmt::Display for Stage {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {

@@ -53,6 +53,11 @@ impl StopReason {
             StopReason::Diverged(_) => "diverged",
         }
     }
+    /// The names a record can carry (relaxations that did not end the run).
+    pub const RECORD_NAMES: &'static [&'static str] = &["converged", "max_steps", "ramped"];
+    /// The names of the fatal reasons.
+    pub const FATAL_NAMES: &'static [&'static str] = &["burst", "tangled", "diverged"];
+
     /// True when the state is broken and the run must end.
     pub fn is_fatal(&self) -> bool {
         matches!(

@@ -7,9 +7,11 @@
 //! permissions) stops the run at once with the path and cause; everything written before it
 //! stays. An interrupted run loses only the replicas in flight: rerunning skips what is done.
 
-use crate::io::dataset::{is_done, orphans, tables_for, write_manifest, write_plan_and_manifest};
+use crate::io::dataset::{check_owner, tables_for, write_manifest, write_plan};
+use crate::io::store::{self, Lock, LockError, ReplicaState, Verify};
 use crate::io::tables::{ReplicaOutput, batch, encode, provenance};
-use crate::io::{DataTable, IoError, check_writable, git_commit, part_path, write_atomic};
+use crate::io::{DataTable, IoError, check_writable, git_commit};
+use std::collections::BTreeSet;
 use crate::protocol::run_replica;
 use crate::sweep::{Plan, RecordParams, ReplicaJob};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -109,8 +111,16 @@ pub struct RunReport {
     pub write_s: f64,
     /// Point-steps simulated.
     pub point_steps: u64,
-    /// Part files in the dataset whose replica is not in this plan.
+    /// Replicas in the dataset that are not in this plan.
     pub orphans: usize,
+    /// Damaged replicas found at the start (run again).
+    pub damaged: usize,
+    /// Seconds spent compacting staged replicas into large files.
+    pub compact_s: f64,
+    /// Compacted file sets written.
+    pub commits: usize,
+    /// What the start of the run repaired after an earlier, interrupted one.
+    pub recovered: Vec<String>,
 }
 
 /// Why a run stopped.
@@ -146,6 +156,9 @@ pub enum RunError {
         /// Cause.
         message: String,
     },
+    /// Another writer holds the dataset.
+    #[error(transparent)]
+    Locked(#[from] LockError),
     /// A bad `--shard`.
     #[error("--shard {i}/{n}: need 0 <= i < n")]
     Shard {
@@ -210,12 +223,13 @@ pub fn write_replica(
     git: &str,
 ) -> Result<(), IoError> {
     let prov = provenance(o, plan_hash, git);
+    let mut tables = Vec::new();
     for t in tables_for(&o.job, record) {
-        let path = part_path(out, t, &o.job.id);
-        let bytes = encode(&batch(t, o), &prov, &path)?;
-        write_atomic(&path, &bytes)?;
+        let b = batch(t, o);
+        let bytes = encode(&b, &prov, &out.join("_staging").join(&o.job.id))?;
+        tables.push((t, b, bytes));
     }
-    Ok(())
+    store::stage(out, &o.job.id, o.job.index, o.status(), o.stop_name(), &tables)
 }
 
 fn fmt_duration(s: f64) -> String {
@@ -258,30 +272,76 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         return Err(RunError::Shard { i, n });
     }
     let out = &opts.out;
-    for t in DataTable::ALL {
-        check_writable(&out.join("data").join(t.name())).map_err(|source| {
-            RunError::Unwritable {
-                dir: out.clone(),
-                source,
-            }
+    for d in ["_staging", "_commits", "_locks"]
+        .iter()
+        .map(|d| out.join(d))
+        .chain(DataTable::ALL.iter().map(|t| out.join("data").join(t.name())))
+    {
+        check_writable(&d).map_err(|source| RunError::Unwritable {
+            dir: out.clone(),
+            source,
         })?;
     }
-    let git = git_commit();
-    write_plan_and_manifest(out, plan, &git)?;
+    check_owner(out, plan)?;
     let (si, sn) = opts.shard.unwrap_or((0, 1));
+    let lock = Lock::acquire(out, plan, (si, sn))?;
+    let git = git_commit();
+    write_plan(out, plan, &git)?;
     let selected: Vec<&ReplicaJob> = plan.shard(si, sn).collect();
-    let todo: Vec<&ReplicaJob> = selected
-        .iter()
-        .copied()
-        .filter(|j| opts.force || !is_done(out, j, &plan.record))
-        .collect();
+    let mine: BTreeSet<&str> = selected.iter().map(|j| j.id.as_str()).collect();
+    let recovered = store::recover(out, &mine)?;
+    let mut state = store::scan(out, plan, Verify::Full)?;
+    // Damaged replicas of this selection run again: a damaged staged copy is dropped; the
+    // intact replicas of a damaged commit are re-staged and the commit removed (when no other
+    // writer could be reading its replicas).
+    let others_live = store::live_writers(out).len() > 1;
+    let mut damaged = 0;
+    for stem in state.damaged_commits.clone() {
+        let c = &state.commits[&stem];
+        if !others_live || c.replicas.iter().all(|r| mine.contains(r.replica_id.as_str())) {
+            store::salvage(out, c)?;
+        }
+    }
+    for j in &selected {
+        if matches!(state.replicas.get(&j.id), Some(ReplicaState::Damaged { .. })) {
+            damaged += 1;
+            let dir = out.join("_staging").join(&j.id);
+            if dir.exists() && !state.replicas.get(&j.id).is_some_and(|s| matches!(s, ReplicaState::Committed { .. })) {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+        }
+    }
+    if opts.force {
+        // redo every replica of the selection: take them out of their commits first
+        for c in state.commits.values() {
+            if c.replicas.iter().any(|r| mine.contains(r.replica_id.as_str())) {
+                store::salvage(out, c)?;
+            }
+        }
+        for j in &selected {
+            let _ = std::fs::remove_dir_all(out.join("_staging").join(&j.id));
+        }
+    }
+    if damaged > 0 || opts.force || !state.damaged_commits.is_empty() {
+        state = store::scan(out, plan, Verify::Quick)?;
+    }
+    let finished = |j: &ReplicaJob| {
+        matches!(
+            state.replicas.get(&j.id),
+            Some(ReplicaState::Staged { .. } | ReplicaState::Committed { .. })
+        )
+    };
+    let todo: Vec<&ReplicaJob> = selected.iter().copied().filter(|j| !finished(j)).collect();
     let mut report = RunReport {
         planned: plan.replicas.len(),
         selected: selected.len(),
         skipped: selected.len() - todo.len(),
-        orphans: orphans(out, plan)?.len(),
+        orphans: state.orphans,
+        damaged,
+        recovered,
         ..Default::default()
     };
+    write_manifest(out, plan, &state, &git)?;
     let threads = if opts.threads == 0 {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -439,14 +499,56 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     report.write_s = write_s;
     report.point_steps = point_steps.load(Ordering::SeqCst);
     report.wall_s = t0.elapsed().as_secs_f64();
-    // The manifest reflects whatever is on disk, including other shards' work.
-    let manifest = write_manifest(out, plan, &git);
+    // Compact what this writer's selection has staged (this run's replicas and any an
+    // interrupted run left), then refresh the manifest from the store.
+    let tc = Instant::now();
+    let compacted = if first_error.lock().expect("lock").is_none() {
+        compact_selection(out, plan, &selected, &git)
+    } else {
+        Ok(0)
+    };
+    report.compact_s += tc.elapsed().as_secs_f64();
+    report.wall_s = t0.elapsed().as_secs_f64();
+    let manifest = store::scan(out, plan, Verify::Quick)
+        .and_then(|st| write_manifest(out, plan, &st, &git));
+    drop(lock);
     if let Some(e) = first_error.lock().expect("lock").take() {
         return Err(RunError::Write {
             written: written.load(Ordering::SeqCst),
             source: e,
         });
     }
+    report.commits += compacted.map_err(|source| RunError::Write {
+        written: written.load(Ordering::SeqCst),
+        source,
+    })?;
     manifest?;
     Ok(report)
+}
+
+/// Compacts the staged replicas of `selected` into large files; returns the commits written.
+fn compact_selection(
+    out: &Path,
+    plan: &Plan,
+    selected: &[&ReplicaJob],
+    git: &str,
+) -> Result<usize, IoError> {
+    let st = store::scan(out, plan, Verify::Quick)?;
+    let staged: Vec<&ReplicaJob> = selected
+        .iter()
+        .copied()
+        .filter(|j| matches!(st.replicas.get(&j.id), Some(ReplicaState::Staged { .. })))
+        .collect();
+    if staged.is_empty() {
+        return Ok(0);
+    }
+    let prov = serde_json::json!({
+        "engine": "softgrain",
+        "engine_version": env!("CARGO_PKG_VERSION"),
+        "physics_version": crate::PHYSICS_VERSION,
+        "git_commit": git,
+        "sweep": plan.name,
+        "plan_hash": plan.hash,
+    });
+    Ok(store::compact(out, plan, &staged, &prov)?.len())
 }

@@ -14,10 +14,11 @@ use crate::io::agg_schema::{
     AggTable, AreaDist, AreaDistRow, AreaHist, AreaHistRow, BulkModulus, BulkModulusRow, Curves,
     CurvesRow, FitGroups, FitGroupsRow, ForceHist, ForceHistRow, TailFits, TailFitsRow,
 };
-use crate::io::dataset::{load_plan, replica_statuses};
+use crate::io::dataset::Dataset;
 use crate::io::schema::{Cat, Contacts, Membranes, Replicas, Steps, Table, part, point_batch};
+use crate::io::store::Verify;
 use crate::io::tables::encode;
-use crate::io::{DataTable, IoError, part_path, read, write_atomic};
+use crate::io::{DataTable, IoError, write_atomic};
 use crate::sweep::seed::sha256_hex;
 use crate::sweep::{Plan, ReplicaJob};
 use crate::theory;
@@ -177,11 +178,11 @@ impl Group {
     fn row(&self) -> FitGroupsRow {
         FitGroupsRow {
             bin_kind: Cat::from(self.kind.name()),
-            bin_index: u32::from(self.bin),
+            bin_index: i32::from(self.bin),
             bin_lo: self.lo,
             bin_hi: self.hi,
             normalisation: Cat::from(self.norm.name()),
-            n_samples: self.xs.len() as u64,
+            n_samples: self.xs.len() as i64,
         }
     }
 }
@@ -211,26 +212,61 @@ fn bin_of(edges: &[f64], x: f64) -> u16 {
     (0..k).find(|&i| x < edges[i + 1]).unwrap_or(k - 1) as u16
 }
 
+/// What one replica contributes to its grid point (folded in plan order, so that the result
+/// does not depend on how the replicas are laid out in files).
+#[derive(Default)]
+struct Contribution {
+    samples: Vec<Sample>,
+    curves: Vec<(u64, CurveSample)>,
+    areas: Vec<(u64, f64)>,
+    bulk: Option<f64>,
+    unconverged: u64,
+    contacts: u64,
+    zero_contacts: u64,
+}
+
 /// Aggregates the dataset in `dir`.
 pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport, IoError> {
-    let plan = load_plan(dir)?;
+    let ds = Dataset::open(dir, Verify::Quick)?;
+    let plan = &ds.plan;
     let spec: ValidFitSpec = opts.fit.clone().check().map_err(|e| IoError::Format {
         path: dir.to_path_buf(),
         message: e.to_string(),
     })?;
-    let statuses = replica_statuses(dir, &plan)?;
     let mut report = AggregateReport::default();
-    let mut points: BTreeMap<usize, PointAcc> = BTreeMap::new();
     let mut job_of_point: BTreeMap<usize, &ReplicaJob> = BTreeMap::new();
     for job in &plan.replicas {
         job_of_point.entry(job.point).or_insert(job);
-        if !statuses.get(&job.id).is_some_and(|s| s.is_done()) {
+    }
+    let mut contributions: BTreeMap<usize, Contribution> = BTreeMap::new();
+    let tables = [DataTable::Replicas, DataTable::Steps, DataTable::Membranes, DataTable::Contacts];
+    ds.for_each(&tables, |job, batches| {
+        if ds.state(job).status() != Some("done") {
+            return Ok(());
+        }
+        let c = contribution(dir, job, batches, opts)?;
+        contributions.insert(job.index, c);
+        Ok(())
+    })?;
+    let mut points: BTreeMap<usize, PointAcc> = BTreeMap::new();
+    for job in &plan.replicas {
+        let Some(c) = contributions.remove(&job.index) else {
             report.skipped += 1;
             continue;
-        }
+        };
         report.replicas += 1;
+        report.unconverged_records += c.unconverged;
+        report.contacts += c.contacts;
+        report.zero_contacts += c.zero_contacts;
         let acc = points.entry(job.point).or_default();
-        read_replica(dir, job, opts, acc, &mut report)?;
+        acc.samples.extend(c.samples);
+        for (p, v) in c.curves {
+            acc.curves.entry(p).or_default().push(v);
+        }
+        for (p, a) in c.areas {
+            acc.areas.entry(p).or_default().push(a);
+        }
+        acc.bulk.extend(c.bulk);
     }
     let agg = dir.join("agg");
     std::fs::create_dir_all(&agg).map_err(|source| IoError::Write {
@@ -254,7 +290,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         Ok(())
     };
     write(AggTable::Curves, curves_table(&points, &job_of_point))?;
-    let (hist, fits) = force_tables(&plan, &points, &job_of_point, opts, &spec);
+    let (hist, fits) = force_tables(plan, &points, &job_of_point, opts, &spec);
     write(AggTable::ForceHist, hist)?;
     write(AggTable::TailFits, fits)?;
     let (ad, ah) = area_tables(&points, &job_of_point);
@@ -271,68 +307,68 @@ struct Usable {
     z: f64,
 }
 
-fn read_replica(
+fn table<T: Table>(
+    dir: &Path,
+    batches: &BTreeMap<DataTable, arrow_array::RecordBatch>,
+    t: DataTable,
+) -> Result<Option<T>, IoError> {
+    batches
+        .get(&t)
+        .map(|b| T::from_batch(b, &dir.join("data").join(t.name())))
+        .transpose()
+}
+
+fn contribution(
     dir: &Path,
     job: &ReplicaJob,
+    batches: &BTreeMap<DataTable, arrow_array::RecordBatch>,
     opts: &AggregateOptions,
-    acc: &mut PointAcc,
-    report: &mut AggregateReport,
-) -> Result<(), IoError> {
-    let st: Steps = read::read(&part_path(dir, DataTable::Steps, &job.id))?;
+) -> Result<Contribution, IoError> {
+    let mut out = Contribution::default();
+    let missing = |t: DataTable| IoError::Format {
+        path: dir.join("data").join(t.name()),
+        message: format!("replica {} has no {t} rows", job.id),
+    };
+    let st: Steps = table(dir, batches, DataTable::Steps)?.ok_or_else(|| missing(DataTable::Steps))?;
     // usable records: inflation, relaxed (or ramp records)
-    let mut usable: BTreeMap<u32, Usable> = BTreeMap::new();
+    let mut usable: BTreeMap<i32, Usable> = BTreeMap::new();
     for i in 0..st.len() {
         if st.stage[i] != "inflate" {
             continue;
         }
         if st.stop[i] != "converged" && st.stop[i] != "ramped" {
-            report.unconverged_records += 1;
+            out.unconverged += 1;
             continue;
         }
         let p_l0 = st.p_l0[i];
         usable.insert(st.step[i], Usable { p_l0, z: st.z[i] });
-        acc.curves
-            .entry(p_l0.to_bits())
-            .or_default()
-            .push(CurveSample {
+        out.curves.push((
+            p_l0.to_bits(),
+            CurveSample {
                 f_wall: st.f_wall[i],
                 porosity: st.porosity[i],
                 z: st.z[i],
                 f_contact_mean: st.f_contact_mean[i],
                 area_mean: st.area_mean[i],
                 p_wall: st.p_wall[i],
-            });
+            },
+        ));
     }
-    let reps: Replicas = read::read(&part_path(dir, DataTable::Replicas, &job.id))?;
-    if let Some(k) = reps
-        .bulk_modulus
-        .first()
-        .copied()
-        .flatten()
-        .filter(|k| k.is_finite())
-    {
-        acc.bulk.push(k);
-    }
+    let reps: Replicas = table(dir, batches, DataTable::Replicas)?.ok_or_else(|| missing(DataTable::Replicas))?;
+    out.bulk = reps.bulk_modulus.first().copied().flatten().filter(|k| k.is_finite());
     // F_a per (step, membrane), areas per pressure
-    let mut fa: BTreeMap<(u32, u32), f64> = BTreeMap::new();
-    let mp = part_path(dir, DataTable::Membranes, &job.id);
-    if mp.exists() {
-        let m: Membranes = read::read(&mp)?;
+    let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();
+    if let Some(m) = table::<Membranes>(dir, batches, DataTable::Membranes)? {
         for i in 0..m.len() {
             if let Some(u) = usable.get(&m.step[i]) {
                 fa.insert((m.step[i], m.membrane[i]), m.f_a[i].unwrap_or(f64::NAN));
-                acc.areas
-                    .entry(u.p_l0.to_bits())
-                    .or_default()
-                    .push(m.reduced_area[i]);
+                out.areas.push((u.p_l0.to_bits(), m.reduced_area[i]));
             }
         }
     }
-    let cp = part_path(dir, DataTable::Contacts, &job.id);
-    if !cp.exists() {
-        return Ok(());
-    }
-    let c: Contacts = read::read(&cp)?;
+    let Some(c) = table::<Contacts>(dir, batches, DataTable::Contacts)? else {
+        return Ok(out);
+    };
     let edges = p_bin_edges(job, opts.p_bins);
     // contacts of one record are contiguous: normalise by that packing's mean force
     let mut i0 = 0;
@@ -342,8 +378,8 @@ fn read_replica(
         if let Some(u) = usable.get(&s) {
             let zero = job.relax.tol * u.p_l0.max(1e-3 * job.scene.eps_l0);
             let live: Vec<usize> = (i0..i1).filter(|&k| c.f[k] > zero).collect();
-            report.contacts += (i1 - i0) as u64;
-            report.zero_contacts += ((i1 - i0) - live.len()) as u64;
+            out.contacts += (i1 - i0) as u64;
+            out.zero_contacts += ((i1 - i0) - live.len()) as u64;
             if !live.is_empty() {
                 let mean = live.iter().map(|&k| c.f[k]).sum::<f64>() / live.len() as f64;
                 let p_bin = bin_of(&edges, u.p_l0);
@@ -351,7 +387,7 @@ fn read_replica(
                 for &k in &live {
                     let fai = fa.get(&(s, c.i[k])).copied().unwrap_or(f64::NAN);
                     let faj = fa.get(&(s, c.j[k])).copied().unwrap_or(f64::NAN);
-                    acc.samples.push(Sample {
+                    out.samples.push(Sample {
                         by_mean: c.f[k] / mean,
                         by_fa: c.f[k] / (0.5 * (fai + faj)),
                         p_bin,
@@ -363,7 +399,7 @@ fn read_replica(
         }
         i0 = i1;
     }
-    Ok(())
+    Ok(out)
 }
 
 /// Mean and standard error (`None` below two values).
@@ -398,7 +434,7 @@ fn curves_table(
             let tau = theory::tau_dilute(s, p);
             t.push(CurvesRow {
                 p_l0: p,
-                n_replicas: v.len() as u32,
+                n_replicas: v.len() as i32,
                 f_wall_mean: f_wall.0,
                 f_wall_se: f_wall.1,
                 porosity_mean: porosity.0,
@@ -553,10 +589,10 @@ fn force_tables(
             for b in 0..hh.lo.len() {
                 hist.push(ForceHistRow {
                     scale: Cat::from(hh.scale),
-                    bin: b as u32,
+                    bin: b as i32,
                     x_lo: hh.lo[b],
                     x_hi: hh.hi[b],
-                    count: hh.count[b],
+                    count: hh.count[b] as i64,
                     density: hh.density[b],
                     ccdf: hh.ccdf[b],
                 });
@@ -588,7 +624,7 @@ fn area_tables(
             let (mu, sigma, ks_d) = gaussian_fit(v);
             dist.push(AreaDistRow {
                 p_l0: p,
-                n: v.len() as u64,
+                n: v.len() as i64,
                 reduced_area_mean: mu,
                 reduced_area_sd: sigma,
                 gauss_mu: mu,
@@ -603,7 +639,7 @@ fn area_tables(
                         p_l0: p,
                         x_lo: h.lo[b],
                         x_hi: h.hi[b],
-                        count: h.count[b],
+                        count: h.count[b] as i64,
                         density: h.density[b],
                     });
                     hist_jobs.push(jobs[pt]);
@@ -627,7 +663,7 @@ fn bulk_table(
         let e = j.scene.eps_l0;
         let (k, se) = mean_se(&acc.bulk);
         t.push(BulkModulusRow {
-            n_replicas: acc.bulk.len() as u32,
+            n_replicas: acc.bulk.len() as i32,
             p_l0: j.protocol.schedule.last().copied(),
             k_mean: k,
             k_se: se,

@@ -118,6 +118,31 @@ impl fmt::Display for Model {
 /// Every model, in output order.
 pub static MODELS: &[Model] = &[Model::EXP, Model::HALFNORM, Model::TRUNCNORM, Model::CEXP];
 
+/// The names of [`MODELS`] (the values of the `model` and `vs_model` columns).
+pub fn model_names() -> Vec<&'static str> {
+    MODELS.iter().map(|m| m.name()).collect()
+}
+
+/// Every parameter name of every model, and "" (the second parameter of one-parameter models).
+pub fn param_names() -> Vec<&'static str> {
+    let mut v = vec![""];
+    for m in MODELS {
+        for p in m.0.param_names() {
+            if !v.contains(p) {
+                v.push(p);
+            }
+        }
+    }
+    v
+}
+
+/// The values of the `verdict` column: a model, `inconclusive`, or "" (no comparison).
+pub fn verdict_names() -> Vec<&'static str> {
+    let mut v = model_names();
+    v.extend(["inconclusive", ""]);
+    v
+}
+
 /// Why a fit cannot be trusted (or `Ok`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FitStatus {
@@ -132,6 +157,9 @@ pub enum FitStatus {
 }
 
 impl FitStatus {
+    /// Every status's name.
+    pub const NAMES: &'static [&'static str] = &["ok", "too_few", "bound_hit", "no_converge"];
+
     /// Output name.
     pub fn name(self) -> &'static str {
         match self {
@@ -927,8 +955,8 @@ impl ValidFitSpec {
                 f_min: a,
                 f_min_rule: Cat::from(rule),
                 model: Cat::from(m.name()),
-                n_tail: n as u64,
-                n_replicas: clusters.len() as u64,
+                n_tail: n as i64,
+                n_replicas: clusters.len() as i64,
                 p1_name: Cat::from(names[0]),
                 p1: None,
                 p1_se: None,
@@ -1057,7 +1085,7 @@ impl ValidFitSpec {
                 d_bic: finite(bic[i] - bmin),
                 ks_d: finite(d),
                 gof_p,
-                n_boot: s.n_boot as u64,
+                n_boot: s.n_boot as i64,
                 vuong_r: vr,
                 vuong_r_norm: vn,
                 vuong_p: vp,
@@ -1067,7 +1095,7 @@ impl ValidFitSpec {
                 verdict: Cat::from(verdict),
                 rep_p1_mean: rm,
                 rep_p1_sd: rsd,
-                rep_n: reps.len() as u64,
+                rep_n: reps.len() as i64,
                 ..blank(m, f.status)
             });
         }

@@ -89,6 +89,9 @@ pub struct RunArgs {
 pub struct StatusArgs {
     /// Dataset directory (as written by `run`).
     pub dir: PathBuf,
+    /// Check file presence and sizes only, not every checksum (which reads every file).
+    #[arg(long)]
+    pub quick: bool,
 }
 
 /// Tail-fit settings shared by `aggregate` and `fit`.
@@ -163,7 +166,7 @@ pub struct RenderArgs {
     pub replica: Option<String>,
     /// Record index to draw.
     #[arg(long, conflicts_with = "p_l0")]
-    pub step: Option<u32>,
+    pub step: Option<i32>,
     /// Draw the record nearest this pressure (default: the last inflation record).
     #[arg(long)]
     pub p_l0: Option<f64>,

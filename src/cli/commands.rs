@@ -212,28 +212,39 @@ pub fn run(a: RunArgs) -> Result<()> {
 
 /// `softgrain status`.
 pub fn status(a: StatusArgs) -> Result<()> {
-    let s = crate::io::dataset::status(&a.dir)?;
+    use crate::io::store::Verify;
+    let verify = if a.quick { Verify::Quick } else { Verify::Full };
+    let s = crate::io::dataset::status(&a.dir, verify)?;
     println!(
-        "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending",
+        "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending, {} damaged ({} not yet compacted, {} compacted file sets)",
         s.sweep,
         a.dir.display(),
         s.planned,
         s.done,
         s.failed,
-        s.pending
+        s.pending,
+        s.damaged.len(),
+        s.staged,
+        s.commits
     );
     for (id, stop) in &s.failures {
         println!("  failed {id}: {stop}");
     }
+    for (id, file, reason) in &s.damaged {
+        println!("  damaged {id}: {} ({reason}); `softgrain run` redoes it", file.display());
+    }
+    for w in &s.writers {
+        println!("  running: {w}");
+    }
     if s.orphans > 0 {
-        println!(
-            "  {} part files belong to replicas not in the plan",
-            s.orphans
-        );
+        println!("  {} replicas in the dataset are not in the plan", s.orphans);
+    }
+    for f in &s.foreign {
+        println!("  {} is not part of this dataset's records (readers of data/ will see it)", f.display());
     }
     if s.temporaries > 0 {
         println!(
-            "  {} temporary files of interrupted writes (ignored by readers; safe to delete)",
+            "  {} temporary files of interrupted or running writes (ignored by readers; the next run removes stale ones)",
             s.temporaries
         );
     }

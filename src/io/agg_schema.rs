@@ -6,6 +6,7 @@
 //! columns (which pressure or Z bin, which normalisation), followed by their own.
 
 use super::schema::Cat;
+use crate::aggregate::fit;
 
 /// The aggregate tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -59,7 +60,7 @@ crate::table! {
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Replicas averaged.
-        n_replicas: u32 = "count",
+        n_replicas: i32 = "count",
         /// Mean total wall force F_w over replicas.
         f_wall_mean: f64 = "F",
         /// Its standard error (null with one replica).
@@ -108,17 +109,17 @@ crate::table! {
     /// normalisation.
     pub struct FitGroups / FitGroupsRow ("fit_groups", "one row per force group") {
         /// `p_l0` (bins of the recorded pressures) or `z` (bins of Z).
-        bin_kind: Cat = "category",
+        bin_kind: Cat = "category" in ["p_l0", "z"],
         /// Bin index.
-        bin_index: u32 = "index",
+        bin_index: i32 = "index",
         /// Lower bin edge (P*l0 or Z).
         bin_lo: f64 = "F or contacts/membrane",
         /// Upper bin edge.
         bin_hi: f64 = "F or contacts/membrane",
         /// `mean` (f / <f> of its packing) or `fa` (f / F_a of its two membranes).
-        normalisation: Cat = "category",
+        normalisation: Cat = "category" in ["mean", "fa"],
         /// Contacts in the group (zero-force contacts dropped).
-        n_samples: u64 = "count",
+        n_samples: i64 = "count",
     }
 }
 
@@ -126,15 +127,15 @@ crate::table! {
     /// `force_hist` (after the grid-point and [`FitGroups`] columns): P(f) histograms.
     pub struct ForceHist / ForceHistRow ("force_hist", "one row per force group, scale and bin") {
         /// `lin` (equal-width bins) or `log` (equal bins per decade).
-        scale: Cat = "category",
+        scale: Cat = "category" in ["lin", "log"],
         /// Bin index.
-        bin: u32 = "index",
+        bin: i32 = "index",
         /// Lower bin edge (normalised force).
         x_lo: f64 = "1",
         /// Upper bin edge.
         x_hi: f64 = "1",
         /// Contacts in the bin.
-        count: u64 = "count",
+        count: i64 = "count",
         /// Probability density (integrates to 1 over the bins).
         density: f64 = "1",
         /// Fraction of contacts at or above the lower edge.
@@ -149,15 +150,15 @@ crate::table! {
         /// Cut a of the tail x >= a (normalised force).
         f_min: f64 = "1",
         /// `fixed` or `ks_min` (the quantile cut minimising cexp's KS distance).
-        f_min_rule: Cat = "category",
+        f_min_rule: Cat = "category" in ["fixed", "ks_min"],
         /// `exp`, `halfnorm`, `truncnorm` or `cexp`.
-        model: Cat = "category",
+        model: Cat = "category" in fit::model_names(),
         /// Samples in the tail.
-        n_tail: u64 = "count",
+        n_tail: i64 = "count",
         /// Replicas (clusters) in the tail.
-        n_replicas: u64 = "count",
+        n_replicas: i64 = "count",
         /// Name of the first parameter (lambda, sigma, mu, f0).
-        p1_name: Cat = "category",
+        p1_name: Cat = "category" in fit::param_names(),
         /// First parameter.
         p1: Option<f64> = "1",
         /// Its standard error from the observed Fisher information.
@@ -167,7 +168,7 @@ crate::table! {
         /// Upper end of that interval.
         p1_hi: Option<f64> = "1",
         /// Name of the second parameter (sigma, beta; empty for one-parameter models).
-        p2_name: Cat = "category",
+        p2_name: Cat = "category" in fit::param_names(),
         /// Second parameter.
         p2: Option<f64> = "1",
         /// Its standard error.
@@ -191,9 +192,9 @@ crate::table! {
         /// Parametric-bootstrap p-value of the KS distance (refitting each draw).
         gof_p: Option<f64> = "1",
         /// Parametric-bootstrap draws.
-        n_boot: u64 = "count",
+        n_boot: i64 = "count",
         /// The model this row is compared with.
-        vs_model: Cat = "category",
+        vs_model: Cat = "category" in fit::model_names(),
         /// Vuong's log-likelihood ratio R against vs_model.
         vuong_r: Option<f64> = "1",
         /// Normalised Vuong statistic R / (sigma sqrt n).
@@ -207,15 +208,15 @@ crate::table! {
         /// Nested likelihood-ratio p-value (cexp against exp).
         nested_lr_p: Option<f64> = "1",
         /// The better model, or `inconclusive` when p >= 0.05.
-        verdict: Cat = "category",
+        verdict: Cat = "category" in fit::verdict_names(),
         /// Mean over replicas of per-replica fits of the first parameter.
         rep_p1_mean: Option<f64> = "1",
         /// Their standard deviation.
         rep_p1_sd: Option<f64> = "1",
         /// Replicas fitted (at least 10 tail samples each).
-        rep_n: u64 = "count",
+        rep_n: i64 = "count",
         /// `ok`, `too_few`, `bound_hit` or `no_converge`.
-        status: Cat = "category",
+        status: Cat = "category" in fit::FitStatus::NAMES,
     }
 }
 
@@ -225,7 +226,7 @@ crate::table! {
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Membranes in the sample (over replicas).
-        n: u64 = "count",
+        n: i64 = "count",
         /// Mean reduced area.
         reduced_area_mean: f64 = "1",
         /// Standard deviation of the reduced area.
@@ -249,7 +250,7 @@ crate::table! {
         /// Upper bin edge.
         x_hi: f64 = "1",
         /// Membranes in the bin.
-        count: u64 = "count",
+        count: i64 = "count",
         /// Probability density.
         density: f64 = "1",
     }
@@ -259,7 +260,7 @@ crate::table! {
     /// `bulk_modulus`: K from the compression protocol, per grid point.
     pub struct BulkModulus / BulkModulusRow ("bulk_modulus", "one row per grid point with a compression") {
         /// Replicas with a bulk modulus.
-        n_replicas: u32 = "count",
+        n_replicas: i32 = "count",
         /// P*l0 of the compression (the last of the schedule).
         p_l0: Option<f64> = "F",
         /// Mean K = -V dp_w/dV.

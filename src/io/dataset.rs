@@ -1,20 +1,13 @@
-//! The dataset directory as a whole: its plan, its manifest, and which replicas are done.
-//!
-//! ```text
-//! <out>/_plan.json                         the expanded plan (every replica's parameters)
-//! <out>/_manifest.json                     plan hash, provenance, status of every replica
-//! <out>/data/<table>/part-<replica_id>.parquet
-//! ```
-//!
-//! A replica is done when every table it writes is on disk; `replicas` is written last, so its
-//! file marks the replica as finished. Everything here reads files only.
+//! The dataset directory as a whole: its plan, manifest and data dictionary, which replicas
+//! are done, and reading a replica's tables wherever they are. Storage itself (staging,
+//! commits, compaction, integrity, locks) is [`super::store`].
 
-use super::schema::{DataTable, Replicas};
-use super::{IoError, part_path, read, write_atomic};
+use super::schema::{ColumnDef, DataTable, Table, replica_table_columns};
+use super::store::{self, ReplicaState, StoreState, Verify};
+use super::{IoError, write_atomic};
 use crate::params::RecordParams;
 use crate::sweep::{Plan, ReplicaJob};
 use serde_json::json;
-use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Tables a job writes, in write order.
@@ -30,61 +23,6 @@ pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
         .collect()
 }
 
-/// True when every table the job needs is on disk.
-pub fn is_done(out: &Path, job: &ReplicaJob, record: &RecordParams) -> bool {
-    tables_for(job, record)
-        .iter()
-        .all(|t| part_path(out, *t, &job.id).exists())
-}
-
-/// How a written replica ended, from its `replicas` file.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct ReplicaStatus {
-    /// `done` or `failed`.
-    pub status: String,
-    /// The stop reason's short name.
-    pub stop: String,
-}
-
-impl ReplicaStatus {
-    /// Status `done`.
-    pub fn is_done(&self) -> bool {
-        self.status == "done"
-    }
-}
-
-/// Status of every replica of `plan` that has a `replicas` file in `out`, by replica id.
-pub fn replica_statuses(
-    out: &Path,
-    plan: &Plan,
-) -> Result<BTreeMap<String, ReplicaStatus>, IoError> {
-    let wanted: BTreeSet<&str> = plan.replicas.iter().map(|j| j.id.as_str()).collect();
-    let mut m = BTreeMap::new();
-    for p in read::part_files(out, DataTable::Replicas)? {
-        let Some(id) = read::part_id(&p) else {
-            continue;
-        };
-        if !wanted.contains(id.as_str()) {
-            continue;
-        }
-        let r: Replicas = read::read(&p)?;
-        let (Some(status), Some(stop)) = (r.status.first(), r.stop.first()) else {
-            return Err(IoError::Format {
-                path: p,
-                message: "a replicas file without a row".into(),
-            });
-        };
-        m.insert(
-            id,
-            ReplicaStatus {
-                status: status.0.clone(),
-                stop: stop.0.clone(),
-            },
-        );
-    }
-    Ok(m)
-}
-
 /// Reads the plan of `out` back (written by `run`).
 pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
     let p = out.join("_plan.json");
@@ -98,23 +36,101 @@ pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
     })
 }
 
-/// Writes `_plan.json` (the expanded plan) and `_manifest.json` (status of every replica).
-pub fn write_plan_and_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
-    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
-    write_atomic(&out.join("_plan.json"), &plan_json)?;
-    write_manifest(out, plan, git)
+/// Checks that `out` may hold `plan`: a directory belongs to one sweep (its name); the same
+/// sweep with more or fewer axis values may replace its plan (finished replicas keep their ids).
+pub fn check_owner(out: &Path, plan: &Plan) -> Result<(), IoError> {
+    let p = out.join("_plan.json");
+    if !p.exists() {
+        return Ok(());
+    }
+    match load_plan(out) {
+        Ok(old) if old.name != plan.name => Err(IoError::Format {
+            path: p,
+            message: format!(
+                "this directory holds sweep '{}', not '{}': give another --out",
+                old.name, plan.name
+            ),
+        }),
+        Ok(_) => Ok(()),
+        // a damaged plan is rewritten: the data's own records say what they are
+        Err(_) => Ok(()),
+    }
 }
 
-/// Rewrites `_manifest.json` from the files on disk.
-pub fn write_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
-    let st = replica_statuses(out, plan)?;
+/// Writes `_plan.json` (durably) and `_schema.json`.
+pub fn write_plan(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
+    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
+    write_atomic(&out.join("_plan.json"), &plan_json)?;
+    let schema = schema_json(plan, git);
+    store::write_file(
+        &out.join("_schema.json"),
+        serde_json::to_string_pretty(&schema).expect("json").as_bytes(),
+        false,
+    )
+}
+
+fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
+    cols.iter()
+        .map(|c| {
+            json!({
+                "name": c.name,
+                "type": c.data_type.to_string(),
+                "nullable": c.nullable,
+                "unit": c.unit,
+                "doc": c.doc,
+                "values": c.values,
+            })
+        })
+        .collect()
+}
+
+/// The data dictionary of a dataset (`_schema.json`): every table with every column's type,
+/// unit and meaning, and the dataset's provenance.
+pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
+    use super::agg_schema::{AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, TailFits};
+    let mut tables = serde_json::Map::new();
+    for t in DataTable::ALL {
+        tables.insert(
+            format!("data/{}", t.name()),
+            json!({ "row": t.row(), "columns": columns_json(&replica_table_columns(t.columns())) }),
+        );
+    }
+    let point = super::schema::point_column_defs();
+    let agg = |own: Vec<Vec<ColumnDef>>| {
+        let mut v = point.clone();
+        v.extend(own.into_iter().flatten());
+        columns_json(&v)
+    };
+    for (name, row, cols) in [
+        (Curves::NAME, Curves::ROW, agg(vec![Curves::columns()])),
+        (ForceHist::NAME, ForceHist::ROW, agg(vec![FitGroups::columns(), ForceHist::columns()])),
+        (TailFits::NAME, TailFits::ROW, agg(vec![FitGroups::columns(), TailFits::columns()])),
+        (AreaDist::NAME, AreaDist::ROW, agg(vec![AreaDist::columns()])),
+        (AreaHist::NAME, AreaHist::ROW, agg(vec![AreaHist::columns()])),
+        (BulkModulus::NAME, BulkModulus::ROW, agg(vec![BulkModulus::columns()])),
+    ] {
+        tables.insert(format!("agg/{name}"), json!({ "row": row, "columns": cols }));
+    }
+    json!({
+        "sweep": plan.name,
+        "plan_hash": plan.hash,
+        "engine_version": env!("CARGO_PKG_VERSION"),
+        "physics_version": crate::PHYSICS_VERSION,
+        "git_commit": git,
+        "tables": tables,
+    })
+}
+
+/// Rewrites `_manifest.json` from the store's state.
+pub fn write_manifest(out: &Path, plan: &Plan, state: &StoreState, git: &str) -> Result<(), IoError> {
     let reps: Vec<_> = plan
         .replicas
         .iter()
         .map(|j| {
-            let (status, stop) = match st.get(&j.id) {
-                Some(s) if is_done(out, j, &plan.record) => (s.status.clone(), s.stop.clone()),
-                _ => ("pending".to_string(), String::new()),
+            let (status, stop) = match state.replicas.get(&j.id) {
+                Some(ReplicaState::Damaged { .. }) => ("damaged", ""),
+                Some(s) => (s.status().unwrap_or("pending"), s.stop().unwrap_or("")),
+                None => ("pending", ""),
             };
             json!({ "index": j.index, "id": j.id, "point": j.point, "seed_index": j.seed_index, "seed": j.scene.seed, "status": status, "stop": stop, "axes": j.axis_values })
         })
@@ -130,29 +146,18 @@ pub fn write_manifest(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError>
         "done": count("done"),
         "failed": count("failed"),
         "pending": count("pending"),
+        "damaged": count("damaged"),
+        "commits": state.commits.len(),
         "replicas": reps,
     });
-    write_atomic(
+    store::write_file(
         &out.join("_manifest.json"),
         serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
+        false,
     )
 }
 
-/// Part files under `out` whose replica is not in `plan`.
-pub fn orphans(out: &Path, plan: &Plan) -> Result<Vec<PathBuf>, IoError> {
-    let ids: BTreeSet<&str> = plan.replicas.iter().map(|j| j.id.as_str()).collect();
-    let mut v = Vec::new();
-    for t in DataTable::ALL {
-        for p in read::part_files(out, t)? {
-            if read::part_id(&p).is_none_or(|id| !ids.contains(id.as_str())) {
-                v.push(p);
-            }
-        }
-    }
-    Ok(v)
-}
-
-/// Done, failed and pending replicas of the sweep in `out` (from `_plan.json` and the files).
+/// Done, failed, pending and damaged replicas of the sweep in `out`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StatusReport {
     /// Sweep name.
@@ -165,49 +170,153 @@ pub struct StatusReport {
     pub failed: usize,
     /// Not written.
     pub pending: usize,
+    /// Written, finished, not yet compacted (in `_staging`).
+    pub staged: usize,
     /// Failed replicas: id and stop reason.
     pub failures: Vec<(String, String)>,
-    /// Part files of replicas not in the plan.
+    /// Damaged replicas: id, file and what is wrong.
+    pub damaged: Vec<(String, PathBuf, String)>,
+    /// Compacted file sets.
+    pub commits: usize,
+    /// Replicas in the store that are not in the plan.
     pub orphans: usize,
-    /// Leftover temporary files of interrupted writes.
+    /// Files under `data/` that no commit lists.
+    pub foreign: Vec<PathBuf>,
+    /// Temporary files of interrupted or running writes.
     pub temporaries: usize,
+    /// Writers running now: `writer (pid on host)`.
+    pub writers: Vec<String>,
 }
 
-/// The status of the dataset in `out`.
-pub fn status(out: &Path) -> Result<StatusReport, IoError> {
+/// The status of the dataset in `out` (reads only; `verify` says how thoroughly).
+pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
     let plan = load_plan(out)?;
-    let st = replica_statuses(out, &plan)?;
+    let st = store::scan(out, &plan, verify)?;
     let mut r = StatusReport {
         sweep: plan.name.clone(),
         planned: plan.replicas.len(),
         done: 0,
         failed: 0,
         pending: 0,
+        staged: 0,
         failures: Vec::new(),
-        orphans: orphans(out, &plan)?.len(),
-        temporaries: 0,
+        damaged: Vec::new(),
+        commits: st.commits.len(),
+        orphans: st.orphans,
+        foreign: st.foreign.clone(),
+        temporaries: st.temporaries,
+        writers: store::live_writers(out)
+            .into_iter()
+            .map(|w| format!("{} (pid {} on {})", w.writer, w.pid, w.host))
+            .collect(),
     };
     for j in &plan.replicas {
-        match st.get(&j.id) {
-            Some(s) if is_done(out, j, &plan.record) => {
-                if s.is_done() {
+        match &st.replicas[&j.id] {
+            ReplicaState::Pending => r.pending += 1,
+            ReplicaState::Damaged { file, reason } => {
+                r.damaged.push((j.id.clone(), file.clone(), reason.clone()))
+            }
+            s => {
+                if matches!(s, ReplicaState::Staged { .. }) {
+                    r.staged += 1;
+                }
+                if s.status() == Some("done") {
                     r.done += 1;
                 } else {
                     r.failed += 1;
-                    r.failures.push((j.id.clone(), s.stop.clone()));
+                    r.failures.push((j.id.clone(), s.stop().unwrap_or("").to_string()));
                 }
             }
-            _ => r.pending += 1,
-        }
-    }
-    for t in DataTable::ALL {
-        let d = out.join("data").join(t.name());
-        if let Ok(rd) = std::fs::read_dir(&d) {
-            r.temporaries += rd
-                .filter_map(Result::ok)
-                .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
-                .count();
         }
     }
     Ok(r)
+}
+
+/// A dataset opened for reading: its plan, and where every replica's rows are.
+pub struct Dataset {
+    /// Directory.
+    pub dir: PathBuf,
+    /// The plan.
+    pub plan: Plan,
+    /// The store's state.
+    pub state: StoreState,
+}
+
+impl Dataset {
+    /// Opens `dir` (checks file presence and sizes; `verify` to check every hash too).
+    pub fn open(dir: &Path, verify: Verify) -> Result<Dataset, IoError> {
+        let plan = load_plan(dir)?;
+        let state = store::scan(dir, &plan, verify)?;
+        Ok(Dataset {
+            dir: dir.to_path_buf(),
+            plan,
+            state,
+        })
+    }
+
+    /// The state of a replica.
+    pub fn state(&self, job: &ReplicaJob) -> &ReplicaState {
+        &self.state.replicas[&job.id]
+    }
+
+    /// A replica's rows of table `T` (`None`: not written, or the replica did not record that
+    /// table).
+    pub fn read<T: Table>(&self, job: &ReplicaJob, table: DataTable) -> Result<Option<T>, IoError> {
+        match store::read_replica_batch(&self.dir, &self.state, job, table)? {
+            Some(b) => Ok(Some(T::from_batch(&b, &self.dir.join("data").join(table.name()))?)),
+            None => Ok(None),
+        }
+    }
+}
+
+impl Dataset {
+    /// Calls `f` with every finished, intact replica of the plan and its batches of `tables`
+    /// (the tables it wrote), reading each compacted file once; replicas come commit by commit
+    /// (then the staged ones), not in plan order.
+    pub fn for_each<F>(&self, tables: &[DataTable], mut f: F) -> Result<(), IoError>
+    where
+        F: FnMut(&ReplicaJob, &std::collections::BTreeMap<DataTable, arrow_array::RecordBatch>) -> Result<(), IoError>,
+    {
+        use std::collections::BTreeMap;
+        let jobs: BTreeMap<&str, &ReplicaJob> =
+            self.plan.replicas.iter().map(|j| (j.id.as_str(), j)).collect();
+        for c in self.state.commits.values() {
+            let mut files: BTreeMap<DataTable, arrow_array::RecordBatch> = BTreeMap::new();
+            for t in tables {
+                if let Some(cf) = c.files.get(t.name()) {
+                    let p = self.dir.join("data").join(t.name()).join(&cf.file);
+                    files.insert(*t, super::read::read_table(&p)?);
+                }
+            }
+            for (k, r) in c.replicas.iter().enumerate() {
+                let Some(job) = jobs.get(r.replica_id.as_str()) else {
+                    continue;
+                };
+                if !matches!(self.state.replicas.get(&r.replica_id), Some(ReplicaState::Committed { .. })) {
+                    continue;
+                }
+                let mut mine = BTreeMap::new();
+                for (t, b) in &files {
+                    if r.rows.contains_key(t.name()) {
+                        let range = c.range(k, t.name());
+                        mine.insert(*t, b.slice(range.start, range.len()));
+                    }
+                }
+                f(job, &mine)?;
+            }
+        }
+        for j in &self.plan.replicas {
+            if !matches!(self.state.replicas.get(&j.id), Some(ReplicaState::Staged { .. })) {
+                continue;
+            }
+            let mut mine = BTreeMap::new();
+            for t in tables {
+                if let Some(b) = store::read_replica_batch(&self.dir, &self.state, j, *t)? {
+                    mine.insert(*t, b);
+                }
+            }
+            f(j, &mine)?;
+        }
+        Ok(())
+    }
 }

@@ -13,6 +13,7 @@ pub mod agg_schema;
 pub mod dataset;
 pub mod read;
 pub mod schema;
+pub mod store;
 pub mod tables;
 
 use std::fs::{self, File};

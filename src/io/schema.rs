@@ -9,20 +9,20 @@
 //! registry key that is a column); every aggregate table starts with the [grid point
 //! columns](point_columns) (`point` and the parameter columns without `seed`).
 //!
-//! Column element types: `u32`, `u64`, `i64`, `f64`, `Option<f64>` (nullable), `bool`,
-//! `String` (text), [`Cat`] (dictionary-encoded text, a categorical in pandas and Polars) and
-//! [`Utc`] (microseconds since the Unix epoch, UTC).
+//! Column element types: `i32`, `i64` (indices and counts are signed, so that differences do
+//! not wrap in pandas, Polars or DuckDB), `f64`, `Option<f64>` (nullable), `bool`, `String`
+//! (text), [`Cat`] (a categorical: dictionary-encoded with the column's fixed list of values, the
+//! same dictionary in every file, so that readers unify files) and [`Utc`] (microseconds since
+//! the Unix epoch, UTC).
 
 use super::IoError;
 use crate::params::registry::{self, AnyKey, Kind, Value};
 use crate::sweep::ReplicaJob;
 use arrow_array::cast::AsArray;
-use arrow_array::types::{
-    Float64Type, Int32Type, Int64Type, TimestampMicrosecondType, UInt32Type, UInt64Type,
-};
+use arrow_array::types::{Float64Type, Int32Type, Int64Type, TimestampMicrosecondType};
 use arrow_array::{
-    Array, ArrayRef, BooleanArray, DictionaryArray, Float64Array, Int64Array, RecordBatch,
-    StringArray, TimestampMicrosecondArray, UInt32Array, UInt64Array,
+    Array, ArrayRef, BooleanArray, DictionaryArray, Float64Array, Int32Array, Int64Array,
+    RecordBatch, StringArray, TimestampMicrosecondArray,
 };
 use arrow_schema::{DataType, Field, Schema, TimeUnit};
 use serde::Serialize;
@@ -73,6 +73,10 @@ pub trait ColumnType: Sized + Clone {
     const NULLABLE: bool = false;
     /// The column as an Arrow array.
     fn to_array(v: &[Self]) -> ArrayRef;
+    /// The column as an Arrow array, given the column's fixed values (used by [`Cat`]).
+    fn to_array_in(v: &[Self], _values: Option<&[&str]>) -> ArrayRef {
+        Self::to_array(v)
+    }
     /// The column from an Arrow array; `None` when the array has another type (or nulls where
     /// the type has none).
     fn from_array(a: &dyn Array) -> Option<Vec<Self>>;
@@ -94,8 +98,7 @@ macro_rules! primitive {
         }
     };
 }
-primitive!(u32, UInt32Type, UInt32Array, DataType::UInt32);
-primitive!(u64, UInt64Type, UInt64Array, DataType::UInt64);
+primitive!(i32, Int32Type, Int32Array, DataType::Int32);
 primitive!(i64, Int64Type, Int64Array, DataType::Int64);
 primitive!(f64, Float64Type, Float64Array, DataType::Float64);
 
@@ -161,13 +164,43 @@ impl ColumnType for String {
     }
 }
 
+/// A dictionary array whose dictionary is `values` (in that order), whatever the data holds.
+pub fn dictionary(v: &[&str], values: &[&str]) -> ArrayRef {
+    let keys: Vec<i32> = v
+        .iter()
+        .map(|x| {
+            values
+                .iter()
+                .position(|d| d == x)
+                .unwrap_or_else(|| panic!("'{x}' is not among the column's values {values:?}")) as i32
+        })
+        .collect();
+    let dict = StringArray::from_iter_values(values);
+    Arc::new(
+        DictionaryArray::<Int32Type>::try_new(Int32Array::from(keys), Arc::new(dict))
+            .expect("keys index the dictionary"),
+    )
+}
+
 impl ColumnType for Cat {
     fn data_type() -> DataType {
         DataType::Dictionary(Box::new(DataType::Int32), Box::new(DataType::Utf8))
     }
     fn to_array(v: &[Self]) -> ArrayRef {
-        let a: DictionaryArray<Int32Type> = v.iter().map(|c| c.0.as_str()).collect();
-        Arc::new(a)
+        // the values in order of first appearance (only for tables without fixed values)
+        let mut values: Vec<&str> = Vec::new();
+        for c in v {
+            if !values.contains(&c.as_str()) {
+                values.push(c.as_str());
+            }
+        }
+        Self::to_array_in(v, Some(&values))
+    }
+    fn to_array_in(v: &[Self], values: Option<&[&str]>) -> ArrayRef {
+        match values {
+            Some(values) => dictionary(&v.iter().map(|c| c.as_str()).collect::<Vec<_>>(), values),
+            None => Self::to_array(v),
+        }
     }
     fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
         texts(a).map(|v| v.into_iter().map(Cat).collect())
@@ -208,6 +241,8 @@ pub struct ColumnDef {
     pub unit: &'static str,
     /// Meaning.
     pub doc: String,
+    /// The values of a categorical column (its dictionary, in every file).
+    pub values: Option<Vec<&'static str>>,
 }
 
 impl ColumnDef {
@@ -266,10 +301,12 @@ pub fn column<T: ColumnType>(b: &RecordBatch, name: &str, path: &Path) -> Result
 /// ...") { /// doc  field: type = "unit", ... } }`.
 #[macro_export]
 macro_rules! table {
+    (@values) => { None::<Vec<&'static str>> };
+    (@values $values:expr) => { Some(Vec::from($values)) };
     (
         $(#[$m:meta])*
         pub struct $name:ident / $row:ident ($tname:literal, $what:literal) {
-            $( $(#[doc = $doc:literal])+ $field:ident : $ty:ty = $unit:literal, )*
+            $( $(#[doc = $doc:literal])+ $field:ident : $ty:ty = $unit:literal $(in $values:expr)?, )*
         }
     ) => {
         $(#[$m])*
@@ -306,6 +343,7 @@ macro_rules! table {
                     nullable: <$ty as ColumnType>::NULLABLE,
                     unit: $unit,
                     doc: concat!($($doc),+).trim().replace("  ", " "),
+                    values: $crate::table!(@values $($values)?),
                 }, )*]
             }
             #[allow(unreachable_code, reason = "a table always has columns; the fallback is for the macro")]
@@ -315,7 +353,10 @@ macro_rules! table {
             }
             fn arrays(&self) -> Vec<arrow_array::ArrayRef> {
                 use $crate::io::schema::ColumnType;
-                vec![$( <$ty as ColumnType>::to_array(&self.$field), )*]
+                vec![$( <$ty as ColumnType>::to_array_in(
+                    &self.$field,
+                    $crate::table!(@values $($values)?).as_deref(),
+                ), )*]
             }
             fn from_batch(
                 b: &arrow_array::RecordBatch,
@@ -397,25 +438,25 @@ crate::table! {
     /// The `replicas` table: how each replica ended.
     pub struct Replicas / ReplicasRow ("replicas", "one row per replica") {
         /// `done` or `failed`.
-        status: Cat = "category",
+        status: Cat = "category" in ["done", "failed"],
         /// Stop reason: converged, max_steps, ramped, burst, tangled, diverged, placement.
-        stop: Cat = "category",
+        stop: Cat = "category" in replica_stops(),
         /// The stop reason with its message.
         stop_message: String = "text",
         /// Records written.
-        n_records: u32 = "count",
+        n_records: i32 = "count",
         /// Relaxations that ran out of steps.
-        n_unconverged: u32 = "count",
+        n_unconverged: i32 = "count",
         /// Integration steps in total.
-        total_steps: u64 = "count",
+        total_steps: i64 = "count",
         /// Integration steps times points.
-        point_steps: u64 = "count",
+        point_steps: i64 = "count",
         /// P*l0 at which a fatal stop happened.
         failed_at_p_l0: Option<f64> = "F",
         /// Bulk modulus K = -V dp_w/dV of the compression protocol.
         bulk_modulus: Option<f64> = "F/r0",
         /// The engine's physics version.
-        physics_version: u32 = "version",
+        physics_version: i32 = "version",
         /// Wall-clock seconds of the simulation (timing: differs between reruns).
         wall_time_s: f64 = "s",
         /// When the replica finished (timing: differs between reruns).
@@ -427,9 +468,9 @@ crate::table! {
     /// The `steps` table: one row per recorded pressure step.
     pub struct Steps / StepsRow ("steps", "one row per record") {
         /// Position in the record sequence (0, 1, ...).
-        step: u32 = "index",
+        step: i32 = "index",
         /// `inflate` or `compress`.
-        stage: Cat = "category",
+        stage: Cat = "category" in crate::protocol::Stage::NAMES,
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Box side at this record (L, or L(1 -+ dL/L) while compressing).
@@ -461,15 +502,15 @@ crate::table! {
         /// Mean wall contacts per membrane.
         z_wall: f64 = "wall contacts/membrane",
         /// Contacting membrane pairs.
-        n_contacts: u32 = "count",
+        n_contacts: i32 = "count",
         /// Mean contact force magnitude (0 without contacts).
         f_contact_mean: f64 = "F",
         /// Largest point force (how far from balance).
         residual: f64 = "F",
         /// Integration steps spent reaching this record.
-        relax_steps: u64 = "count",
+        relax_steps: i64 = "count",
         /// Why the relaxation stopped: converged, max_steps or ramped.
-        stop: Cat = "category",
+        stop: Cat = "category" in crate::relax::StopReason::RECORD_NAMES,
         /// Total energy (law area only; law l0 has none).
         energy: Option<f64> = "F*r0",
         /// Springs + contacts + walls energy.
@@ -485,11 +526,11 @@ crate::table! {
     /// The `membranes` table: one row per record and membrane.
     pub struct Membranes / MembranesRow ("membranes", "one row per record and membrane") {
         /// Record index (as in steps).
-        step: u32 = "index",
+        step: i32 = "index",
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Membrane index.
-        membrane: u32 = "index",
+        membrane: i32 = "index",
         /// Shoelace area a_i.
         area: f64 = "r0^2",
         /// Perimeter.
@@ -501,9 +542,9 @@ crate::table! {
         /// Area centroid, y.
         cy: f64 = "r0",
         /// Membranes it touches.
-        n_contacts: u32 = "count",
+        n_contacts: i32 = "count",
         /// Walls it touches (0-4).
-        n_wall_contacts: u32 = "count",
+        n_wall_contacts: i32 = "count",
         /// Predicted mean contact force F_a = abs(f(P, r_i)) / Z with r_i = sqrt(a_i / pi); null when Z = 0.
         f_a: Option<f64> = "F",
     }
@@ -514,15 +555,15 @@ crate::table! {
     /// membrane j exerts on membrane i).
     pub struct Contacts / ContactsRow ("contacts", "one row per record and contacting membrane pair") {
         /// Record index (as in steps).
-        step: u32 = "index",
+        step: i32 = "index",
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Z of the record.
         z: f64 = "contacts/membrane",
         /// First membrane (i < j).
-        i: u32 = "index",
+        i: i32 = "index",
         /// Second membrane.
-        j: u32 = "index",
+        j: i32 = "index",
         /// Force of j on i, x.
         fx: f64 = "F",
         /// Force of j on i, y.
@@ -534,7 +575,7 @@ crate::table! {
         /// Component across the centroid line (signed).
         f_tangential: f64 = "F",
         /// Active contact terms (point pairs for high, point-polygon terms for zero).
-        terms: u32 = "count",
+        terms: i32 = "count",
     }
 }
 
@@ -542,13 +583,13 @@ crate::table! {
     /// The `snapshots` table: point positions at chosen records.
     pub struct Snapshots / SnapshotsRow ("snapshots", "one row per snapshot and point") {
         /// Record index (as in steps).
-        step: u32 = "index",
+        step: i32 = "index",
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Membrane index.
-        membrane: u32 = "index",
+        membrane: i32 = "index",
         /// Point index on its membrane (counter-clockwise).
-        vertex: u32 = "index",
+        vertex: i32 = "index",
         /// Position, x.
         x: f64 = "r0",
         /// Position, y.
@@ -556,14 +597,22 @@ crate::table! {
     }
 }
 
+/// The stop reasons of a replica: every stop reason, and `placement` (could not start).
+pub fn replica_stops() -> Vec<&'static str> {
+    let mut v = crate::relax::StopReason::RECORD_NAMES.to_vec();
+    v.extend_from_slice(crate::relax::StopReason::FATAL_NAMES);
+    v.push("placement");
+    v
+}
+
 /// The column type of a registry key.
 fn key_type(k: AnyKey) -> (DataType, bool) {
     match k.kind() {
         Kind::Int { hi, .. } | Kind::OptInt { hi, .. } => {
-            let t = if hi <= u32::MAX as i64 {
-                DataType::UInt32
+            let t = if hi <= i32::MAX as i64 {
+                DataType::Int32
             } else {
-                DataType::UInt64
+                DataType::Int64
             };
             (t, matches!(k.kind(), Kind::OptInt { .. }))
         }
@@ -588,16 +637,16 @@ fn key_array(k: AnyKey, jobs: &[&ReplicaJob]) -> ArrayRef {
             .collect()
     };
     match key_type(k).0 {
-        DataType::UInt32 => Arc::new(UInt32Array::from(
+        DataType::Int32 => Arc::new(Int32Array::from(
             ints(&vals)
                 .into_iter()
-                .map(|i| i.map(|i| i as u32))
+                .map(|i| i.map(|i| i as i32))
                 .collect::<Vec<_>>(),
         )),
-        DataType::UInt64 => Arc::new(UInt64Array::from(
+        DataType::Int64 => Arc::new(Int64Array::from(
             ints(&vals)
                 .into_iter()
-                .map(|i| i.map(|i| i as u64))
+                .map(|i| i)
                 .collect::<Vec<_>>(),
         )),
         DataType::Boolean => Arc::new(BooleanArray::from(
@@ -615,14 +664,17 @@ fn key_array(k: AnyKey, jobs: &[&ReplicaJob]) -> ArrayRef {
                 .collect::<Vec<_>>(),
         )),
         _ => {
-            let a: DictionaryArray<Int32Type> = vals
+            let names: Vec<&str> = vals
                 .iter()
                 .map(|v| match v {
                     Value::Choice(s) => *s,
                     _ => "",
                 })
                 .collect();
-            Arc::new(a)
+            match k.kind() {
+                Kind::Choice(all) => dictionary(&names, all),
+                _ => unreachable!("only choices are categorical"),
+            }
         }
     }
 }
@@ -635,6 +687,10 @@ fn key_def(k: AnyKey) -> ColumnDef {
         nullable,
         unit: k.unit(),
         doc: format!("Parameter `{}`: {}", k.dotted(), k.doc()),
+        values: match k.kind() {
+            Kind::Choice(all) => Some(all.to_vec()),
+            _ => None,
+        },
     }
 }
 
@@ -647,24 +703,25 @@ pub fn identity_columns() -> Vec<ColumnDef> {
         nullable: false,
         unit,
         doc: doc.to_string(),
+        values: None,
     };
     vec![
         def(
             "replica_id",
-            Cat::data_type(),
-            "category",
+            DataType::Utf8,
+            "text",
             "Content id of the replica: a hash of every parameter, its seed and the physics version.",
         ),
-        def("sweep", Cat::data_type(), "category", "Name of the sweep."),
+        def("sweep", DataType::Utf8, "text", "Name of the sweep."),
         def(
             "point",
-            DataType::UInt32,
+            DataType::Int32,
             "index",
             "Grid point of the sweep (every parameter but the seed).",
         ),
         def(
             "seed_index",
-            DataType::UInt32,
+            DataType::Int32,
             "index",
             "Which seed of its grid point (0, 1, ...).",
         ),
@@ -684,10 +741,10 @@ pub fn replica_table_columns(own: Vec<ColumnDef>) -> Vec<ColumnDef> {
 pub fn parameter_columns(job: &ReplicaJob, sweep: &str, n: usize) -> Vec<ArrayRef> {
     let refs = vec![job; n];
     let mut v: Vec<ArrayRef> = vec![
-        Cat::to_array(&vec![Cat(job.id.clone()); n]),
-        Cat::to_array(&vec![Cat(sweep.to_string()); n]),
-        u32::to_array(&vec![job.point as u32; n]),
-        u32::to_array(&vec![job.seed_index; n]),
+        String::to_array(&vec![job.id.clone(); n]),
+        String::to_array(&vec![sweep.to_string(); n]),
+        i32::to_array(&vec![job.point as i32; n]),
+        i32::to_array(&vec![job.seed_index as i32; n]),
     ];
     v.extend(registry::columns().map(|k| key_array(k, &refs)));
     v
@@ -698,10 +755,11 @@ pub fn parameter_columns(job: &ReplicaJob, sweep: &str, n: usize) -> Vec<ArrayRe
 pub fn point_column_defs() -> Vec<ColumnDef> {
     let mut v = vec![ColumnDef {
         name: "point",
-        data_type: DataType::UInt32,
+        data_type: DataType::Int32,
         nullable: false,
         unit: "index",
         doc: "Grid point of the sweep (every parameter but the seed).".into(),
+        values: None,
     }];
     v.extend(
         registry::columns()
@@ -713,8 +771,8 @@ pub fn point_column_defs() -> Vec<ColumnDef> {
 
 /// The grid-point columns of one row per entry of `jobs` (any replica of each row's point).
 pub fn point_columns(jobs: &[&ReplicaJob]) -> Vec<ArrayRef> {
-    let mut v: Vec<ArrayRef> = vec![u32::to_array(
-        &jobs.iter().map(|j| j.point as u32).collect::<Vec<_>>(),
+    let mut v: Vec<ArrayRef> = vec![i32::to_array(
+        &jobs.iter().map(|j| j.point as i32).collect::<Vec<_>>(),
     )];
     v.extend(
         registry::columns()
@@ -910,7 +968,7 @@ mod tests {
         let e = Steps::from_batch(&wrong, Path::new("x.parquet")).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "x.parquet: column 'step' has type Float64, expected UInt32"
+            "x.parquet: column 'step' has type Float64, expected Int32"
         );
     }
 }

@@ -69,7 +69,7 @@ impl StepsRow {
     pub fn from_record(r: &StepRecord, replica_failed: bool) -> Self {
         let o = &r.obs;
         StepsRow {
-            step: r.step,
+            step: r.step as i32,
             stage: Cat(r.stage.to_string()),
             p_l0: r.p_l0,
             box_current: r.box_size,
@@ -86,10 +86,10 @@ impl StepsRow {
             area_mean: o.area_mean,
             z: o.z,
             z_wall: o.z_wall,
-            n_contacts: o.n_contacts,
+            n_contacts: o.n_contacts as i32,
             f_contact_mean: o.f_contact_mean,
             residual: o.residual,
-            relax_steps: r.relax_steps,
+            relax_steps: r.relax_steps as i64,
             stop: Cat::from(r.stop.name()),
             energy: o.energy,
             energy_elastic: o.energy_elastic,
@@ -118,13 +118,13 @@ pub fn replicas_table(o: &ReplicaOutput) -> Replicas {
         status: Cat::from(o.status()),
         stop: Cat::from(o.stop_name()),
         stop_message: o.stop_message(),
-        n_records: o.records.len() as u32,
-        n_unconverged: sum.map_or(0, |s| s.n_unconverged),
-        total_steps: sum.map_or(0, |s| s.total_steps),
-        point_steps: sum.map_or(0, |s| s.point_steps),
+        n_records: o.records.len() as i32,
+        n_unconverged: sum.map_or(0, |s| s.n_unconverged as i32),
+        total_steps: sum.map_or(0, |s| s.total_steps as i64),
+        point_steps: sum.map_or(0, |s| s.point_steps as i64),
         failed_at_p_l0: sum.and_then(|s| s.failed_at_p_l0),
         bulk_modulus: sum.and_then(|s| s.bulk_modulus),
-        physics_version: crate::PHYSICS_VERSION,
+        physics_version: crate::PHYSICS_VERSION as i32,
         wall_time_s: o.wall_time_s,
         finished_at: Utc(o.finished_at_us),
     });
@@ -147,16 +147,16 @@ pub fn membranes_table(o: &ReplicaOutput) -> Membranes {
     for r in &o.records {
         for m in &r.obs.membranes {
             t.push(MembranesRow {
-                step: r.step,
+                step: r.step as i32,
                 p_l0: r.p_l0,
-                membrane: m.membrane,
+                membrane: m.membrane as i32,
                 area: m.area,
                 perimeter: m.perimeter,
                 reduced_area: m.reduced_area,
                 cx: m.cx,
                 cy: m.cy,
-                n_contacts: m.n_contacts,
-                n_wall_contacts: m.n_wall_contacts,
+                n_contacts: m.n_contacts as i32,
+                n_wall_contacts: m.n_wall_contacts as i32,
                 f_a: m.f_a,
             });
         }
@@ -170,17 +170,17 @@ pub fn contacts_table(o: &ReplicaOutput) -> Contacts {
     for r in &o.records {
         for k in &r.obs.contacts {
             t.push(ContactsRow {
-                step: r.step,
+                step: r.step as i32,
                 p_l0: r.p_l0,
                 z: r.obs.z,
-                i: k.i,
-                j: k.j,
+                i: k.i as i32,
+                j: k.j as i32,
                 fx: k.fx,
                 fy: k.fy,
                 f: k.f,
                 f_normal: k.f_normal,
                 f_tangential: k.f_tangential,
-                terms: k.terms,
+                terms: k.terms as i32,
             });
         }
     }
@@ -194,10 +194,10 @@ pub fn snapshots_table(o: &ReplicaOutput) -> Snapshots {
     for (s, pl0, pos) in &o.snapshots {
         for (i, q) in pos.iter().enumerate() {
             t.push(SnapshotsRow {
-                step: *s,
+                step: *s as i32,
                 p_l0: *pl0,
-                membrane: (i / n) as u32,
-                vertex: (i % n) as u32,
+                membrane: (i / n) as i32,
+                vertex: (i % n) as i32,
                 x: q.x,
                 y: q.y,
             });

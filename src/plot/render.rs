@@ -5,9 +5,10 @@
 //! the contact force, with colour bars and the pressure in the caption.
 
 use super::{PlotError, register_font};
-use crate::io::dataset::load_plan;
+use crate::io::dataset::{Dataset, load_plan};
 use crate::io::schema::{Contacts, Membranes, Snapshots, Steps, Table};
-use crate::io::{DataTable, part_path, read};
+use crate::io::store::Verify;
+use crate::io::DataTable;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -25,7 +26,7 @@ pub enum Shade {
 #[derive(Clone, Debug)]
 pub struct Frame {
     /// Record index.
-    pub step: u32,
+    pub step: i32,
     /// Pressure force.
     pub p_l0: f64,
     /// Box side at this record.
@@ -64,8 +65,10 @@ pub fn load_frames(
             ))
         })?,
     };
-    let sp = part_path(dir, DataTable::Snapshots, &job.id);
-    if !sp.exists() {
+    let ds = Dataset::open(dir, Verify::Quick)?;
+    let sp = dir.join("data").join(DataTable::Snapshots.name());
+    let snaps: Option<Snapshots> = ds.read(job, DataTable::Snapshots)?;
+    let Some(snaps) = snaps else {
         return Err(PlotError::Missing(format!(
             "replica {} has no snapshots table ({} missing): {}",
             job.id,
@@ -76,22 +79,11 @@ pub fn load_frames(
                 "the sweep did not record snapshots for it; set [record] snapshots_every and snapshot_seeds"
             }
         )));
-    }
-    let snaps: Snapshots = read::read(&sp)?;
+    };
     let nm = job.scene.n_membranes;
-    let steps: Steps = read::read(&part_path(dir, DataTable::Steps, &job.id))?;
-    let mp = part_path(dir, DataTable::Membranes, &job.id);
-    let mem: Option<Membranes> = if mp.exists() {
-        Some(read::read(&mp)?)
-    } else {
-        None
-    };
-    let cp = part_path(dir, DataTable::Contacts, &job.id);
-    let con: Option<Contacts> = if cp.exists() {
-        Some(read::read(&cp)?)
-    } else {
-        None
-    };
+    let steps: Steps = ds.read(job, DataTable::Steps)?.unwrap_or_default();
+    let mem: Option<Membranes> = ds.read(job, DataTable::Membranes)?;
+    let con: Option<Contacts> = ds.read(job, DataTable::Contacts)?;
     let mut frames = Vec::new();
     let mut i = 0;
     while i < snaps.len() {
@@ -117,13 +109,14 @@ pub fn load_frames(
         if let Some(m) = &mem {
             for r in (0..m.len()).filter(|&r| m.step[r] == step && (m.membrane[r] as usize) < nm) {
                 area[m.membrane[r] as usize] = m.area[r];
-                n_contacts[m.membrane[r] as usize] = m.n_contacts[r];
+                n_contacts[m.membrane[r] as usize] = m.n_contacts[r].max(0) as u32;
             }
         }
         let mut contacts = Vec::new();
         if let Some(c) = &con {
-            for r in (0..c.len()).filter(|&r| c.step[r] == step) {
-                contacts.push((c.i[r], c.j[r], c.f[r]));
+            let ok = |k: i32| k >= 0 && (k as usize) < nm;
+            for r in (0..c.len()).filter(|&r| c.step[r] == step && ok(c.i[r]) && ok(c.j[r])) {
+                contacts.push((c.i[r] as u32, c.j[r] as u32, c.f[r]));
             }
         }
         for (k, r) in rings.iter().enumerate() {
@@ -330,7 +323,7 @@ fn colour_bar<DB: DrawingBackend>(
 }
 
 /// Picks a frame by record index or by the nearest pressure (default: the last inflation record).
-pub fn pick(frames: &[Frame], step: Option<u32>, p_l0: Option<f64>) -> Result<&Frame, PlotError> {
+pub fn pick(frames: &[Frame], step: Option<i32>, p_l0: Option<f64>) -> Result<&Frame, PlotError> {
     if frames.is_empty() {
         return Err(PlotError::Missing(
             "the replica's snapshots table is empty".into(),
