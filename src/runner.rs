@@ -11,11 +11,11 @@ use crate::io::dataset::{check_owner, tables_for, write_manifest, write_plan};
 use crate::io::store::{self, Lock, LockError, ReplicaState, Verify};
 use crate::io::tables::{ReplicaOutput, batch, encode, provenance};
 use crate::io::{DataTable, IoError, check_writable, git_commit};
-use std::collections::BTreeSet;
 use crate::protocol::run_replica;
 use crate::sweep::{Plan, RecordParams, ReplicaJob};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+use std::collections::BTreeSet;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -229,7 +229,14 @@ pub fn write_replica(
         let bytes = encode(&b, &prov, &out.join("_staging").join(&o.job.id))?;
         tables.push((t, b, bytes));
     }
-    store::stage(out, &o.job.id, o.job.index, o.status(), o.stop_name(), &tables)
+    store::stage(
+        out,
+        &o.job.id,
+        o.job.index,
+        o.status(),
+        o.stop_name(),
+        &tables,
+    )
 }
 
 fn fmt_duration(s: f64) -> String {
@@ -275,7 +282,11 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     for d in ["_staging", "_commits", "_locks"]
         .iter()
         .map(|d| out.join(d))
-        .chain(DataTable::ALL.iter().map(|t| out.join("data").join(t.name())))
+        .chain(
+            DataTable::ALL
+                .iter()
+                .map(|t| out.join("data").join(t.name())),
+        )
     {
         check_writable(&d).map_err(|source| RunError::Unwritable {
             dir: out.clone(),
@@ -296,25 +307,39 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     // writer could be reading its replicas).
     let others_live = store::live_writers(out).len() > 1;
     let mut damaged = 0;
+    let mut kept_damaged: BTreeSet<String> = BTreeSet::new();
     for stem in state.damaged_commits.clone() {
         let c = &state.commits[&stem];
-        if !others_live || c.replicas.iter().all(|r| mine.contains(r.replica_id.as_str())) {
+        if !others_live
+            || c.replicas
+                .iter()
+                .all(|r| mine.contains(r.replica_id.as_str()))
+        {
             store::salvage(out, c)?;
+        } else {
+            // another writer may be reading it: leave it, and its damaged replicas, for later
+            kept_damaged.extend(c.replicas.iter().map(|r| r.replica_id.clone()));
         }
     }
     for j in &selected {
-        if matches!(state.replicas.get(&j.id), Some(ReplicaState::Damaged { .. })) {
+        if matches!(
+            state.replicas.get(&j.id),
+            Some(ReplicaState::Damaged { .. })
+        ) {
             damaged += 1;
-            let dir = out.join("_staging").join(&j.id);
-            if dir.exists() && !state.replicas.get(&j.id).is_some_and(|s| matches!(s, ReplicaState::Committed { .. })) {
-                let _ = std::fs::remove_dir_all(&dir);
+            if !kept_damaged.contains(&j.id) {
+                // a damaged staged copy is dropped (a committed one went with its commit)
+                let _ = std::fs::remove_dir_all(out.join("_staging").join(&j.id));
             }
         }
     }
     if opts.force {
         // redo every replica of the selection: take them out of their commits first
         for c in state.commits.values() {
-            if c.replicas.iter().any(|r| mine.contains(r.replica_id.as_str())) {
+            if c.replicas
+                .iter()
+                .any(|r| mine.contains(r.replica_id.as_str()))
+            {
                 store::salvage(out, c)?;
             }
         }
@@ -331,7 +356,11 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             Some(ReplicaState::Staged { .. } | ReplicaState::Committed { .. })
         )
     };
-    let todo: Vec<&ReplicaJob> = selected.iter().copied().filter(|j| !finished(j)).collect();
+    let todo: Vec<&ReplicaJob> = selected
+        .iter()
+        .copied()
+        .filter(|j| !finished(j) && !kept_damaged.contains(&j.id))
+        .collect();
     let mut report = RunReport {
         planned: plan.replicas.len(),
         selected: selected.len(),
@@ -424,71 +453,116 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         });
     }
     let next = AtomicUsize::new(0);
-    pool.install(|| {
-        (0..threads).into_par_iter().with_max_len(1).for_each(|_| {
-            loop {
-                if abort.load(Ordering::SeqCst) {
-                    return;
-                }
-                let Some(job) = queue.get(next.fetch_add(1, Ordering::SeqCst)).copied() else {
-                    return;
-                };
-                let o = simulate(job, &plan.name, &plan.record);
-                let tw = Instant::now();
-                if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
-                    abort.store(true, Ordering::SeqCst);
-                    first_error.lock().expect("lock").get_or_insert(e);
-                    return;
-                }
-                let wsec = tw.elapsed().as_secs_f64();
-                {
-                    let mut t = times.lock().expect("lock");
-                    t.0 += o.wall_time_s;
-                    t.1 += wsec;
-                }
-                let ps = o.summary.as_ref().map_or(0, |s| s.point_steps);
-                let ps_total = point_steps.fetch_add(ps, Ordering::SeqCst) + ps;
-                let (nd, nf) = if o.status() == "done" {
-                    (
-                        done.fetch_add(1, Ordering::SeqCst) + 1,
-                        failed.load(Ordering::SeqCst),
-                    )
-                } else {
-                    let nf = failed.fetch_add(1, Ordering::SeqCst) + 1;
-                    if opts.progress != Progress::Quiet {
-                        let msg = format!(
-                            "[softgrain] replica {} ({}) failed: {}",
-                            job.id,
-                            job.index,
-                            o.stop_message()
-                        );
-                        match &bar {
-                            Some(b) => b.println(msg),
-                            None => eprintln!("{msg}"),
-                        }
+    // Every STORE heartbeat: the lock says this writer is alive and the manifest is current.
+    let running = AtomicBool::new(true);
+    let compact_lock = Mutex::new(());
+    let since_compact = AtomicUsize::new(0);
+    let compact_time = Mutex::new((0.0f64, 0usize));
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            let mut last = Instant::now();
+            while running.load(Ordering::SeqCst) {
+                std::thread::sleep(Duration::from_millis(200));
+                if last.elapsed() >= store::HEARTBEAT {
+                    last = Instant::now();
+                    lock.heartbeat();
+                    if let Ok(st) = store::scan(out, plan, Verify::Quick) {
+                        let _ = write_manifest(out, plan, &st, &git);
                     }
-                    (done.load(Ordering::SeqCst), nf)
-                };
-                if let Some(b) = &bar {
-                    b.set_message(format!(
-                        "({nf} failed, {:.2e} pt-steps/s)",
-                        ps_total as f64 / t0.elapsed().as_secs_f64().max(1e-9)
-                    ));
-                    b.inc(1);
-                } else if log {
-                    let mut l = last_log.lock().expect("lock");
-                    if l.elapsed() >= opts.log_interval || nd + nf == total {
-                        *l = Instant::now();
-                        eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
-                    }
-                }
-                let w = written.fetch_add(1, Ordering::SeqCst) + 1;
-                if let Some(cb) = &opts.on_written {
-                    (cb.0)(w);
                 }
             }
         });
+        pool.install(|| {
+            (0..threads).into_par_iter().with_max_len(1).for_each(|_| {
+                loop {
+                    if abort.load(Ordering::SeqCst) {
+                        return;
+                    }
+                    let Some(job) = queue.get(next.fetch_add(1, Ordering::SeqCst)).copied() else {
+                        return;
+                    };
+                    let o = simulate(job, &plan.name, &plan.record);
+                    let tw = Instant::now();
+                    if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
+                        abort.store(true, Ordering::SeqCst);
+                        first_error.lock().expect("lock").get_or_insert(e);
+                        return;
+                    }
+                    let wsec = tw.elapsed().as_secs_f64();
+                    {
+                        let mut t = times.lock().expect("lock");
+                        t.0 += o.wall_time_s;
+                        t.1 += wsec;
+                    }
+                    let ps = o.summary.as_ref().map_or(0, |s| s.point_steps);
+                    let ps_total = point_steps.fetch_add(ps, Ordering::SeqCst) + ps;
+                    let (nd, nf) = if o.status() == "done" {
+                        (
+                            done.fetch_add(1, Ordering::SeqCst) + 1,
+                            failed.load(Ordering::SeqCst),
+                        )
+                    } else {
+                        let nf = failed.fetch_add(1, Ordering::SeqCst) + 1;
+                        if opts.progress != Progress::Quiet {
+                            let msg = format!(
+                                "[softgrain] replica {} ({}) failed: {}",
+                                job.id,
+                                job.index,
+                                o.stop_message()
+                            );
+                            match &bar {
+                                Some(b) => b.println(msg),
+                                None => eprintln!("{msg}"),
+                            }
+                        }
+                        (done.load(Ordering::SeqCst), nf)
+                    };
+                    if let Some(b) = &bar {
+                        b.set_message(format!(
+                            "({nf} failed, {:.2e} pt-steps/s)",
+                            ps_total as f64 / t0.elapsed().as_secs_f64().max(1e-9)
+                        ));
+                        b.inc(1);
+                    } else if log {
+                        let mut l = last_log.lock().expect("lock");
+                        if l.elapsed() >= opts.log_interval || nd + nf == total {
+                            *l = Instant::now();
+                            eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
+                        }
+                    }
+                    let w = written.fetch_add(1, Ordering::SeqCst) + 1;
+                    if let Some(cb) = &opts.on_written {
+                        (cb.0)(w);
+                    }
+                    // long runs compact as they go, so that readers see finished replicas and
+                    // staging stays small
+                    if since_compact.fetch_add(1, Ordering::SeqCst) + 1 >= store::COMPACT_EVERY {
+                        if let Ok(_guard) = compact_lock.try_lock() {
+                            since_compact.store(0, Ordering::SeqCst);
+                            let tc = Instant::now();
+                            match compact_selection(out, plan, &selected, &git) {
+                                Ok(n) => {
+                                    let mut c = compact_time.lock().expect("lock");
+                                    c.0 += tc.elapsed().as_secs_f64();
+                                    c.1 += n;
+                                }
+                                Err(e) => {
+                                    abort.store(true, Ordering::SeqCst);
+                                    first_error.lock().expect("lock").get_or_insert(e);
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        });
+        running.store(false, Ordering::SeqCst);
     });
+    {
+        let c = compact_time.lock().expect("lock");
+        report.compact_s += c.0;
+        report.commits += c.1;
+    }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
@@ -509,8 +583,8 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     };
     report.compact_s += tc.elapsed().as_secs_f64();
     report.wall_s = t0.elapsed().as_secs_f64();
-    let manifest = store::scan(out, plan, Verify::Quick)
-        .and_then(|st| write_manifest(out, plan, &st, &git));
+    let manifest =
+        store::scan(out, plan, Verify::Quick).and_then(|st| write_manifest(out, plan, &st, &git));
     drop(lock);
     if let Some(e) = first_error.lock().expect("lock").take() {
         return Err(RunError::Write {

@@ -5,7 +5,8 @@
 
 use arrow_array::Array;
 use arrow_schema::DataType;
-use softgrain::io::dataset::status;
+use softgrain::io::dataset::{Dataset, status};
+use softgrain::io::store::{Verify, read_replica_batch};
 use softgrain::io::{DataTable, read};
 use softgrain::runner::{Progress, RunError, RunOptions, run_plan};
 use softgrain::sweep::Plan;
@@ -51,20 +52,32 @@ fn run(out: &Path, threads: usize, shard: Option<(usize, usize)>) -> softgrain::
 
 const TIMING: &[&str] = &["wall_time_s", "finished_at"];
 
-/// Every data column of every part file of `a` equals `b`'s, bit for bit (timing aside).
+/// Every replica's rows of every table in `a` equal those in `b`, bit for bit (timing aside),
+/// whatever files hold them.
 fn assert_same_dataset(a: &Path, b: &Path) {
-    for t in DataTable::ALL {
-        let fa = read::part_files(a, t).unwrap();
-        let fb = read::part_files(b, t).unwrap();
-        let names = |v: &Vec<PathBuf>| {
-            v.iter()
-                .map(|p| p.file_name().unwrap().to_owned())
-                .collect::<Vec<_>>()
-        };
-        assert_eq!(names(&fa), names(&fb), "table {t}: different replica sets");
-        for (pa, pb) in fa.iter().zip(&fb) {
-            let (ba, bb) = (read::read_table(pa).unwrap(), read::read_table(pb).unwrap());
-            assert_eq!(ba.schema(), bb.schema(), "{}: schema", pa.display());
+    let (da, db) = (
+        Dataset::open(a, Verify::Full).unwrap(),
+        Dataset::open(b, Verify::Full).unwrap(),
+    );
+    for j in &da.plan.replicas {
+        assert_eq!(
+            da.state(j).status(),
+            db.state(j).status(),
+            "replica {}: status",
+            j.id
+        );
+        for t in DataTable::ALL {
+            let ba = read_replica_batch(a, &da.state, j, t).unwrap();
+            let bb = read_replica_batch(b, &db.state, j, t).unwrap();
+            let (Some(ba), Some(bb)) = (ba, bb) else {
+                continue;
+            };
+            assert_eq!(
+                ba.schema(),
+                bb.schema(),
+                "replica {}: table {t} schema",
+                j.id
+            );
             for (i, f) in ba.schema().fields().iter().enumerate() {
                 if TIMING.contains(&f.name().as_str()) {
                     continue;
@@ -73,12 +86,23 @@ fn assert_same_dataset(a: &Path, b: &Path) {
                 assert!(
                     ca == cb,
                     "replica {}: table {t}, column {} differs",
-                    read::part_id(pa).unwrap(),
+                    j.id,
                     f.name()
                 );
             }
         }
     }
+}
+
+/// The visible data files of a table.
+fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(out.join("data").join(t.name()))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| !p.file_name().unwrap().to_string_lossy().starts_with('.'))
+        .collect();
+    v.sort();
+    v
 }
 
 #[test]
@@ -101,8 +125,14 @@ fn threads_and_shards_give_bitwise_identical_data() {
     let r = run(&a, 2, None);
     assert_eq!((r.skipped, r.done, r.failed), (8, 0, 0));
     assert_same_dataset(&a, &b);
-    let s = status(&c).unwrap();
+    let s = status(&c, Verify::Full).unwrap();
     assert_eq!((s.planned, s.pending, s.temporaries), (8, 0, 0));
+    assert!(s.damaged.is_empty() && s.foreign.is_empty(), "{s:?}");
+    // each shard compacted its replicas: one file per table and shard, not one per replica
+    for t in [DataTable::Steps, DataTable::Replicas] {
+        assert_eq!(files(&a, t).len(), 1, "{t}");
+        assert_eq!(files(&c, t).len(), 3, "{t}");
+    }
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(d);
     }
@@ -131,12 +161,10 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
         .status()
         .unwrap();
     assert_eq!(killed.code(), Some(3), "the hook exits abruptly");
-    assert_eq!(
-        read::part_files(&out, DataTable::Replicas).unwrap().len(),
-        3
-    );
-    let s = status(&out).unwrap();
-    assert_eq!((s.done + s.failed, s.pending), (3, 5));
+    // the three finished replicas are staged (a killed run compacts nothing), none visible
+    assert!(files(&out, DataTable::Replicas).is_empty());
+    let s = status(&out, Verify::Full).unwrap();
+    assert_eq!((s.done + s.failed, s.pending, s.staged), (3, 5, 3));
     let resumed = Command::new(bin)
         .args([
             "run",
@@ -157,7 +185,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
     let fresh = dir.join("fresh");
     run(&fresh, 2, None);
     assert_same_dataset(&out, &fresh);
-    // no partial or temporary file anywhere
+    // no partial or temporary file anywhere, nothing left in staging
     for t in DataTable::ALL {
         for e in std::fs::read_dir(out.join("data").join(t.name())).unwrap() {
             let n = e.unwrap().file_name().to_string_lossy().to_string();
@@ -167,6 +195,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
             );
         }
     }
+    assert_eq!(std::fs::read_dir(out.join("_staging")).unwrap().count(), 0);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -175,8 +204,8 @@ fn files_read_back_with_schema_units_and_provenance() {
     let out = tmp("schema");
     let rep = run(&out, 2, None);
     let p = plan();
-    let steps = read::part_files(&out, DataTable::Steps).unwrap();
-    assert_eq!(steps.len(), 8);
+    let steps = files(&out, DataTable::Steps);
+    assert_eq!(steps.len(), 1, "one compacted file");
     let b = &read::read_table(&steps[0]).unwrap();
     let sch = b.schema();
     let ty = |n: &str| {
@@ -187,7 +216,10 @@ fn files_read_back_with_schema_units_and_provenance() {
     };
     assert_eq!(ty("p_l0"), DataType::Float64);
     assert_eq!(ty("eps_l0"), DataType::Float64);
-    assert_eq!(ty("n_membranes"), DataType::UInt32);
+    assert_eq!(ty("n_membranes"), DataType::Int32);
+    assert_eq!(ty("step"), DataType::Int32);
+    assert_eq!(ty("relax_steps"), DataType::Int64);
+    assert_eq!(ty("replica_id"), DataType::Utf8);
     assert!(matches!(ty("friction"), DataType::Dictionary(_, _)));
     assert!(matches!(ty("stop"), DataType::Dictionary(_, _)));
     assert_eq!(
@@ -222,9 +254,9 @@ fn files_read_back_with_schema_units_and_provenance() {
     ] {
         assert!(sch.field_with_name(k).is_ok(), "steps lacks {k}");
     }
-    // 3 inflation records + 2 compression records
-    assert_eq!(b.num_rows(), 5);
-    let reps = read::part_files(&out, DataTable::Replicas).unwrap();
+    // 3 inflation records + 2 compression records, 8 replicas
+    assert_eq!(b.num_rows(), 5 * 8);
+    let reps = files(&out, DataTable::Replicas);
     let rb = &read::read_table(&reps[0]).unwrap();
     assert_eq!(
         rb.schema()
@@ -238,9 +270,16 @@ fn files_read_back_with_schema_units_and_provenance() {
         .expect("provenance");
     let v: serde_json::Value = serde_json::from_str(&prov).unwrap();
     assert_eq!(v["plan_hash"], p.hash.as_str());
-    assert_eq!(v["replica_id"], read::part_id(&steps[0]).unwrap().as_str());
-    assert!(v["scene"]["eps_l0"].as_f64() == Some(300.0));
+    assert_eq!(v["table"], "steps");
+    assert_eq!(v["replicas"], 8);
     assert!(v["git_commit"].is_string() && v["engine_version"].is_string());
+    // the data dictionary ships with the dataset
+    let d: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("_schema.json")).unwrap()).unwrap();
+    let cols = d["tables"]["data/steps"]["columns"].as_array().unwrap();
+    let f_wall = cols.iter().find(|c| c["name"] == "f_wall").unwrap();
+    assert_eq!(f_wall["unit"], "F");
+    assert!(f_wall["doc"].as_str().unwrap().contains("wall force"));
     // zstd-compressed
     let f = std::fs::File::open(&steps[0]).unwrap();
     let meta = parquet::file::reader::SerializedFileReader::new(f).unwrap();
@@ -282,11 +321,14 @@ fn failed_replicas_are_recorded_and_the_sweep_goes_on() {
     o.progress = Progress::Quiet;
     let r = run_plan(&p, &o).unwrap();
     assert_eq!((r.done, r.failed), (4, 4));
-    let s = status(&out).unwrap();
+    let s = status(&out, Verify::Full).unwrap();
     assert_eq!((s.done, s.failed, s.pending), (4, 4, 0));
     assert!(s.failures.iter().all(|(_, stop)| stop == "burst"));
-    for f in read::part_files(&out, DataTable::Steps).unwrap() {
-        let b = &read::read_table(&f).unwrap();
+    let ds = Dataset::open(&out, Verify::Full).unwrap();
+    for j in &ds.plan.replicas {
+        let b = &read_replica_batch(&out, &ds.state, j, DataTable::Steps)
+            .unwrap()
+            .unwrap();
         let failed = b.column_by_name("replica_failed").unwrap();
         let failed = failed
             .as_any()

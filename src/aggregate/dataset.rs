@@ -39,6 +39,8 @@ pub struct AggregateOptions {
     pub hist_width: f64,
     /// Logarithmic histogram bins per decade.
     pub hist_per_decade: usize,
+    /// Leave damaged replicas out (counted) instead of refusing to aggregate.
+    pub skip_damaged: bool,
 }
 
 impl Default for AggregateOptions {
@@ -49,6 +51,7 @@ impl Default for AggregateOptions {
             z_bin_width: 0.5,
             hist_width: 0.1,
             hist_per_decade: 10,
+            skip_damaged: false,
         }
     }
 }
@@ -66,6 +69,8 @@ pub struct AggregateReport {
     pub zero_contacts: u64,
     /// Records left out because their relaxation did not converge.
     pub unconverged_records: u64,
+    /// Damaged replicas left out (with `skip_damaged`).
+    pub damaged: usize,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -239,8 +244,13 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         job_of_point.entry(job.point).or_insert(job);
     }
     let mut contributions: BTreeMap<usize, Contribution> = BTreeMap::new();
-    let tables = [DataTable::Replicas, DataTable::Steps, DataTable::Membranes, DataTable::Contacts];
-    ds.for_each(&tables, |job, batches| {
+    let tables = [
+        DataTable::Replicas,
+        DataTable::Steps,
+        DataTable::Membranes,
+        DataTable::Contacts,
+    ];
+    report.damaged = ds.for_each(&tables, opts.skip_damaged, |job, batches| {
         if ds.state(job).status() != Some("done") {
             return Ok(());
         }
@@ -329,7 +339,8 @@ fn contribution(
         path: dir.join("data").join(t.name()),
         message: format!("replica {} has no {t} rows", job.id),
     };
-    let st: Steps = table(dir, batches, DataTable::Steps)?.ok_or_else(|| missing(DataTable::Steps))?;
+    let st: Steps =
+        table(dir, batches, DataTable::Steps)?.ok_or_else(|| missing(DataTable::Steps))?;
     // usable records: inflation, relaxed (or ramp records)
     let mut usable: BTreeMap<i32, Usable> = BTreeMap::new();
     for i in 0..st.len() {
@@ -354,8 +365,14 @@ fn contribution(
             },
         ));
     }
-    let reps: Replicas = table(dir, batches, DataTable::Replicas)?.ok_or_else(|| missing(DataTable::Replicas))?;
-    out.bulk = reps.bulk_modulus.first().copied().flatten().filter(|k| k.is_finite());
+    let reps: Replicas =
+        table(dir, batches, DataTable::Replicas)?.ok_or_else(|| missing(DataTable::Replicas))?;
+    out.bulk = reps
+        .bulk_modulus
+        .first()
+        .copied()
+        .flatten()
+        .filter(|k| k.is_finite());
     // F_a per (step, membrane), areas per pressure
     let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();
     if let Some(m) = table::<Membranes>(dir, batches, DataTable::Membranes)? {

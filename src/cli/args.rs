@@ -4,9 +4,17 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
+/// The version with the build's commit.
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("SOFTGRAIN_GIT_COMMIT"),
+    ")"
+);
+
 /// softgrain: ensembles of 2D soft-grain packings (Åström & Karttunen, PRE 73, 062301).
 #[derive(Debug, Parser)]
-#[command(name = "softgrain", version, about)]
+#[command(name = "softgrain", version = VERSION, about)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]
@@ -131,6 +139,9 @@ pub struct AggregateArgs {
     /// Width of the Z bins.
     #[arg(long, default_value_t = 0.5)]
     pub z_bin_width: f64,
+    /// Leave damaged replicas out (and count them) instead of refusing.
+    #[arg(long)]
+    pub skip_damaged: bool,
 }
 
 /// `softgrain fit`.

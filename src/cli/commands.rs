@@ -231,16 +231,25 @@ pub fn status(a: StatusArgs) -> Result<()> {
         println!("  failed {id}: {stop}");
     }
     for (id, file, reason) in &s.damaged {
-        println!("  damaged {id}: {} ({reason}); `softgrain run` redoes it", file.display());
+        println!(
+            "  damaged {id}: {} ({reason}); `softgrain run` redoes it",
+            file.display()
+        );
     }
     for w in &s.writers {
         println!("  running: {w}");
     }
     if s.orphans > 0 {
-        println!("  {} replicas in the dataset are not in the plan", s.orphans);
+        println!(
+            "  {} replicas in the dataset are not in the plan",
+            s.orphans
+        );
     }
     for f in &s.foreign {
-        println!("  {} is not part of this dataset's records (readers of data/ will see it)", f.display());
+        println!(
+            "  {} is not part of this dataset's records (readers of data/ will see it)",
+            f.display()
+        );
     }
     if s.temporaries > 0 {
         println!(
@@ -348,15 +357,17 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         fit: a.fit.spec()?.spec().clone(),
         p_bins: a.p_bins,
         z_bin_width: a.z_bin_width,
+        skip_damaged: a.skip_damaged,
         ..Default::default()
     };
     let t = std::time::Instant::now();
     let r = crate::aggregate::aggregate(&a.dir, &opts)
         .with_context(|| format!("aggregating {}", a.dir.display()))?;
     eprintln!(
-        "[softgrain] aggregated {} replicas ({} skipped: failed or missing), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s",
+        "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s",
         r.replicas,
         r.skipped,
+        r.damaged,
         r.contacts,
         r.zero_contacts,
         r.unconverged_records,

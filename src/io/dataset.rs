@@ -64,7 +64,9 @@ pub fn write_plan(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
     let schema = schema_json(plan, git);
     store::write_file(
         &out.join("_schema.json"),
-        serde_json::to_string_pretty(&schema).expect("json").as_bytes(),
+        serde_json::to_string_pretty(&schema)
+            .expect("json")
+            .as_bytes(),
         false,
     )
 }
@@ -87,7 +89,9 @@ fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
 /// The data dictionary of a dataset (`_schema.json`): every table with every column's type,
 /// unit and meaning, and the dataset's provenance.
 pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
-    use super::agg_schema::{AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, TailFits};
+    use super::agg_schema::{
+        AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, TailFits,
+    };
     let mut tables = serde_json::Map::new();
     for t in DataTable::ALL {
         tables.insert(
@@ -103,13 +107,36 @@ pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
     };
     for (name, row, cols) in [
         (Curves::NAME, Curves::ROW, agg(vec![Curves::columns()])),
-        (ForceHist::NAME, ForceHist::ROW, agg(vec![FitGroups::columns(), ForceHist::columns()])),
-        (TailFits::NAME, TailFits::ROW, agg(vec![FitGroups::columns(), TailFits::columns()])),
-        (AreaDist::NAME, AreaDist::ROW, agg(vec![AreaDist::columns()])),
-        (AreaHist::NAME, AreaHist::ROW, agg(vec![AreaHist::columns()])),
-        (BulkModulus::NAME, BulkModulus::ROW, agg(vec![BulkModulus::columns()])),
+        (
+            ForceHist::NAME,
+            ForceHist::ROW,
+            agg(vec![FitGroups::columns(), ForceHist::columns()]),
+        ),
+        (
+            TailFits::NAME,
+            TailFits::ROW,
+            agg(vec![FitGroups::columns(), TailFits::columns()]),
+        ),
+        (
+            AreaDist::NAME,
+            AreaDist::ROW,
+            agg(vec![AreaDist::columns()]),
+        ),
+        (
+            AreaHist::NAME,
+            AreaHist::ROW,
+            agg(vec![AreaHist::columns()]),
+        ),
+        (
+            BulkModulus::NAME,
+            BulkModulus::ROW,
+            agg(vec![BulkModulus::columns()]),
+        ),
     ] {
-        tables.insert(format!("agg/{name}"), json!({ "row": row, "columns": cols }));
+        tables.insert(
+            format!("agg/{name}"),
+            json!({ "row": row, "columns": cols }),
+        );
     }
     json!({
         "sweep": plan.name,
@@ -122,7 +149,12 @@ pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
 }
 
 /// Rewrites `_manifest.json` from the store's state.
-pub fn write_manifest(out: &Path, plan: &Plan, state: &StoreState, git: &str) -> Result<(), IoError> {
+pub fn write_manifest(
+    out: &Path,
+    plan: &Plan,
+    state: &StoreState,
+    git: &str,
+) -> Result<(), IoError> {
     let reps: Vec<_> = plan
         .replicas
         .iter()
@@ -224,7 +256,8 @@ pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
                     r.done += 1;
                 } else {
                     r.failed += 1;
-                    r.failures.push((j.id.clone(), s.stop().unwrap_or("").to_string()));
+                    r.failures
+                        .push((j.id.clone(), s.stop().unwrap_or("").to_string()));
                 }
             }
         }
@@ -263,50 +296,127 @@ impl Dataset {
     /// table).
     pub fn read<T: Table>(&self, job: &ReplicaJob, table: DataTable) -> Result<Option<T>, IoError> {
         match store::read_replica_batch(&self.dir, &self.state, job, table)? {
-            Some(b) => Ok(Some(T::from_batch(&b, &self.dir.join("data").join(table.name()))?)),
+            Some(b) => Ok(Some(T::from_batch(
+                &b,
+                &self.dir.join("data").join(table.name()),
+            )?)),
             None => Ok(None),
         }
     }
 }
 
 impl Dataset {
-    /// Calls `f` with every finished, intact replica of the plan and its batches of `tables`
-    /// (the tables it wrote), reading each compacted file once; replicas come commit by commit
-    /// (then the staged ones), not in plan order.
-    pub fn for_each<F>(&self, tables: &[DataTable], mut f: F) -> Result<(), IoError>
+    /// Calls `f` with every finished replica of the plan and its batches of `tables` (the
+    /// tables it wrote), reading each compacted file once; replicas come commit by commit (then
+    /// the staged ones), not in plan order. Every replica's rows are checked against the hash
+    /// recorded when it was written: a damaged replica is an error naming its file, or, with
+    /// `skip_damaged`, left out and counted (the count is returned).
+    pub fn for_each<F>(
+        &self,
+        tables: &[DataTable],
+        skip_damaged: bool,
+        mut f: F,
+    ) -> Result<usize, IoError>
     where
-        F: FnMut(&ReplicaJob, &std::collections::BTreeMap<DataTable, arrow_array::RecordBatch>) -> Result<(), IoError>,
+        F: FnMut(
+            &ReplicaJob,
+            &std::collections::BTreeMap<DataTable, arrow_array::RecordBatch>,
+        ) -> Result<(), IoError>,
     {
         use std::collections::BTreeMap;
-        let jobs: BTreeMap<&str, &ReplicaJob> =
-            self.plan.replicas.iter().map(|j| (j.id.as_str(), j)).collect();
-        for c in self.state.commits.values() {
-            let mut files: BTreeMap<DataTable, arrow_array::RecordBatch> = BTreeMap::new();
+        let jobs: BTreeMap<&str, &ReplicaJob> = self
+            .plan
+            .replicas
+            .iter()
+            .map(|j| (j.id.as_str(), j))
+            .collect();
+        let mut skipped = 0;
+        let mut damaged = |path: PathBuf, id: &str, why: &str| -> Result<(), IoError> {
+            if skip_damaged {
+                skipped += 1;
+                Ok(())
+            } else {
+                Err(IoError::Format {
+                    path,
+                    message: format!(
+                        "replica {id}: {why}; `softgrain status` lists damaged replicas and `softgrain run` redoes them (or pass --skip-damaged)"
+                    ),
+                })
+            }
+        };
+        for (id, st) in &self.state.replicas {
+            if let ReplicaState::Damaged { file, reason } = st {
+                damaged(file.clone(), id, reason)?;
+            }
+        }
+        'commits: for c in self.state.commits.values() {
+            let live = |r: &&super::store::CommitReplica| {
+                matches!(
+                    self.state.replicas.get(&r.replica_id),
+                    Some(ReplicaState::Committed { .. })
+                )
+            };
+            if !c.replicas.iter().any(|r| live(&r)) {
+                continue;
+            }
+            let mut files: BTreeMap<DataTable, (PathBuf, arrow_array::RecordBatch)> =
+                BTreeMap::new();
             for t in tables {
                 if let Some(cf) = c.files.get(t.name()) {
                     let p = self.dir.join("data").join(t.name()).join(&cf.file);
-                    files.insert(*t, super::read::read_table(&p)?);
+                    match super::read::read_table(&p) {
+                        Ok(b) => {
+                            files.insert(*t, (p, b));
+                        }
+                        Err(e) => {
+                            // a file that does not decode: every replica with rows in it
+                            for r in c.replicas.iter().filter(live) {
+                                damaged(
+                                    p.clone(),
+                                    &r.replica_id,
+                                    &format!("its file does not decode ({e})"),
+                                )?;
+                            }
+                            continue 'commits;
+                        }
+                    }
                 }
             }
             for (k, r) in c.replicas.iter().enumerate() {
                 let Some(job) = jobs.get(r.replica_id.as_str()) else {
                     continue;
                 };
-                if !matches!(self.state.replicas.get(&r.replica_id), Some(ReplicaState::Committed { .. })) {
+                if !matches!(
+                    self.state.replicas.get(&r.replica_id),
+                    Some(ReplicaState::Committed { .. })
+                ) {
                     continue;
                 }
                 let mut mine = BTreeMap::new();
-                for (t, b) in &files {
-                    if r.rows.contains_key(t.name()) {
+                let mut bad = None;
+                for (t, (p, b)) in &files {
+                    if let Some(want) = r.content.get(t.name()) {
                         let range = c.range(k, t.name());
+                        if range.end > b.num_rows()
+                            || store::content_hash(b, range.clone()) != *want
+                        {
+                            bad = Some(p.clone());
+                            break;
+                        }
                         mine.insert(*t, b.slice(range.start, range.len()));
                     }
                 }
-                f(job, &mine)?;
+                match bad {
+                    Some(p) => damaged(p, &r.replica_id, "its rows differ from what was written")?,
+                    None => f(job, &mine)?,
+                }
             }
         }
         for j in &self.plan.replicas {
-            if !matches!(self.state.replicas.get(&j.id), Some(ReplicaState::Staged { .. })) {
+            if !matches!(
+                self.state.replicas.get(&j.id),
+                Some(ReplicaState::Staged { .. })
+            ) {
                 continue;
             }
             let mut mine = BTreeMap::new();
@@ -315,8 +425,11 @@ impl Dataset {
                     mine.insert(*t, b);
                 }
             }
-            f(j, &mine)?;
+            match store::check_staged(&self.dir, &j.id, &mine) {
+                Some(p) => damaged(p, &j.id, "its staged rows differ from what was written")?,
+                None => f(j, &mine)?,
+            }
         }
-        Ok(())
+        Ok(skipped)
     }
 }

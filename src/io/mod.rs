@@ -102,28 +102,10 @@ pub fn check_writable(dir: &Path) -> Result<(), IoError> {
     r
 }
 
-/// The git commit of the source tree this binary was built from, if it is still there
-/// (`<commit>` or `<commit>-dirty`), else `"unknown"`.
+/// The commit of the source tree this binary was built from (`<commit>`, `<commit>-dirty`, or
+/// a note that it was built outside a git checkout), captured when it was built.
 pub fn git_commit() -> String {
-    let dir = env!("CARGO_MANIFEST_DIR");
-    let run = |args: &[&str]| {
-        std::process::Command::new("git")
-            .arg("-C")
-            .arg(dir)
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    match run(&["rev-parse", "HEAD"]) {
-        Some(c) if !c.is_empty() => {
-            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
-            if dirty { format!("{c}-dirty") } else { c }
-        }
-        _ => "unknown".into(),
-    }
+    env!("SOFTGRAIN_GIT_COMMIT").to_string()
 }
 
 pub use schema::DataTable;

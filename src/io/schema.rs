@@ -172,7 +172,8 @@ pub fn dictionary(v: &[&str], values: &[&str]) -> ArrayRef {
             values
                 .iter()
                 .position(|d| d == x)
-                .unwrap_or_else(|| panic!("'{x}' is not among the column's values {values:?}")) as i32
+                .unwrap_or_else(|| panic!("'{x}' is not among the column's values {values:?}"))
+                as i32
         })
         .collect();
     let dict = StringArray::from_iter_values(values);
@@ -644,10 +645,7 @@ fn key_array(k: AnyKey, jobs: &[&ReplicaJob]) -> ArrayRef {
                 .collect::<Vec<_>>(),
         )),
         DataType::Int64 => Arc::new(Int64Array::from(
-            ints(&vals)
-                .into_iter()
-                .map(|i| i)
-                .collect::<Vec<_>>(),
+            ints(&vals).into_iter().map(|i| i).collect::<Vec<_>>(),
         )),
         DataType::Boolean => Arc::new(BooleanArray::from(
             vals.iter()

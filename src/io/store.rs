@@ -173,7 +173,10 @@ pub fn clean_temps(dir: &Path) -> usize {
         }
         // .<name>.<host>.<pid>.<random>.tmp
         let parts: Vec<&str> = name.rsplitn(4, '.').collect();
-        let stale = match (parts.get(2).and_then(|p| p.parse::<u32>().ok()), parts.get(3)) {
+        let stale = match (
+            parts.get(2).and_then(|p| p.parse::<u32>().ok()),
+            parts.get(3),
+        ) {
             (Some(pid), Some(rest)) if rest.ends_with(&format!(".{me}")) => {
                 pid != std::process::id() && pid_alive(pid) != Some(true)
             }
@@ -193,7 +196,10 @@ pub fn clean_temps(dir: &Path) -> usize {
 
 /// Hex SHA-256 of bytes.
 fn sha256(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// A hash of the values of rows `range` of a batch: every column's name, then every value in
@@ -265,7 +271,11 @@ pub fn content_hash(b: &RecordBatch, range: std::ops::Range<usize>) -> String {
             },
         }
     }
-    h.finalize().iter().take(16).map(|b| format!("{b:02x}")).collect()
+    h.finalize()
+        .iter()
+        .take(16)
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// One staged table file of a replica.
@@ -414,7 +424,9 @@ pub fn commits(out: &Path) -> Result<Vec<Commit>, IoError> {
         .map(|e| e.path())
         .filter(|p| {
             p.extension().is_some_and(|e| e == "json")
-                && !p.file_name().is_some_and(|n| n.to_string_lossy().starts_with('.'))
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
         })
         .collect();
     names.sort();
@@ -431,7 +443,9 @@ pub fn commits(out: &Path) -> Result<Vec<Commit>, IoError> {
 
 fn zstd_props(provenance: &str, sorted_rows: usize) -> WriterProperties {
     WriterProperties::builder()
-        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).expect("valid level")))
+        .set_compression(Compression::ZSTD(
+            ZstdLevel::try_new(3).expect("valid level"),
+        ))
         .set_max_row_group_row_count(Some(sorted_rows.clamp(1, ROW_GROUP_ROWS)))
         .set_key_value_metadata(Some(vec![KeyValue::new(
             "softgrain.provenance".to_string(),
@@ -464,9 +478,10 @@ pub fn compact(
         let mut end = start;
         let mut rows: BTreeMap<String, u64> = BTreeMap::new();
         while end < staged.len() {
-            let fits = staged[end].1.tables.iter().all(|(t, f)| {
-                rows.get(t).copied().unwrap_or(0) + f.rows <= ROWS_PER_COMMIT as u64
-            });
+            let fits =
+                staged[end].1.tables.iter().all(|(t, f)| {
+                    rows.get(t).copied().unwrap_or(0) + f.rows <= ROWS_PER_COMMIT as u64
+                });
             if !fits && end > start {
                 break;
             }
@@ -513,7 +528,11 @@ fn compact_one(
         let dir = dest.parent().expect("under data/").to_path_buf();
         fs::create_dir_all(&dir).map_err(werr(&dir))?;
         let tmp = tmp_path(&dest);
-        let rows: u64 = staged.iter().filter_map(|(_, s)| s.tables.get(t)).map(|f| f.rows).sum();
+        let rows: u64 = staged
+            .iter()
+            .filter_map(|(_, s)| s.tables.get(t))
+            .map(|f| f.rows)
+            .sum();
         let mut prov = provenance.clone();
         prov["table"] = serde_json::json!(t);
         prov["commit"] = serde_json::json!(stem);
@@ -545,7 +564,10 @@ fn compact_one(
                 }
                 w.as_mut().expect("created").write(&b).map_err(perr)?;
             }
-            let file = w.expect("a table has a replica").into_inner().map_err(perr)?;
+            let file = w
+                .expect("a table has a replica")
+                .into_inner()
+                .map_err(perr)?;
             file.sync_all().map_err(werr(&tmp))?;
             let bytes = file.metadata().map_err(rerr(&tmp))?.len();
             Ok(bytes)
@@ -575,7 +597,11 @@ fn compact_one(
                 status: s.status.clone(),
                 stop: s.stop.clone(),
                 rows: s.tables.iter().map(|(t, f)| (t.clone(), f.rows)).collect(),
-                content: s.tables.iter().map(|(t, f)| (t.clone(), f.content.clone())).collect(),
+                content: s
+                    .tables
+                    .iter()
+                    .map(|(t, f)| (t.clone(), f.content.clone()))
+                    .collect(),
             })
             .collect(),
     };
@@ -611,7 +637,10 @@ pub fn recover(out: &Path, mine: &BTreeSet<&str>) -> Result<Vec<String>, IoError
     for dir in temp_dirs(out) {
         let n = clean_temps(&dir);
         if n > 0 {
-            notes.push(format!("removed {n} stale temporary files in {}", dir.display()));
+            notes.push(format!(
+                "removed {n} stale temporary files in {}",
+                dir.display()
+            ));
         }
     }
     let mut committed = BTreeSet::new();
@@ -625,12 +654,10 @@ pub fn recover(out: &Path, mine: &BTreeSet<&str>) -> Result<Vec<String>, IoError
             let dir = dest.parent().expect("under data/");
             let prefix = format!(".{}.", f.file);
             let tmp = fs::read_dir(dir).ok().and_then(|rd| {
-                rd.filter_map(Result::ok)
-                    .map(|e| e.path())
-                    .find(|p| {
-                        p.file_name()
-                            .is_some_and(|n| n.to_string_lossy().starts_with(&prefix))
-                    })
+                rd.filter_map(Result::ok).map(|e| e.path()).find(|p| {
+                    p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with(&prefix))
+                })
             });
             if let Some(tmp) = tmp {
                 fs::rename(&tmp, &dest).map_err(werr(&dest))?;
@@ -774,7 +801,11 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
                 }
                 Some(reason) => {
                     // "replica <id>: ..."
-                    let id = reason["replica ".len()..].split(':').next().unwrap_or("").to_string();
+                    let id = reason["replica ".len()..]
+                        .split(':')
+                        .next()
+                        .unwrap_or("")
+                        .to_string();
                     bad.entry(id).or_insert((p.clone(), reason));
                 }
                 None => {}
@@ -806,7 +837,11 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
     if let Ok(rd) = fs::read_dir(staging_root(out)) {
         for e in rd.filter_map(Result::ok) {
             let id = e.file_name().to_string_lossy().to_string();
-            if st.replicas.get(&id).is_some_and(|s| matches!(s, ReplicaState::Committed { .. })) {
+            if st
+                .replicas
+                .get(&id)
+                .is_some_and(|s| matches!(s, ReplicaState::Committed { .. }))
+            {
                 continue;
             }
             if !wanted.contains(id.as_str()) {
@@ -825,7 +860,10 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
                 let name = e.file_name().to_string_lossy().to_string();
                 if name.ends_with(".tmp") {
                     st.temporaries += 1;
-                } else if !name.starts_with('.') && !name.starts_with('_') && !listed.contains(&e.path()) {
+                } else if !name.starts_with('.')
+                    && !name.starts_with('_')
+                    && !listed.contains(&e.path())
+                {
                     st.foreign.push(e.path());
                 }
             }
@@ -842,7 +880,9 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
         }
     }
     for j in &plan.replicas {
-        st.replicas.entry(j.id.clone()).or_insert(ReplicaState::Pending);
+        st.replicas
+            .entry(j.id.clone())
+            .or_insert(ReplicaState::Pending);
     }
     Ok(st)
 }
@@ -883,7 +923,11 @@ fn verify_staged(out: &Path, id: &str, verify: Verify) -> Option<ReplicaState> {
 /// the replica id of every row, the content hash.
 fn verify_commit_file(p: &Path, c: &Commit, table: &str) -> Result<(), String> {
     let b = read::read_table(p).map_err(|e| format!("unreadable: {e}"))?;
-    let total: u64 = c.replicas.iter().map(|r| r.rows.get(table).copied().unwrap_or(0)).sum();
+    let total: u64 = c
+        .replicas
+        .iter()
+        .map(|r| r.rows.get(table).copied().unwrap_or(0))
+        .sum();
     if b.num_rows() as u64 != total {
         return Err(format!("{} rows, {total} recorded", b.num_rows()));
     }
@@ -900,7 +944,10 @@ fn verify_commit_file(p: &Path, c: &Commit, table: &str) -> Result<(), String> {
             return Err(format!("replica {}: rows of another replica", r.replica_id));
         }
         if content_hash(&b, range) != *want {
-            return Err(format!("replica {}: rows differ from what was written", r.replica_id));
+            return Err(format!(
+                "replica {}: rows differ from what was written",
+                r.replica_id
+            ));
         }
     }
     Ok(())
@@ -945,13 +992,37 @@ pub fn read_replica_batch(
     }
 }
 
+/// Checks a staged replica's decoded batches against its `done.json`; returns the first file
+/// whose rows differ.
+pub fn check_staged(
+    out: &Path,
+    id: &str,
+    batches: &BTreeMap<DataTable, RecordBatch>,
+) -> Option<PathBuf> {
+    let done = read_staged(out, id).ok().flatten()?;
+    for (t, b) in batches {
+        let want = done
+            .tables
+            .get(t.name())
+            .map(|f| f.content.as_str())
+            .unwrap_or("");
+        if content_hash(b, 0..b.num_rows()) != want {
+            return Some(staging_dir(out, id).join(format!("{}.parquet", t.name())));
+        }
+    }
+    None
+}
+
 /// Re-stages the intact replicas of a damaged commit (their rows decoded and checked) and
 /// removes the commit, so that its damaged replicas are pending again. Returns the replicas
 /// re-staged.
 pub fn salvage(out: &Path, c: &Commit) -> Result<Vec<String>, IoError> {
     let mut batches: BTreeMap<String, Option<RecordBatch>> = BTreeMap::new();
     for (t, f) in &c.files {
-        batches.insert(t.clone(), read::read_table(&data_file(out, t, &f.file)).ok());
+        batches.insert(
+            t.clone(),
+            read::read_table(&data_file(out, t, &f.file)).ok(),
+        );
     }
     let mut saved = Vec::new();
     for (k, r) in c.replicas.iter().enumerate() {
@@ -1105,7 +1176,10 @@ impl Lock {
         clean_temps(&dir);
         let writer = format!("shard-{}-of-{}", shard.0, shard.1);
         let path = dir.join(format!("{writer}.lock"));
-        for e in fs::read_dir(&dir).map_err(|s| IoError::Read { path: dir.clone(), source: s })? {
+        for e in fs::read_dir(&dir).map_err(|s| IoError::Read {
+            path: dir.clone(),
+            source: s,
+        })? {
             let Ok(e) = e else { continue };
             let p = e.path();
             if p.extension().is_none_or(|x| x != "lock") {
@@ -1218,7 +1292,12 @@ mod tests {
         for (a, b) in [((0, 2), (1, 2)), ((0, 4), (1, 2)), ((1, 3), (0, 3))] {
             assert!(!overlap(a, b), "{a:?} {b:?}");
         }
-        for (a, b) in [((0, 1), (1, 2)), ((0, 2), (2, 4)), ((1, 2), (1, 2)), ((0, 2), (0, 3))] {
+        for (a, b) in [
+            ((0, 1), (1, 2)),
+            ((0, 2), (2, 4)),
+            ((1, 2), (1, 2)),
+            ((0, 2), (0, 3)),
+        ] {
             assert!(overlap(a, b), "{a:?} {b:?}");
         }
         // brute force
@@ -1245,7 +1324,11 @@ mod tests {
         #[cfg(unix)]
         std::os::unix::fs::symlink(&target, &dest).unwrap();
         write_file(&dest, b"new", true).unwrap();
-        assert_eq!(fs::read(&target).unwrap(), b"keep", "the link's target is untouched");
+        assert_eq!(
+            fs::read(&target).unwrap(),
+            b"keep",
+            "the link's target is untouched"
+        );
         assert_eq!(fs::read(&dest).unwrap(), b"new");
         let _ = fs::remove_dir_all(&d);
     }

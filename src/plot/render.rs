@@ -5,10 +5,10 @@
 //! the contact force, with colour bars and the pressure in the caption.
 
 use super::{PlotError, register_font};
+use crate::io::DataTable;
 use crate::io::dataset::{Dataset, load_plan};
 use crate::io::schema::{Contacts, Membranes, Snapshots, Steps, Table};
 use crate::io::store::Verify;
-use crate::io::DataTable;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
