@@ -2,8 +2,7 @@
 //!
 //! Runs the built-in demo sweep with 1 thread, and with 2 threads both in plan order and
 //! longest-expected-first (the default), into scratch directories and reports replicas per
-//! second, the speed-up, and the share of replica time spent building, encoding and writing
-//! Parquet.
+//! second, the speed-up, and the share of CPU time spent staging and compacting the data.
 
 use softgrain::runner::{Progress, RunOptions, Schedule, run_plan};
 use softgrain::sweep::Plan;
@@ -31,14 +30,14 @@ fn main() {
             n,
             r.wall_s,
             n / r.wall_s,
-            100.0 * r.write_s / (r.sim_s + r.write_s),
+            100.0 * (r.write_s + r.compact_s) / (r.sim_s + r.write_s + r.compact_s),
             r.point_steps as f64 / r.wall_s,
         ));
         eprintln!("{threads} thread(s), {schedule:?}: {:.1} s", r.wall_s);
     }
     let _ = std::fs::remove_dir_all(&base);
     println!(
-        "| threads | order | replicas | wall time | replicas/s | speed-up | Parquet share of replica time | point-steps/s |"
+        "| threads | order | replicas | wall time | replicas/s | speed-up | I/O share of CPU time | point-steps/s |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     let r1 = rows[0].4;

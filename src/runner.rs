@@ -9,7 +9,7 @@
 
 use crate::io::dataset::{check_owner, tables_for, write_manifest, write_plan};
 use crate::io::store::{self, Lock, LockError, ReplicaState, Verify};
-use crate::io::tables::{ReplicaOutput, batch, encode, provenance};
+use crate::io::tables::{ReplicaOutput, batch};
 use crate::io::{DataTable, IoError, check_writable, git_commit};
 use crate::protocol::run_replica;
 use crate::sweep::{Plan, RecordParams, ReplicaJob};
@@ -214,21 +214,12 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
     }
 }
 
-/// Writes a replica's tables atomically, `replicas` last.
-pub fn write_replica(
-    out: &Path,
-    o: &ReplicaOutput,
-    record: &RecordParams,
-    plan_hash: &str,
-    git: &str,
-) -> Result<(), IoError> {
-    let prov = provenance(o, plan_hash, git);
-    let mut tables = Vec::new();
-    for t in tables_for(&o.job, record) {
-        let b = batch(t, o);
-        let bytes = encode(&b, &prov, &out.join("_staging").join(&o.job.id))?;
-        tables.push((t, b, bytes));
-    }
+/// Stages a finished replica's tables (see [`crate::io::store`]).
+pub fn write_replica(out: &Path, o: &ReplicaOutput, record: &RecordParams) -> Result<(), IoError> {
+    let tables: Vec<_> = tables_for(&o.job, record)
+        .into_iter()
+        .map(|t| (t, batch(t, o)))
+        .collect();
     store::stage(
         out,
         &o.job.id,
@@ -329,7 +320,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             damaged += 1;
             if !kept_damaged.contains(&j.id) {
                 // a damaged staged copy is dropped (a committed one went with its commit)
-                let _ = std::fs::remove_dir_all(out.join("_staging").join(&j.id));
+                store::unstage(out, &j.id);
             }
         }
     }
@@ -344,7 +335,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             }
         }
         for j in &selected {
-            let _ = std::fs::remove_dir_all(out.join("_staging").join(&j.id));
+            store::unstage(out, &j.id);
         }
     }
     if damaged > 0 || opts.force || !state.damaged_commits.is_empty() {
@@ -483,7 +474,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                     };
                     let o = simulate(job, &plan.name, &plan.record);
                     let tw = Instant::now();
-                    if let Err(e) = write_replica(out, &o, &plan.record, &plan.hash, &git) {
+                    if let Err(e) = write_replica(out, &o, &plan.record) {
                         abort.store(true, Ordering::SeqCst);
                         first_error.lock().expect("lock").get_or_insert(e);
                         return;
@@ -536,20 +527,20 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                     }
                     // long runs compact as they go, so that readers see finished replicas and
                     // staging stays small
-                    if since_compact.fetch_add(1, Ordering::SeqCst) + 1 >= store::COMPACT_EVERY {
-                        if let Ok(_guard) = compact_lock.try_lock() {
-                            since_compact.store(0, Ordering::SeqCst);
-                            let tc = Instant::now();
-                            match compact_selection(out, plan, &selected, &git) {
-                                Ok(n) => {
-                                    let mut c = compact_time.lock().expect("lock");
-                                    c.0 += tc.elapsed().as_secs_f64();
-                                    c.1 += n;
-                                }
-                                Err(e) => {
-                                    abort.store(true, Ordering::SeqCst);
-                                    first_error.lock().expect("lock").get_or_insert(e);
-                                }
+                    if since_compact.fetch_add(1, Ordering::SeqCst) + 1 >= store::COMPACT_EVERY
+                        && let Ok(_guard) = compact_lock.try_lock()
+                    {
+                        since_compact.store(0, Ordering::SeqCst);
+                        let tc = Instant::now();
+                        match compact_selection(out, plan, &selected, &git) {
+                            Ok(n) => {
+                                let mut c = compact_time.lock().expect("lock");
+                                c.0 += tc.elapsed().as_secs_f64();
+                                c.1 += n;
+                            }
+                            Err(e) => {
+                                abort.store(true, Ordering::SeqCst);
+                                first_error.lock().expect("lock").get_or_insert(e);
                             }
                         }
                     }
@@ -625,4 +616,49 @@ fn compact_selection(
         "plan_hash": plan.hash,
     });
     Ok(store::compact(out, plan, &staged, &prov)?.len())
+}
+
+/// What `softgrain compact` did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CompactReport {
+    /// What it repaired after interrupted writers.
+    pub recovered: Vec<String>,
+    /// Replicas taken out of their commits to be merged.
+    pub merged: usize,
+    /// Commits written.
+    pub commits: usize,
+    /// Seconds.
+    pub wall_s: f64,
+}
+
+/// Compacts a dataset no writer is running on: finishes interrupted commits, compacts every
+/// staged replica (those of dead writers too), and with `merge` rewrites all commits into as
+/// few as the row budget allows (one file per table for most sweeps; crash-safe: replicas are
+/// re-staged before their old files go).
+pub fn compact_dataset(out: &Path, merge: bool) -> Result<CompactReport, RunError> {
+    let t0 = Instant::now();
+    let plan = crate::io::dataset::load_plan(out)?;
+    let _lock = Lock::acquire(out, &plan, (0, 1))?;
+    let everyone: BTreeSet<&str> = plan.replicas.iter().map(|j| j.id.as_str()).collect();
+    let mut report = CompactReport {
+        recovered: store::recover(out, &everyone)?,
+        ..Default::default()
+    };
+    let state = store::scan(out, &plan, Verify::Full)?;
+    for stem in &state.damaged_commits {
+        store::salvage(out, &state.commits[stem])?;
+    }
+    if merge {
+        for (stem, c) in &state.commits {
+            if !state.damaged_commits.contains(stem) {
+                report.merged += store::salvage(out, c)?.len();
+            }
+        }
+    }
+    let all: Vec<&ReplicaJob> = plan.replicas.iter().collect();
+    report.commits = compact_selection(out, &plan, &all, &git_commit())?;
+    let st = store::scan(out, &plan, Verify::Quick)?;
+    write_manifest(out, &plan, &st, &git_commit())?;
+    report.wall_s = t0.elapsed().as_secs_f64();
+    Ok(report)
 }

@@ -22,7 +22,7 @@ bin=${SOFTGRAIN:-softgrain}
 if [[ "${SLURM_ARRAY_TASK_ID:-0}" == "0" && -n "${SLURM_ARRAY_JOB_ID:-}" ]]; then
   sbatch --dependency="afterany:${SLURM_ARRAY_JOB_ID}" --job-name=softgrain-agg \
     --cpus-per-task=2 --time=2:00:00 --output="softgrain-agg-%j.log" \
-    --wrap="$bin status '$out' && $bin aggregate '$out'"
+    --wrap="$bin status '$out' && $bin compact '$out' --merge && $bin aggregate '$out'"
 fi
 
 # Progress goes to the log as periodic lines (stderr is not a terminal under Slurm).

@@ -111,9 +111,9 @@ fn readme_key_table_and_data_dictionary_are_generated() {
         "README.md's key table is stale: paste `softgrain keys` between the markers"
     );
     assert_eq!(
-        between("src/doc/dataset.md", "schema"),
+        between("README.md", "schema"),
         run("schema"),
-        "src/doc/dataset.md is stale: paste `softgrain schema` between the markers"
+        "README.md's data dictionary is stale: paste `softgrain schema` between the markers"
     );
 }
 

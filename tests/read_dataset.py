@@ -1,12 +1,16 @@
 #!/usr/bin/env python3
-"""Real clients read a freshly generated softgrain dataset.
+"""Real clients read a freshly generated softgrain dataset, every table, without workarounds.
 
 Usage: python3 tests/read_dataset.py results/demo
 
-Reads every table with pandas (pyarrow engine) and with Polars, joins steps to replicas,
-and checks column types, units metadata, row counts and physical invariants:
-0 < porosity < 1, z >= 0, areas > 0, wall-force balance (law area: left = right, bottom = top;
-law l0: right - left = net inflation force), finite values, one replicas row per replica.
+For every data table (and every aggregate table, when `agg/` exists) it reads the table with
+pandas (`read_parquet(dir)`), Polars (`read_parquet(glob)` and `scan_parquet(glob)` with a
+filter), pyarrow.dataset (with a `group_by`) and DuckDB (`read_parquet(glob)`), and checks that
+they agree on row counts, that no column name repeats, that indices and counts are signed, that
+categoricals are categoricals, and that `_schema.json` describes every column. Then physical
+invariants on the data: 0 < porosity < 1, z >= 0, areas > 0, wall-force balance (law area:
+left = right, bottom = top; law l0: right - left = net inflation force), finite values, one
+replicas row per replica, rows per replica matching the replicas and steps tables.
 Exits non-zero with a message on the first violation.
 """
 import json
@@ -14,9 +18,11 @@ import math
 import sys
 from pathlib import Path
 
+import duckdb
 import pandas as pd
 import polars as pl
-import pyarrow.parquet as pq
+import pyarrow as pa
+import pyarrow.dataset as pads
 
 
 def fail(msg):
@@ -29,37 +35,66 @@ def check(cond, msg):
         fail(msg)
 
 
+def read_everywhere(name, path, glob, dictionary):
+    """One table by every client; returns the pandas frame."""
+    df = pd.read_parquet(path)
+    n = len(df)
+    check(len(set(df.columns)) == len(df.columns), f"{name}: repeated column names")
+    pe = pl.read_parquet(glob)
+    check(pe.height == n, f"{name}: polars eager {pe.height} rows, pandas {n}")
+    lazy = pl.scan_parquet(glob)
+    cols = lazy.collect_schema().names()
+    key = "friction" if "friction" in cols else cols[0]
+    first = pe[key][0] if pe.height else None
+    got = lazy.filter(pl.col(key) == first).collect().height if pe.height else 0
+    want = int((pe[key] == first).sum()) if pe.height else 0
+    check(got == want, f"{name}: polars lazy filter {got} rows, eager {want}")
+    ds = pads.dataset(str(path), format="parquet")
+    t = ds.to_table()
+    check(t.num_rows == n, f"{name}: pyarrow.dataset {t.num_rows} rows, pandas {n}")
+    if n and "friction" in t.column_names:
+        g = t.group_by("friction").aggregate([([], "count_all")])
+        check(sum(g.column("count_all").to_pylist()) == n, f"{name}: pyarrow group_by counts")
+    con = duckdb.connect()
+    dn = con.execute(f"select count(*) from read_parquet('{glob}')").fetchone()[0]
+    check(dn == n, f"{name}: duckdb {dn} rows, pandas {n}")
+    dcols = [r[0] for r in con.execute(f"describe select * from read_parquet('{glob}')").fetchall()]
+    check(dcols == list(df.columns), f"{name}: duckdb columns {dcols} differ from pandas")
+    # types: signed indices and counts, categoricals, the dictionary covers every column
+    for f in t.schema:
+        check(not pa.types.is_unsigned_integer(f.type), f"{name}.{f.name}: unsigned {f.type}")
+    described = {c["name"]: c for c in dictionary["columns"]}
+    for c in df.columns:
+        check(c in described, f"{name}.{c}: not in _schema.json")
+        check(described[c]["unit"] != "" and described[c]["doc"] != "", f"{name}.{c}: no unit or meaning")
+        if described[c]["values"] is not None:
+            check(isinstance(df[c].dtype, pd.CategoricalDtype), f"{name}.{c}: {df[c].dtype}, not categorical")
+    return df
+
+
 def main(out):
     out = Path(out)
     data = out / "data"
     manifest = json.loads((out / "_manifest.json").read_text())
+    schema = json.loads((out / "_schema.json").read_text())
     n_rep = manifest["n_replicas"]
-    check(manifest["pending"] == 0, f"manifest has {manifest['pending']} pending replicas")
-
-    # pandas reads the directory as one dataset (ignores dot/underscore files)
-    reps = pd.read_parquet(data / "replicas")
-    steps = pd.read_parquet(data / "steps")
-    mems = pd.read_parquet(data / "membranes")
-    cons = pd.read_parquet(data / "contacts")
+    check(manifest["pending"] == 0 and manifest["damaged"] == 0, f"manifest: {manifest['pending']} pending, {manifest['damaged']} damaged")
+    frames = {}
+    for t in ["replicas", "steps", "membranes", "contacts", "snapshots"]:
+        d = data / t
+        if not d.exists():
+            continue
+        frames[t] = read_everywhere(t, d, str(d / "*.parquet"), schema["tables"][f"data/{t}"])
+    agg = out / "agg"
+    if agg.exists():
+        for f in sorted(agg.glob("*.parquet")):
+            read_everywhere(f"agg/{f.stem}", f, str(f), schema["tables"][f"agg/{f.stem}"])
+    reps, steps, mems, cons = (frames[k] for k in ["replicas", "steps", "membranes", "contacts"])
     check(len(reps) == n_rep, f"replicas rows {len(reps)} != {n_rep}")
     check(reps["replica_id"].nunique() == n_rep, "replica ids not unique")
-
-    # types: dictionary-encoded categoricals, floats, unsigned ints, UTC timestamps
-    check(isinstance(steps["friction"].dtype, pd.CategoricalDtype), f"friction dtype {steps['friction'].dtype}")
-    check(isinstance(steps["stop"].dtype, pd.CategoricalDtype), f"stop dtype {steps['stop'].dtype}")
-    check(str(steps["p_l0"].dtype) == "float64", f"p_l0 dtype {steps['p_l0'].dtype}")
-    check(str(steps["n_membranes"].dtype) == "uint32", f"n_membranes dtype {steps['n_membranes'].dtype}")
+    check(str(steps["step"].dtype) == "int32", f"step dtype {steps['step'].dtype}")
     check(str(reps["finished_at"].dtype).startswith("datetime64[us, UTC]"), f"finished_at dtype {reps['finished_at'].dtype}")
-
-    # units metadata on fields, provenance in key-value metadata
-    f0 = sorted((data / "steps").glob("part-*.parquet"))[0]
-    sch = pq.read_schema(f0)
-    unit = lambda c: (sch.field(c).metadata or {}).get(b"unit", b"").decode()
-    check(unit("f_wall") == "F", f"f_wall unit '{unit('f_wall')}'")
-    check(unit("box") == "r0", f"box unit '{unit('box')}'")
-    prov = json.loads(pq.read_metadata(f0).metadata[b"softgrain.provenance"])
-    check(prov["replica_id"] == f0.stem.removeprefix("part-"), "provenance replica id")
-    check(prov["plan_hash"] == manifest["plan_hash"], "provenance plan hash")
+    check(((cons["i"] - cons["j"]) < 0).all(), "i - j must be negative (i < j) and must not wrap")
 
     # join steps to replicas, counts per replica
     j = steps.merge(reps[["replica_id", "status", "n_records"]], on="replica_id", how="left", validate="many_to_one")
@@ -91,19 +126,15 @@ def main(out):
     check(((dy - ok["f_inflation_net_y"]).abs() <= slack).all(), "y wall balance (incl. net inflation force) violated")
     check((ok.loc[area, "f_inflation_net_x"].abs() < 1e-6).all(), "law area must have zero net inflation force")
 
-    # Polars reads the same files with the same counts and types
+    # Polars joins and groups like pandas
     ps = pl.read_parquet(str(data / "steps" / "*.parquet"))
     pr = pl.read_parquet(str(data / "replicas" / "*.parquet"))
-    check(ps.height == len(steps) and pr.height == n_rep, "polars row counts differ from pandas")
-    check(ps.schema["p_l0"] == pl.Float64, f"polars p_l0 {ps.schema['p_l0']}")
-    check(ps.schema["friction"] in (pl.Categorical, pl.Enum) or str(ps.schema["friction"]).startswith("Categorical"), f"polars friction {ps.schema['friction']}")
     pj = ps.join(pr.select(["replica_id", "status"]), on="replica_id", how="left")
     check(pj["status"].null_count() == 0, "polars join left steps without replica")
-    z = ps.group_by("friction").agg(pl.col("z").max())
-    check(z.height >= 1, "polars group_by")
+    check(ps.group_by("friction").agg(pl.col("z").max()).height >= 1, "polars group_by")
 
-    print(f"read_dataset: OK: {n_rep} replicas, {len(steps)} steps, {len(mems)} membrane rows, {len(cons)} contacts; "
-          f"pandas {pd.__version__}, polars {pl.__version__}")
+    print(f"read_dataset: OK: {n_rep} replicas, {len(steps)} steps, {len(mems)} membrane rows, {len(cons)} contacts, "
+          f"{len(frames)} data tables by pandas {pd.__version__}, polars {pl.__version__}, pyarrow {pa.__version__}, duckdb {duckdb.__version__}")
 
 
 if __name__ == "__main__":

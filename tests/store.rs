@@ -71,7 +71,7 @@ fn contents(out: &Path) -> Vec<(String, DataTable, Vec<arrow_array::ArrayRef>)> 
     let mut v = Vec::new();
     for j in &ds.plan.replicas {
         for t in DataTable::ALL {
-            if let Some(b) = read_replica_batch(out, &ds.state, j, t).unwrap() {
+            if let Some(b) = read_replica_batch(out, &ds.state, j, &ds.plan.name, t).unwrap() {
                 v.push((j.id.clone(), t, data(&b)));
             }
         }
@@ -308,12 +308,17 @@ fn damaged_staged_replicas_are_found_and_redone() {
         .collect();
     assert_eq!(staged.len(), 3);
     // flip a byte of one staged file, truncate another replica's done.json
-    let f = out.join("_staging").join(staged[0]).join("steps.parquet");
+    let f = out.join("_staging").join(format!("{}.data", staged[0]));
     let mut b = std::fs::read(&f).unwrap();
     let k = b.len() / 2;
     b[k] ^= 1;
     std::fs::write(&f, b).unwrap();
-    std::fs::write(out.join("_staging").join(staged[1]).join("done.json"), b"{").unwrap();
+    std::fs::write(
+        out.join("_staging")
+            .join(format!("{}.done.json", staged[1])),
+        b"{",
+    )
+    .unwrap();
     let bad = damaged(&out);
     assert_eq!(bad.len(), 2, "{bad:?}");
     let r = run(&out);
@@ -341,11 +346,10 @@ fn leftovers_of_killed_writes_are_removed_and_never_read() {
     for p in &planted {
         std::fs::write(p, b"partial").unwrap();
     }
-    // a replica killed mid-staging (no done.json)
+    // a replica killed mid-staging (data without its record)
     let j = &plan().replicas[0];
-    let half = out.join("_staging").join(&j.id);
-    std::fs::create_dir_all(&half).unwrap();
-    std::fs::write(half.join("steps.parquet"), b"partial").unwrap();
+    let half = out.join("_staging").join(format!("{}.data", j.id));
+    std::fs::write(&half, b"partial").unwrap();
     assert_eq!(status(&out, Verify::Full).unwrap().temporaries, 1);
     let r = run(&out);
     assert!(!r.recovered.is_empty(), "{:?}", r.recovered);

@@ -67,8 +67,8 @@ fn assert_same_dataset(a: &Path, b: &Path) {
             j.id
         );
         for t in DataTable::ALL {
-            let ba = read_replica_batch(a, &da.state, j, t).unwrap();
-            let bb = read_replica_batch(b, &db.state, j, t).unwrap();
+            let ba = read_replica_batch(a, &da.state, j, &da.plan.name, t).unwrap();
+            let bb = read_replica_batch(b, &db.state, j, &db.plan.name, t).unwrap();
             let (Some(ba), Some(bb)) = (ba, bb) else {
                 continue;
             };
@@ -326,7 +326,7 @@ fn failed_replicas_are_recorded_and_the_sweep_goes_on() {
     assert!(s.failures.iter().all(|(_, stop)| stop == "burst"));
     let ds = Dataset::open(&out, Verify::Full).unwrap();
     for j in &ds.plan.replicas {
-        let b = &read_replica_batch(&out, &ds.state, j, DataTable::Steps)
+        let b = &read_replica_batch(&out, &ds.state, j, &ds.plan.name, DataTable::Steps)
             .unwrap()
             .unwrap();
         let failed = b.column_by_name("replica_failed").unwrap();

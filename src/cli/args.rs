@@ -28,8 +28,12 @@ pub enum Command {
     Plan(PlanArgs),
     /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped).
     Run(RunArgs),
-    /// Done, failed and pending replicas of a dataset.
+    /// Done, failed, pending and damaged replicas of a dataset (verifies every file).
     Status(StatusArgs),
+    /// Compact a dataset no writer is running on: finish interrupted commits, compact every
+    /// staged replica, and with --merge rewrite all files into as few as possible (one per table
+    /// for most sweeps; run it after the shards of a cluster run).
+    Compact(CompactArgs),
     /// Aggregate a dataset: force histograms, tail fits, area distributions, curves, bulk moduli
     /// into <DIR>/agg/*.parquet (reads files only, never simulates).
     Aggregate(AggregateArgs),
@@ -49,8 +53,16 @@ pub enum Command {
     /// Every input key (scene, protocol, relax, record) with its allowed values, default, unit
     /// and meaning, as a Markdown table.
     Keys,
-    /// Every table of a dataset and its columns with type, unit and meaning, as Markdown.
-    Schema,
+    /// Every table and its columns with type, unit and meaning, as Markdown; with a dataset
+    /// directory, that dataset's provenance first.
+    Schema(SchemaArgs),
+}
+
+/// `softgrain schema`.
+#[derive(Debug, Args)]
+pub struct SchemaArgs {
+    /// A dataset directory (its `_schema.json` provenance is printed too).
+    pub dir: Option<PathBuf>,
 }
 
 /// `softgrain plan`.
@@ -100,6 +112,16 @@ pub struct StatusArgs {
     /// Check file presence and sizes only, not every checksum (which reads every file).
     #[arg(long)]
     pub quick: bool,
+}
+
+/// `softgrain compact`.
+#[derive(Debug, Args)]
+pub struct CompactArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
+    /// Merge every compacted file set into as few as possible.
+    #[arg(long)]
+    pub merge: bool,
 }
 
 /// Tail-fit settings shared by `aggregate` and `fit`.

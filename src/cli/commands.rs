@@ -2,8 +2,8 @@
 //! the library, print. Nothing here computes results.
 
 use super::args::{
-    AccuracyArgs, AggregateArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs, RenderArgs,
-    RunArgs, SceneArgs, StatusArgs,
+    AccuracyArgs, AggregateArgs, CompactArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs,
+    RenderArgs, RunArgs, SceneArgs, SchemaArgs, StatusArgs,
 };
 use crate::aggregate::fit::{FitSpec, ValidFitSpec};
 use crate::params::Scenario;
@@ -196,7 +196,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         String::new()
     };
     eprintln!(
-        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in this shard; {:.1} s wall, {:.2e} point-steps ({:.2e}/s); parquet {:.1}% of replica time{orphans}",
+        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in this shard; {:.1} s wall, {:.2e} point-steps ({:.2e}/s); writing {:.1}% of CPU time ({:.1} s staging, {:.1} s compacting into {} file sets){orphans}",
         opts.out.display(),
         r.done,
         r.failed,
@@ -205,7 +205,10 @@ pub fn run(a: RunArgs) -> Result<()> {
         r.wall_s,
         r.point_steps as f64,
         r.point_steps as f64 / r.wall_s.max(1e-9),
-        100.0 * r.write_s / (r.sim_s + r.write_s).max(1e-12),
+        100.0 * (r.write_s + r.compact_s) / (r.sim_s + r.write_s + r.compact_s).max(1e-12),
+        r.write_s,
+        r.compact_s,
+        r.commits,
     );
     Ok(())
 }
@@ -534,5 +537,43 @@ pub fn accuracy(a: AccuracyArgs) -> Result<()> {
     for p in save(&a.out, &rows, &prov)? {
         eprintln!("wrote {}", p.display());
     }
+    Ok(())
+}
+
+/// `softgrain compact`.
+pub fn compact(a: CompactArgs) -> Result<()> {
+    let r = crate::runner::compact_dataset(&a.dir, a.merge)?;
+    for n in &r.recovered {
+        eprintln!("[softgrain] {n}");
+    }
+    eprintln!(
+        "[softgrain] {}: {} file sets written ({} replicas merged) in {:.1} s",
+        a.dir.display(),
+        r.commits,
+        r.merged,
+        r.wall_s
+    );
+    Ok(())
+}
+
+/// `softgrain schema`.
+pub fn schema(a: SchemaArgs) -> Result<()> {
+    if let Some(dir) = &a.dir {
+        let p = dir.join("_schema.json");
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+        println!(
+            "dataset {}: sweep '{}', plan hash {}, softgrain {} (commit {}), physics version {}\n",
+            dir.display(),
+            v["sweep"].as_str().unwrap_or("?"),
+            v["plan_hash"].as_str().unwrap_or("?"),
+            v["engine_version"].as_str().unwrap_or("?"),
+            v["git_commit"].as_str().unwrap_or("?"),
+            v["physics_version"]
+        );
+    }
+    print!("{}", crate::io::schema::markdown_dictionary());
     Ok(())
 }

@@ -24,9 +24,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             print!("{}", crate::params::registry::markdown_table());
             Ok(())
         }
-        Command::Schema => {
-            print!("{}", crate::io::schema::markdown_dictionary());
-            Ok(())
-        }
+        Command::Schema(a) => commands::schema(a),
+        Command::Compact(a) => commands::compact(a),
     }
 }

@@ -295,7 +295,7 @@ impl Dataset {
     /// A replica's rows of table `T` (`None`: not written, or the replica did not record that
     /// table).
     pub fn read<T: Table>(&self, job: &ReplicaJob, table: DataTable) -> Result<Option<T>, IoError> {
-        match store::read_replica_batch(&self.dir, &self.state, job, table)? {
+        match store::read_replica_batch(&self.dir, &self.state, job, &self.plan.name, table)? {
             Some(b) => Ok(Some(T::from_batch(
                 &b,
                 &self.dir.join("data").join(table.name()),
@@ -421,7 +421,9 @@ impl Dataset {
             }
             let mut mine = BTreeMap::new();
             for t in tables {
-                if let Some(b) = store::read_replica_batch(&self.dir, &self.state, j, *t)? {
+                if let Some(b) =
+                    store::read_replica_batch(&self.dir, &self.state, j, &self.plan.name, *t)?
+                {
                     mine.insert(*t, b);
                 }
             }

@@ -16,8 +16,7 @@ pub mod schema;
 pub mod store;
 pub mod tables;
 
-use std::fs::{self, File};
-use std::io::Write;
+use std::fs;
 use std::path::{Path, PathBuf};
 
 /// A data-layer failure, naming the file.
@@ -58,48 +57,30 @@ pub enum IoError {
     },
 }
 
-/// Writes `bytes` to `path` atomically: temporary dot-file, fsync, rename, fsync of the directory.
+/// Writes `bytes` to `path` atomically and durably: a new temporary file with an unguessable
+/// name (never following a planted link), synced, renamed, the directory synced
+/// ([`store::write_file`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let werr = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| IoError::Write { path: p, source }
-    };
-    let res = (|| {
-        let mut f = File::create(&tmp).map_err(werr(&tmp))?;
-        f.write_all(bytes).map_err(werr(&tmp))?;
-        f.sync_all().map_err(werr(&tmp))?;
-        drop(f);
-        fs::rename(&tmp, path).map_err(werr(path))?;
-        // Make the rename durable; not every filesystem supports syncing a directory.
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-        Ok(())
-    })();
-    if res.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    res
+    store::write_file(path, bytes, true)
 }
 
-/// Checks that `dir` can be created and written, by writing and removing a probe file.
+/// Checks that `dir` can be created and written, by writing and removing a probe file (created
+/// exclusively under an unguessable name).
 pub fn check_writable(dir: &Path) -> Result<(), IoError> {
     fs::create_dir_all(dir).map_err(|source| IoError::Write {
         path: dir.to_path_buf(),
         source,
     })?;
-    let probe = dir.join(format!(".write-probe.{}", std::process::id()));
-    let r = File::create(&probe)
-        .and_then(|mut f| f.write_all(&[0u8; 4096]).and_then(|_| f.sync_all()))
-        .map_err(|source| IoError::Write {
+    let probe = dir.join(".write-probe");
+    let r = store::write_file(&probe, &[0u8; 4096], true);
+    let _ = fs::remove_file(&probe);
+    r.map_err(|e| match e {
+        IoError::Write { source, .. } => IoError::Write {
             path: dir.to_path_buf(),
             source,
-        });
-    let _ = fs::remove_file(&probe);
-    r
+        },
+        other => other,
+    })
 }
 
 /// The commit of the source tree this binary was built from (`<commit>`, `<commit>-dirty`, or
@@ -109,10 +90,3 @@ pub fn git_commit() -> String {
 }
 
 pub use schema::DataTable;
-
-/// Path of a replica's part file in `table`.
-pub fn part_path(out: &Path, table: DataTable, replica_id: &str) -> PathBuf {
-    out.join("data")
-        .join(table.name())
-        .join(format!("part-{replica_id}.parquet"))
-}

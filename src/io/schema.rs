@@ -645,7 +645,7 @@ fn key_array(k: AnyKey, jobs: &[&ReplicaJob]) -> ArrayRef {
                 .collect::<Vec<_>>(),
         )),
         DataType::Int64 => Arc::new(Int64Array::from(
-            ints(&vals).into_iter().map(|i| i).collect::<Vec<_>>(),
+            ints(&vals).into_iter().collect::<Vec<_>>(),
         )),
         DataType::Boolean => Arc::new(BooleanArray::from(
             vals.iter()
@@ -746,6 +746,31 @@ pub fn parameter_columns(job: &ReplicaJob, sweep: &str, n: usize) -> Vec<ArrayRe
     ];
     v.extend(registry::columns().map(|k| key_array(k, &refs)));
     v
+}
+
+/// How many identity and parameter columns start every replica table.
+pub fn parameter_column_count() -> usize {
+    identity_columns().len() + registry::columns().count()
+}
+
+/// A replica table's full batch from its own columns (`own`: the batch without the identity and
+/// parameter columns, as staged): the identity and parameter columns of `job` prepended.
+pub fn with_parameters(job: &ReplicaJob, sweep: &str, own: &RecordBatch) -> RecordBatch {
+    let mut fields: Vec<Field> = replica_table_columns(Vec::new())
+        .iter()
+        .map(ColumnDef::field)
+        .collect();
+    fields.extend(own.schema().fields().iter().map(|f| f.as_ref().clone()));
+    let mut arrays = parameter_columns(job, sweep, own.num_rows());
+    arrays.extend(own.columns().iter().cloned());
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays).expect("columns match")
+}
+
+/// The own columns of a full replica batch (what is staged).
+pub fn own_columns(full: &RecordBatch) -> RecordBatch {
+    let k = parameter_column_count();
+    let idx: Vec<usize> = (k..full.num_columns()).collect();
+    full.project(&idx).expect("in range")
 }
 
 /// The grid-point columns that start every aggregate table: `point`, then every parameter

@@ -36,7 +36,7 @@
 //! [`STALE_AFTER`] (another host) is taken over. Shards of one plan run at the same time; a
 //! writer of another plan, or of an overlapping selection, is refused.
 
-use super::schema::{DataTable, texts};
+use super::schema::{DataTable, own_columns, texts, with_parameters};
 use super::{IoError, read};
 use crate::sweep::{Plan, ReplicaJob};
 use arrow_array::cast::AsArray;
@@ -258,17 +258,28 @@ pub fn content_hash(b: &RecordBatch, range: std::ops::Range<usize>) -> String {
                     }
                 }
             }
-            _ => match texts(c.as_ref()) {
-                Some(v) => {
-                    for (i, s) in v.iter().enumerate() {
-                        if !null(&mut h, i) {
-                            h.update((s.len() as u64).to_le_bytes());
-                            h.update(s.as_bytes());
-                        }
+            DataType::Utf8 => {
+                let a = c.as_string::<i32>();
+                for i in 0..a.len() {
+                    if !null(&mut h, i) {
+                        let v = a.value(i);
+                        h.update((v.len() as u64).to_le_bytes());
+                        h.update(v.as_bytes());
                     }
                 }
-                None => h.update(format!("unhashed type {}", c.data_type()).as_bytes()),
-            },
+            }
+            DataType::Dictionary(k, v) if **k == DataType::Int32 && **v == DataType::Utf8 => {
+                let d = c.as_dictionary::<Int32Type>();
+                let values = d.values().as_string::<i32>();
+                for i in 0..d.len() {
+                    if !null(&mut h, i) {
+                        let v = values.value(d.keys().value(i) as usize);
+                        h.update((v.len() as u64).to_le_bytes());
+                        h.update(v.as_bytes());
+                    }
+                }
+            }
+            other => h.update(format!("unhashed type {other}").as_bytes()),
         }
     }
     h.finalize()
@@ -278,11 +289,13 @@ pub fn content_hash(b: &RecordBatch, range: std::ops::Range<usize>) -> String {
         .collect()
 }
 
-/// One staged table file of a replica.
+/// One staged table of a replica: an Arrow IPC file at `offset` in the replica's data file.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct StagedFile {
     /// Rows.
     pub rows: u64,
+    /// Where its bytes start in the data file.
+    pub offset: u64,
     /// Bytes.
     pub bytes: u64,
     /// SHA-256 of the file.
@@ -310,36 +323,102 @@ fn staging_root(out: &Path) -> PathBuf {
     out.join("_staging")
 }
 
-fn staging_dir(out: &Path, id: &str) -> PathBuf {
-    staging_root(out).join(id)
+/// The data file of a staged replica: the Arrow IPC files of its tables, one after another.
+fn staged_data(out: &Path, id: &str) -> PathBuf {
+    staging_root(out).join(format!("{id}.data"))
 }
 
-/// Stages a finished replica: each table's encoded file (`tables`: the table, its batch and
-/// the batch encoded), then `done.json`.
+/// The record of a staged replica (written last: it marks the replica finished).
+fn staged_done(out: &Path, id: &str) -> PathBuf {
+    staging_root(out).join(format!("{id}.done.json"))
+}
+
+/// Removes a replica's staged files.
+pub fn unstage(out: &Path, id: &str) {
+    let _ = fs::remove_file(staged_done(out, id));
+    let _ = fs::remove_file(staged_data(out, id));
+}
+
+/// An Arrow IPC file of one batch.
+fn ipc_bytes(b: &RecordBatch, path: &Path) -> Result<Vec<u8>, IoError> {
+    let perr = |e: arrow_schema::ArrowError| IoError::Format {
+        path: path.to_path_buf(),
+        message: format!("arrow ipc: {e}"),
+    };
+    let mut w = arrow_ipc::writer::FileWriter::try_new(Vec::new(), &b.schema()).map_err(perr)?;
+    w.write(b).map_err(perr)?;
+    w.finish().map_err(perr)?;
+    w.into_inner().map_err(perr)
+}
+
+/// The batch of an Arrow IPC file.
+/// The batch of the bytes of an Arrow IPC file (`path`: for errors).
+fn read_ipc_bytes(bytes: Vec<u8>, path: &Path) -> Result<RecordBatch, IoError> {
+    let perr = |e: arrow_schema::ArrowError| IoError::Format {
+        path: path.to_path_buf(),
+        message: format!("arrow ipc: {e}"),
+    };
+    let r =
+        arrow_ipc::reader::FileReader::try_new(std::io::Cursor::new(bytes), None).map_err(perr)?;
+    let schema = r.schema();
+    let batches = r.collect::<Result<Vec<_>, _>>().map_err(perr)?;
+    arrow_select::concat::concat_batches(&schema, &batches).map_err(perr)
+}
+
+/// The bytes of a staged table.
+fn staged_bytes(out: &Path, id: &str, f: &StagedFile) -> Result<Vec<u8>, IoError> {
+    use std::io::{Read, Seek, SeekFrom};
+    let p = staged_data(out, id);
+    let mut file = File::open(&p).map_err(rerr(&p))?;
+    file.seek(SeekFrom::Start(f.offset)).map_err(rerr(&p))?;
+    let mut buf = vec![0u8; f.bytes as usize];
+    file.read_exact(&mut buf).map_err(rerr(&p))?;
+    Ok(buf)
+}
+
+/// A staged table's full batch (identity and parameter columns rebuilt from `job`).
+fn read_staged_table(
+    out: &Path,
+    job: &ReplicaJob,
+    sweep: &str,
+    f: &StagedFile,
+) -> Result<RecordBatch, IoError> {
+    let bytes = staged_bytes(out, &job.id, f)?;
+    let own = read_ipc_bytes(bytes, &staged_data(out, &job.id))?;
+    Ok(with_parameters(job, sweep, &own))
+}
+
+/// Stages a finished replica: each table's own columns (`tables`: the table and its full
+/// batch), then `done.json` with each file's size and checksum and the content hash of the full
+/// rows (what its commit will hold).
 pub fn stage(
     out: &Path,
     id: &str,
     index: usize,
     status: &str,
     stop: &str,
-    tables: &[(DataTable, RecordBatch, Vec<u8>)],
+    tables: &[(DataTable, RecordBatch)],
 ) -> Result<(), IoError> {
-    let dir = staging_dir(out, id);
-    fs::create_dir_all(&dir).map_err(werr(&dir))?;
+    let root = staging_root(out);
+    fs::create_dir_all(&root).map_err(werr(&root))?;
+    let data_path = staged_data(out, id);
     let mut files = BTreeMap::new();
-    for (t, batch, bytes) in tables {
-        let p = dir.join(format!("{}.parquet", t.name()));
-        write_file(&p, bytes, false)?;
+    let mut data = Vec::new();
+    for (t, batch) in tables {
+        let bytes = ipc_bytes(&own_columns(batch), &data_path)?;
         files.insert(
             t.name().to_string(),
             StagedFile {
                 rows: batch.num_rows() as u64,
+                offset: data.len() as u64,
                 bytes: bytes.len() as u64,
-                sha256: sha256(bytes),
+                sha256: sha256(&bytes),
                 content: content_hash(batch, 0..batch.num_rows()),
             },
         );
+        data.extend_from_slice(&bytes);
     }
+    write_file(&data_path, &data, false)?;
     let done = StagedReplica {
         replica_id: id.to_string(),
         index,
@@ -348,7 +427,7 @@ pub fn stage(
         tables: files,
     };
     let json = serde_json::to_vec_pretty(&done).expect("serialises");
-    write_file(&dir.join("done.json"), &json, false)
+    write_file(&staged_done(out, id), &json, false)
 }
 
 /// One table file of a commit.
@@ -444,7 +523,7 @@ pub fn commits(out: &Path) -> Result<Vec<Commit>, IoError> {
 fn zstd_props(provenance: &str, sorted_rows: usize) -> WriterProperties {
     WriterProperties::builder()
         .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(3).expect("valid level"),
+            ZstdLevel::try_new(1).expect("valid level"),
         ))
         .set_max_row_group_row_count(Some(sorted_rows.clamp(1, ROW_GROUP_ROWS)))
         .set_key_value_metadata(Some(vec![KeyValue::new(
@@ -497,7 +576,7 @@ pub fn compact(
 }
 
 fn read_staged(out: &Path, id: &str) -> Result<Option<StagedReplica>, IoError> {
-    let p = staging_dir(out, id).join("done.json");
+    let p = staged_done(out, id);
     let Ok(text) = fs::read_to_string(&p) else {
         return Ok(None);
     };
@@ -553,8 +632,20 @@ fn compact_one(
                 if !s.tables.contains_key(t) {
                     continue;
                 }
-                let src = staging_dir(out, &j.id).join(format!("{t}.parquet"));
-                let b = read::read_table(&src)?;
+                // the staged bytes are what was written (their checksum), so the rows hash to
+                // what done.json records, which the commit takes over
+                let src = staged_data(out, &j.id);
+                let bytes = staged_bytes(out, &j.id, &s.tables[t])?;
+                if sha256(&bytes) != s.tables[t].sha256 {
+                    return Err(IoError::Format {
+                        path: src,
+                        message: format!(
+                            "replica {}: its staged file differs from what was written; `softgrain run` redoes it",
+                            j.id
+                        ),
+                    });
+                }
+                let b = with_parameters(j, &plan.name, &read_ipc_bytes(bytes, &src)?);
                 if w.is_none() {
                     let props = zstd_props(&prov.to_string(), rows as usize);
                     w = Some(
@@ -623,7 +714,7 @@ fn compact_one(
         sync_dir(dest);
     }
     for (j, _) in staged {
-        let _ = fs::remove_dir_all(staging_dir(out, &j.id));
+        unstage(out, &j.id);
     }
     Ok(commit)
 }
@@ -668,16 +759,12 @@ pub fn recover(out: &Path, mine: &BTreeSet<&str>) -> Result<Vec<String>, IoError
             committed.insert(r.replica_id.clone());
         }
     }
-    if let Ok(rd) = fs::read_dir(staging_root(out)) {
-        for e in rd.filter_map(Result::ok) {
-            let id = e.file_name().to_string_lossy().to_string();
-            let dir = e.path();
-            if committed.contains(&id) {
-                let _ = fs::remove_dir_all(&dir);
-            } else if mine.contains(id.as_str()) && !dir.join("done.json").exists() {
-                let _ = fs::remove_dir_all(&dir);
-                notes.push(format!("removed the unfinished staging of replica {id}"));
-            }
+    for id in staged_ids(out) {
+        if committed.contains(&id) {
+            unstage(out, &id);
+        } else if mine.contains(id.as_str()) && !staged_done(out, &id).exists() {
+            unstage(out, &id);
+            notes.push(format!("removed the unfinished staging of replica {id}"));
         }
     }
     Ok(notes)
@@ -685,14 +772,38 @@ pub fn recover(out: &Path, mine: &BTreeSet<&str>) -> Result<Vec<String>, IoError
 
 /// Directories where temporary files of a writer can be.
 fn temp_dirs(out: &Path) -> Vec<PathBuf> {
-    let mut v = vec![out.to_path_buf(), commits_dir(out), out.join("_locks")];
+    let mut v = vec![
+        out.to_path_buf(),
+        commits_dir(out),
+        out.join("_locks"),
+        staging_root(out),
+    ];
     for t in DataTable::ALL {
         v.push(out.join("data").join(t.name()));
     }
-    if let Ok(rd) = fs::read_dir(staging_root(out)) {
-        v.extend(rd.filter_map(Result::ok).map(|e| e.path()));
-    }
     v
+}
+
+/// The replica ids with staged files (finished or not), sorted.
+fn staged_ids(out: &Path) -> Vec<String> {
+    let Ok(rd) = fs::read_dir(staging_root(out)) else {
+        return Vec::new();
+    };
+    let mut ids: Vec<String> = rd
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().to_string();
+            if n.starts_with('.') {
+                return None;
+            }
+            n.strip_suffix(".done.json")
+                .or_else(|| n.strip_suffix(".data"))
+                .map(str::to_string)
+        })
+        .collect();
+    ids.sort();
+    ids.dedup();
+    ids
 }
 
 /// How thoroughly [`scan`] checks.
@@ -834,23 +945,20 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
         }
         st.commits.insert(c.stem.clone(), c);
     }
-    if let Ok(rd) = fs::read_dir(staging_root(out)) {
-        for e in rd.filter_map(Result::ok) {
-            let id = e.file_name().to_string_lossy().to_string();
-            if st
-                .replicas
-                .get(&id)
-                .is_some_and(|s| matches!(s, ReplicaState::Committed { .. }))
-            {
-                continue;
-            }
-            if !wanted.contains(id.as_str()) {
-                st.orphans += 1;
-                continue;
-            }
-            if let Some(s) = verify_staged(out, &id, verify) {
-                st.replicas.insert(id, s);
-            }
+    for id in staged_ids(out) {
+        if st
+            .replicas
+            .get(&id)
+            .is_some_and(|s| matches!(s, ReplicaState::Committed { .. }))
+        {
+            continue;
+        }
+        if !wanted.contains(id.as_str()) {
+            st.orphans += 1;
+            continue;
+        }
+        if let Some(s) = verify_staged(out, &id, verify) {
+            st.replicas.insert(id, s);
         }
     }
     for t in DataTable::ALL {
@@ -870,14 +978,10 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
         }
     }
     if let Ok(rd) = fs::read_dir(staging_root(out)) {
-        for e in rd.filter_map(Result::ok) {
-            if let Ok(inner) = fs::read_dir(e.path()) {
-                st.temporaries += inner
-                    .filter_map(Result::ok)
-                    .filter(|f| f.file_name().to_string_lossy().ends_with(".tmp"))
-                    .count();
-            }
-        }
+        st.temporaries += rd
+            .filter_map(Result::ok)
+            .filter(|f| f.file_name().to_string_lossy().ends_with(".tmp"))
+            .count();
     }
     for j in &plan.replicas {
         st.replicas
@@ -887,30 +991,33 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
     Ok(st)
 }
 
-/// The state of a staged replica (`None`: a staging directory without `done.json`, i.e. in
-/// flight or killed).
+/// The state of a staged replica (`None`: staged data without its record, i.e. in flight or
+/// killed).
 fn verify_staged(out: &Path, id: &str, verify: Verify) -> Option<ReplicaState> {
-    let dir = staging_dir(out, id);
-    let done_path = dir.join("done.json");
+    let done_path = staged_done(out, id);
     let text = fs::read_to_string(&done_path).ok()?;
     let damaged = |file: PathBuf, reason: String| Some(ReplicaState::Damaged { file, reason });
     let Ok(done) = serde_json::from_str::<StagedReplica>(&text) else {
-        return damaged(done_path, "unreadable done.json".into());
+        return damaged(done_path, "unreadable record".into());
     };
     if done.replica_id != id {
         return damaged(done_path, format!("records replica {}", done.replica_id));
     }
-    for (t, f) in &done.tables {
-        let p = dir.join(format!("{t}.parquet"));
-        let bytes = match fs::read(&p) {
-            Ok(b) => b,
-            Err(_) => return damaged(p, "missing".into()),
-        };
-        if bytes.len() as u64 != f.bytes {
-            return damaged(p, format!("{} bytes, {} recorded", bytes.len(), f.bytes));
+    let data = staged_data(out, id);
+    let want: u64 = done.tables.values().map(|f| f.bytes).sum();
+    match fs::metadata(&data) {
+        Err(_) => return damaged(data, "missing".into()),
+        Ok(m) if m.len() != want => {
+            return damaged(data, format!("{} bytes, {want} recorded", m.len()));
         }
-        if verify == Verify::Full && sha256(&bytes) != f.sha256 {
-            return damaged(p, "checksum mismatch".into());
+        Ok(_) => {}
+    }
+    if verify == Verify::Full {
+        for f in done.tables.values() {
+            match staged_bytes(out, id, f) {
+                Ok(b) if sha256(&b) == f.sha256 => {}
+                _ => return damaged(data, "checksum mismatch".into()),
+            }
         }
     }
     Some(ReplicaState::Staged {
@@ -959,15 +1066,14 @@ pub fn read_replica_batch(
     out: &Path,
     state: &StoreState,
     job: &ReplicaJob,
+    sweep: &str,
     table: DataTable,
 ) -> Result<Option<RecordBatch>, IoError> {
     match state.replicas.get(&job.id) {
         Some(ReplicaState::Staged { .. }) => {
-            let p = staging_dir(out, &job.id).join(format!("{}.parquet", table.name()));
-            if p.exists() {
-                Ok(Some(read::read_table(&p)?))
-            } else {
-                Ok(None)
+            match read_staged(out, &job.id)?.and_then(|d| d.tables.get(table.name()).cloned()) {
+                Some(f) => Ok(Some(read_staged_table(out, job, sweep, &f)?)),
+                None => Ok(None),
             }
         }
         Some(ReplicaState::Committed { stem, .. }) => {
@@ -1007,7 +1113,7 @@ pub fn check_staged(
             .map(|f| f.content.as_str())
             .unwrap_or("");
         if content_hash(b, 0..b.num_rows()) != want {
-            return Some(staging_dir(out, id).join(format!("{}.parquet", t.name())));
+            return Some(staged_data(out, id));
         }
     }
     None
@@ -1049,11 +1155,10 @@ pub fn salvage(out: &Path, c: &Commit) -> Result<Vec<String>, IoError> {
                     path: commits_dir(out),
                     message: format!("unknown table {t}"),
                 })?;
-            let bytes = super::tables::encode(&slice, "{}", &data_file(out, t, "salvage"))?;
-            tables.push((table, slice, bytes));
+            tables.push((table, slice));
         }
         if ok {
-            let _ = fs::remove_dir_all(staging_dir(out, &r.replica_id));
+            unstage(out, &r.replica_id);
             stage(out, &r.replica_id, r.index, &r.status, &r.stop, &tables)?;
             saved.push(r.replica_id.clone());
         }
@@ -1138,10 +1243,10 @@ fn now_secs() -> u64 {
 
 /// Whether the writer of a lock file is gone.
 fn lock_stale(p: &Path, info: &LockInfo) -> bool {
-    if info.host == host() {
-        if let Some(alive) = pid_alive(info.pid) {
-            return !alive;
-        }
+    if info.host == host()
+        && let Some(alive) = pid_alive(info.pid)
+    {
+        return !alive;
     }
     fs::metadata(p)
         .and_then(|m| m.modified())

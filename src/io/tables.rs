@@ -206,26 +206,6 @@ pub fn snapshots_table(o: &ReplicaOutput) -> Snapshots {
     t
 }
 
-/// The provenance record stored in every file's key-value metadata (`softgrain.provenance`).
-pub fn provenance(o: &ReplicaOutput, plan_hash: &str, git: &str) -> String {
-    serde_json::json!({
-        "engine": "softgrain",
-        "engine_version": env!("CARGO_PKG_VERSION"),
-        "physics_version": crate::PHYSICS_VERSION,
-        "git_commit": git,
-        "sweep": o.sweep,
-        "plan_hash": plan_hash,
-        "replica_id": o.job.id,
-        "seed": o.job.scene.seed,
-        "scene": o.job.scene,
-        "protocol": o.job.protocol,
-        "relax": o.job.relax,
-        "status": o.status(),
-        "stop": o.stop_message(),
-    })
-    .to_string()
-}
-
 /// Writes a batch to `path` as Parquet ([`encode`]), atomically.
 pub fn write_parquet(path: &Path, batch: &RecordBatch, provenance: &str) -> Result<(), IoError> {
     let bytes = encode(batch, provenance, path)?;
