@@ -5,9 +5,14 @@
 //! 1. point-steps/s of FIRE steps (one force evaluation plus one integration step each);
 //! 2. wall time and steps for FIRE to take the packing from P*l0 = 50 to 60 at tol 1e-6;
 //! 3. point-steps/s at N = 50, 200, 800, 3200 at equal area fraction (the relaxed N = 50 packing
-//!    tiled k x k in a box of side k L), so that cost per point can be compared across N.
+//!    tiled k x k in a box of side k L), so that cost per point can be compared across N;
+//! 4. the random placement at N = 50 to 3200 at the bench density: its time against the first
+//!    relaxation (P*l0 = 1) that follows it, and the hexatic order of random and lattice starts.
 
 use softgrain::forces::{ForceField, ForceParams};
+use softgrain::math::polygon_centroid;
+use softgrain::model::placement::{hexatic_order, place};
+use softgrain::params::Placement;
 use softgrain::protocol::{ProtocolParams, run_replica};
 use softgrain::relax::{RelaxContext, RelaxParams, damping_rate, md_step, relax};
 use softgrain::{Friction, Packing, PressureLaw, Real, SceneParams, Vec2};
@@ -27,6 +32,7 @@ fn bench_scene() -> SceneParams {
         wall_stiffness: 10.0,
         mass: 1.0,
         seed: 1,
+        placement: Placement::Random,
     }
 }
 
@@ -42,7 +48,7 @@ fn ctx(scene: &SceneParams, rp: &RelaxParams, p_l0: Real) -> RelaxContext {
 /// Relaxed packing at each pressure of `schedule`; returns the last state.
 fn prepare(scene: &SceneParams, schedule: Vec<Real>) -> Packing {
     let proto = ProtocolParams {
-        schedule,
+        schedule: schedule.into(),
         ..Default::default()
     };
     let mut last = None;
@@ -207,8 +213,73 @@ fn triad_gbs(points: usize) -> Real {
     (24 * m * reps) as Real / best / 1e9
 }
 
+/// The random placement at N = 50 k^2 (box k L, the bench density): its best time, the first
+/// relaxation (P*l0 = 1) that follows it, and the hexatic order of random and lattice starts.
+fn placement_table(scene: &SceneParams, quick: bool) {
+    println!();
+    println!(
+        "| placement (density of the bench scene) | random: place | first relaxation (P*l0 = 1) | place / relaxation | hexatic order random / lattice (mean over seeds) |"
+    );
+    println!("|---|---|---|---|---|");
+    let ks: &[usize] = if quick { &[1] } else { &[1, 2, 4, 8] };
+    for &k in ks {
+        let sc = SceneParams {
+            n_membranes: scene.n_membranes * k * k,
+            box_size: scene.box_size * k as Real,
+            ..scene.clone()
+        };
+        let seeds: Vec<u64> = (1..=if quick { 2 } else { 8 }).collect();
+        let (mut t_place, mut t_relax) = (Real::INFINITY, Real::INFINITY);
+        let (mut psi_r, mut psi_l) = (0.0, 0.0);
+        let reach = 1.4 * (2.0 * sc.r0 + sc.dc());
+        let centres = |p: &Packing| -> Vec<Vec2> {
+            (0..p.n_membranes)
+                .map(|m| polygon_centroid(p.membrane(m)))
+                .collect()
+        };
+        for &seed in &seeds {
+            let s = SceneParams { seed, ..sc.clone() };
+            let t = Instant::now();
+            let p = place(&s).expect("the bench density places");
+            t_place = t_place.min(t.elapsed().as_secs_f64());
+            psi_r += hexatic_order(&centres(&p), reach);
+            let l = place(&SceneParams {
+                placement: Placement::Lattice,
+                ..s.clone()
+            })
+            .expect("the bench density places");
+            psi_l += hexatic_order(&centres(&l), reach);
+            if seed <= 2 {
+                // the first relaxation with a pressure: P*l0 = 1 from the placement
+                let rp = RelaxParams::default();
+                let mut pack = p.clone();
+                let mut ff = ForceField::new(ForceParams::new(&s, 1.0), rp.skin * s.dc());
+                let t = Instant::now();
+                let out = relax(&mut pack, &mut ff, &rp, ctx(&s, &rp, 1.0));
+                t_relax = t_relax.min(t.elapsed().as_secs_f64());
+                assert_eq!(out.stop, softgrain::StopReason::Converged);
+            }
+        }
+        let m = seeds.len() as Real;
+        println!(
+            "| N = {} | {:.2} ms | {:.0} ms | {:.1e} | {:.2} / {:.2} |",
+            sc.n_membranes,
+            t_place * 1e3,
+            t_relax * 1e3,
+            t_place / t_relax,
+            psi_r / m,
+            psi_l / m
+        );
+    }
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
+    // `--placement`: only the placement table
+    if std::env::args().any(|a| a == "--placement") {
+        placement_table(&bench_scene(), quick);
+        return;
+    }
     // `--scaling`: one seed, then only the N-scaling table (full length)
     let scaling_only = std::env::args().any(|a| a == "--scaling");
     let scene = bench_scene();
@@ -401,6 +472,10 @@ fn main() {
         ] {
             println!("| {name} | {:.1} us | {:.1} |", t * 1e6, t / step);
         }
+    }
+
+    if !scaling_only {
+        placement_table(&scene, quick);
     }
 
     // 3. scaling with N at equal area fraction: the N = 50 packing relaxed at P*l0 = 50, tiled

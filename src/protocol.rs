@@ -79,8 +79,54 @@ pub struct ReplicaSummary {
     pub point_steps: u64,
     /// Pressure at which a fatal stop happened.
     pub failed_at_p_l0: Option<Real>,
-    /// Bulk modulus K = -V dp_w/dV from the compression protocol.
+    /// Bulk modulus K = -V dp_w/dV from the compression protocol, at the strain dL/L.
     pub bulk_modulus: Option<Real>,
+    /// The same at half the strain.
+    pub bulk_modulus_half: Option<Real>,
+    /// Membrane pairs in contact at one end of the strain step and not at the other.
+    pub bulk_contact_changes: Option<u32>,
+    /// Whether K can be trusted.
+    pub bulk_flag: Option<BulkFlag>,
+}
+
+/// Whether a bulk modulus measures the linear response of one packing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BulkFlag {
+    /// Linear (the two strains agree) with the same contacts at both ends.
+    Ok,
+    /// The contact network changed across the strain step: a rearrangement, not elasticity.
+    Rearranged,
+    /// The two strains disagree by more than [`BulkFlag::LINEAR_TOLERANCE`].
+    Nonlinear,
+}
+
+impl BulkFlag {
+    /// Largest relative difference of K at the strain and at half of it that still counts as
+    /// linear.
+    pub const LINEAR_TOLERANCE: Real = 0.1;
+    /// Every flag's name.
+    pub const NAMES: &'static [&'static str] = &["ok", "rearranged", "nonlinear"];
+
+    /// The flag of K measured at a strain (`k`) and at half of it (`k_half`), with `changes`
+    /// contact changes across the step.
+    pub fn judge(k: Real, k_half: Real, changes: u32) -> BulkFlag {
+        if changes > 0 {
+            BulkFlag::Rearranged
+        } else if !((k - k_half).abs() <= BulkFlag::LINEAR_TOLERANCE * k_half.abs()) {
+            BulkFlag::Nonlinear
+        } else {
+            BulkFlag::Ok
+        }
+    }
+
+    /// The flag's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            BulkFlag::Ok => "ok",
+            BulkFlag::Rearranged => "rearranged",
+            BulkFlag::Nonlinear => "nonlinear",
+        }
+    }
 }
 
 /// Why a replica could not start.
@@ -193,6 +239,7 @@ pub fn run_replica(
     scene.validate()?;
     protocol.validate()?;
     rp.validate()?;
+    crate::params::check_ramp(scene, protocol, rp)?;
     let pack = place(scene)?;
     let fp = ForceParams::new(scene, protocol.schedule[0]);
     let dt_md = md_step(rp.dt_frac, scene.mass, scene.k_max());
@@ -213,6 +260,9 @@ pub fn run_replica(
         point_steps: 0,
         failed_at_p_l0: None,
         bulk_modulus: None,
+        bulk_modulus_half: None,
+        bulk_contact_changes: None,
+        bulk_flag: None,
     };
     let mut emit = |r: &mut Runner,
                     stage: Stage,
@@ -235,7 +285,9 @@ pub fn run_replica(
         };
         summary.n_records += 1;
         on_record(&rec, &r.pack);
-        rec.obs.p_wall
+        let pairs: std::collections::BTreeSet<(u32, u32)> =
+            rec.obs.contacts.iter().map(|c| (c.i, c.j)).collect();
+        (rec.obs.p_wall, pairs)
     };
     let finish = |r: &Runner, mut s: ReplicaSummary| {
         s.total_steps = r.total_steps;
@@ -283,22 +335,37 @@ pub fn run_replica(
         }
         let base = r.pack.clone();
         let l = scene.box_size;
-        let mut pw = [0.0; 2];
-        for (i, sign) in [-1.0, 1.0].into_iter().enumerate() {
-            r.pack = base.clone();
-            r.pack.rescale_box(l * (1.0 + sign * dl));
-            r.ff.params.box_size = r.pack.box_size;
-            let (stop, steps) = r.relax_here(p_l0);
-            if stop.is_fatal() {
-                summary.stop = stop;
-                summary.failed_at_p_l0 = Some(p_l0);
-                return Ok(finish(&r, summary));
+        // K at the strain dL/L and at half of it: two central differences, so that a response
+        // that is not linear over the step shows; and the contacts at the two ends of the
+        // larger step, so that a rearrangement inside it shows
+        let mut k = [0.0; 2];
+        let mut ends = Vec::new();
+        for (e, strain) in [dl, 0.5 * dl].into_iter().enumerate() {
+            let mut pw = [0.0; 2];
+            for (i, sign) in [-1.0, 1.0].into_iter().enumerate() {
+                r.pack = base.clone();
+                r.pack.rescale_box(l * (1.0 + sign * strain));
+                r.ff.params.box_size = r.pack.box_size;
+                let (stop, steps) = r.relax_here(p_l0);
+                if stop.is_fatal() {
+                    summary.stop = stop;
+                    summary.failed_at_p_l0 = Some(p_l0);
+                    return Ok(finish(&r, summary));
+                }
+                let (p, pairs) = emit(&mut r, Stage::Compress, p_l0, stop, steps, &mut summary);
+                pw[i] = p;
+                if e == 0 {
+                    ends.push(pairs);
+                }
             }
-            pw[i] = emit(&mut r, Stage::Compress, p_l0, stop, steps, &mut summary);
+            let (lm, lp) = (l * (1.0 - strain), l * (1.0 + strain));
+            k[e] = -(l * l) * (pw[1] - pw[0]) / (lp * lp - lm * lm);
         }
-        let (lm, lp) = (l * (1.0 - dl), l * (1.0 + dl));
-        let (vm, vp) = (lm * lm, lp * lp);
-        summary.bulk_modulus = Some(-(l * l) * (pw[1] - pw[0]) / (vp - vm));
+        let changes = ends[0].symmetric_difference(&ends[1]).count() as u32;
+        summary.bulk_modulus = Some(k[0]);
+        summary.bulk_modulus_half = Some(k[1]);
+        summary.bulk_contact_changes = Some(changes);
+        summary.bulk_flag = Some(BulkFlag::judge(k[0], k[1], changes));
         r.pack = base;
         r.ff.params.box_size = l;
     }

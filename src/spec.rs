@@ -221,7 +221,10 @@ impl Scenario {
     pub fn from_str(text: &str, path: &Path) -> Result<Scenario, SpecError> {
         let raw: SceneFile = parse_toml(text, path)?;
         let mut pos = Positions::new(text, path);
-        apply_scenario(&mut pos, &raw, &Scenario::default())
+        let s = apply_scenario(&mut pos, &raw, &Scenario::default())?;
+        // the limits that combine keys
+        s.validate().map_err(|e| pos.from_param(e))?;
+        Ok(s)
     }
 
     /// Reads, parses and validates a scene file.

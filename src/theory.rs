@@ -84,26 +84,52 @@ pub fn isolated_force_exact(scene: &SceneParams, p_l0: Real, r: Real) -> Real {
     n * (p * lambda * (PI / n).cos() - 2.0 * scene.eps() * (l - scene.l0()) * (PI / n).sin())
 }
 
-/// Dilute space filling before contacts: `tau_d = N pi r_e^2 / L^2` (exact r_e; `None` at burst).
-pub fn tau_dilute(scene: &SceneParams, p_l0: Real) -> Option<Real> {
+/// Dilute space filling before contacts, the paper's circle form: `tau_d = N pi r_e^2 / L^2`
+/// (with the exact r_e; `None` at burst).
+pub fn tau_dilute_paper(scene: &SceneParams, p_l0: Real) -> Option<Real> {
     let r = equilibrium_radius(scene, p_l0)?;
     Some(scene.n_membranes as Real * PI * r * r / (scene.box_size * scene.box_size))
 }
 
-/// Pressure force `P_tau l` at which the dilute porosity reaches zero (paper, law `l0`):
-/// `P_tau l r0 = 2 E sin(pi/n) (L / sqrt(N pi) - r0)`.
-pub fn p_tau_l(scene: &SceneParams) -> Real {
+/// Area of a regular n-gon of circumradius `r`: `(n/2) r^2 sin(2 pi / n)`.
+pub fn ngon_area(n: usize, r: Real) -> Real {
+    0.5 * n as Real * r * r * (2.0 * PI / n as Real).sin()
+}
+
+/// Dilute space filling before contacts, exact for regular n-gons of circumradius r_e:
+/// `tau_d = N (n/2) r_e^2 sin(2 pi / n) / L^2` (`None` at burst). The measured dilute area
+/// fraction equals it to the relaxation tolerance.
+///
+/// ```
+/// use softgrain::{SceneParams, theory::{tau_dilute_exact, tau_dilute_paper}};
+/// let s = SceneParams { n_points: 64, ..Default::default() };
+/// let (e, p) = (tau_dilute_exact(&s, 10.0).unwrap(), tau_dilute_paper(&s, 10.0).unwrap());
+/// let ratio = 32.0 * (2.0 * std::f64::consts::PI / 64.0).sin() / std::f64::consts::PI;
+/// assert!((e / p - ratio).abs() < 1e-12);
+/// ```
+pub fn tau_dilute_exact(scene: &SceneParams, p_l0: Real) -> Option<Real> {
+    let r = equilibrium_radius(scene, p_l0)?;
+    Some(
+        scene.n_membranes as Real * ngon_area(scene.n_points, r)
+            / (scene.box_size * scene.box_size),
+    )
+}
+
+/// The paper's pressure force `P_tau l` at which the dilute porosity (circle form) reaches zero,
+/// law `l0`: `P_tau l r0 = 2 E sin(pi/n) (L / sqrt(N pi) - r0)`.
+pub fn p_tau_paper(scene: &SceneParams) -> Real {
     let n = scene.n_points as Real;
     let big_n = scene.n_membranes as Real;
     2.0 * scene.eps_l0 * (PI / n).sin() * (scene.box_size / (big_n * PI).sqrt() - scene.r0)
         / scene.r0
 }
 
-/// Exact P*l0 at which the isolated equilibrium radius fills the box (`N pi r_e^2 = L^2`), law
-/// `l0`: inverts the exact r_e.
-pub fn p_tau_l0_exact(scene: &SceneParams) -> Real {
+/// The exact P*l0 at which N isolated regular n-gons at their exact r_e fill the box
+/// (`N (n/2) r_e^2 sin(2 pi/n) = L^2`), law `l0`: inverts the exact r_e.
+pub fn p_tau_exact(scene: &SceneParams) -> Real {
     let n = scene.n_points as Real;
-    let r_fill = scene.box_size / (scene.n_membranes as Real * PI).sqrt();
+    let r_fill =
+        scene.box_size / (scene.n_membranes as Real * ngon_area(scene.n_points, 1.0)).sqrt();
     (r_fill - scene.r0) * 2.0 * scene.eps_l0 * (PI / n).tan() / scene.r0
 }
 
@@ -126,14 +152,15 @@ pub fn wall_points_square(scene: &SceneParams, p_l0: Real, p_q_l0: Real) -> Real
     ((scene.n_membranes * scene.n_points) as Real).sqrt() * (1.0 - p_q_l0 / p_l0)
 }
 
-/// Wall force of a dense square arrangement, `F_sq = P l n_w` (law `l0`: `P l = P*l0`).
+/// The paper's wall force of a dense square arrangement on one wall, `F_sq = P l n_w` (law `l0`:
+/// `P l = P*l0`); compare with the force on one wall, not with the sum over the four.
 pub fn wall_force_square(scene: &SceneParams, p_l0: Real, p_q_l0: Real) -> Real {
     p_l0 * wall_points_square(scene, p_l0, p_q_l0)
 }
 
 /// P*l0 at which a square arrangement of N isolated membranes first touches the walls: the exact
 /// r_e equals `L / (2 sqrt(N))` (law `l0`).
-pub fn p_q_l0(scene: &SceneParams) -> Real {
+pub fn p_q_exact(scene: &SceneParams) -> Real {
     let n = scene.n_points as Real;
     let r_touch = scene.box_size / (2.0 * (scene.n_membranes as Real).sqrt());
     (r_touch - scene.r0) * 2.0 * scene.eps_l0 * (PI / n).tan() / scene.r0
@@ -177,6 +204,28 @@ mod tests {
         let h = 1e-6;
         let d = (free_energy(&s, 30.0, b + h) - free_energy(&s, 30.0, b - h)) / (2.0 * h);
         assert!(d.abs() < 1e-5 * s.eps_l0, "{d}");
+    }
+
+    #[test]
+    fn fill_pressures_invert_the_exact_radius() {
+        for n in [8, 16, 64] {
+            let s = SceneParams {
+                n_points: n,
+                n_membranes: 9,
+                box_size: 30.0,
+                ..Default::default()
+            };
+            let t = tau_dilute_exact(&s, p_tau_exact(&s)).unwrap();
+            assert!((t - 1.0).abs() < 1e-12, "n={n}: {t}");
+            let r = equilibrium_radius(&s, p_q_exact(&s)).unwrap();
+            assert!((r - s.box_size / 6.0).abs() < 1e-12, "n={n}: {r}");
+            // the n-gon area against its limits: below the circle, above the inscribed circle
+            let a = ngon_area(n, 1.0);
+            let inner = PI * (PI / n as Real).cos().powi(2);
+            assert!(a < PI && a > inner, "n={n}: {a}");
+        }
+        assert!((ngon_area(4, 1.0) - 2.0).abs() < 1e-15);
+        assert!((ngon_area(6, 1.0) - 1.5 * 3f64.sqrt()).abs() < 1e-15);
     }
 
     #[test]

@@ -19,7 +19,7 @@ fn tiny_accuracy_study() {
         ..Default::default()
     };
     let proto = ProtocolParams {
-        schedule: vec![0.0, 15.0, 30.0],
+        schedule: vec![0.0, 15.0, 30.0].into(),
         ..Default::default()
     };
     let rows = accuracy(&scene, &proto, &RelaxParams::default(), &[1], true);

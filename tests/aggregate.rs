@@ -97,6 +97,18 @@ fn aggregation_is_reproducible_and_shard_independent() {
         assert!(ba == bb, "{na}: sharded and unsharded aggregates differ");
     }
     check_tables(&a);
+    // with the flagged moduli included every replica counts
+    let mut o = opts();
+    o.include_flagged_k = true;
+    aggregate(&a, &o).unwrap();
+    let p = a.join("agg").join("bulk_modulus.parquet");
+    let t = read_table(&p).unwrap();
+    assert!(
+        f64s(&t, "n_replicas", &p)
+            .unwrap()
+            .iter()
+            .all(|n| *n == 3.0)
+    );
     let _ = std::fs::remove_dir_all(a);
     let _ = std::fs::remove_dir_all(b);
 }
@@ -203,10 +215,12 @@ fn check_tables(dir: &Path) {
         "porosity_mean",
         "z_mean",
         "f_contact_mean_mean",
-        "tau_d",
-        "p_tau_l",
-        "f_sq",
-        "f_a",
+        "tau_d_exact",
+        "tau_d_paper",
+        "p_tau_exact",
+        "p_tau_paper",
+        "f_sq_paper",
+        "f_a_paper",
         "n_replicas",
     ] {
         assert!(c.column_by_name(col).is_some(), "curves lacks {col}");
@@ -217,7 +231,13 @@ fn check_tables(dir: &Path) {
     let b = read_table(&p).unwrap();
     assert_eq!(b.num_rows(), 2);
     let k = f64s(&b, "k_mean", &p).unwrap();
-    assert!(k.iter().all(|x| x.is_finite() && *x > 0.0), "{k:?}");
+    let used = f64s(&b, "n_replicas", &p).unwrap();
+    let flagged = f64s(&b, "n_flagged", &p).unwrap();
+    for i in 0..2 {
+        // flagged moduli are left out of the mean, and counted
+        assert_eq!(used[i] + flagged[i], 3.0, "{used:?} {flagged:?}");
+        assert!(used[i] == 0.0 || (k[i].is_finite() && k[i] > 0.0), "{k:?}");
+    }
     assert!(b.column_by_name("k_theory").unwrap().null_count() == 0);
     let p = agg.join("area_dist.parquet");
     let a = read_table(&p).unwrap();

@@ -16,7 +16,7 @@ fn run(
 ) -> (Vec<StepRecord>, softgrain::ReplicaSummary) {
     let mut recs = Vec::new();
     let proto = ProtocolParams {
-        schedule,
+        schedule: schedule.into(),
         ..Default::default()
     };
     let s = run_replica(scene, &proto, rp, |r, _| recs.push(r.clone())).unwrap();

@@ -32,7 +32,7 @@ fn run_collect(
 
 fn one_pressure(p: Real) -> ProtocolParams {
     ProtocolParams {
-        schedule: vec![p],
+        schedule: vec![p].into(),
         ..Default::default()
     }
 }
@@ -87,7 +87,7 @@ fn area_law_bursts_just_above_limit_and_holds_just_below() {
     };
     let pb = scene.burst_p_l0().unwrap();
     let proto = ProtocolParams {
-        schedule: vec![0.0, 0.5 * pb, 1.01 * pb],
+        schedule: vec![0.0, 0.5 * pb, 1.01 * pb].into(),
         ..Default::default()
     };
     let (recs, sum, _) = run_collect(&scene, &proto, &RelaxParams::default());
@@ -388,7 +388,7 @@ fn fire_and_damped_verlet_agree_on_a_small_packing() {
         ..Default::default()
     };
     let proto = ProtocolParams {
-        schedule: vec![0.0, 25.0, 50.0],
+        schedule: vec![0.0, 25.0, 50.0].into(),
         ..Default::default()
     };
     let tol = 1e-8;
@@ -423,7 +423,7 @@ fn fire_and_damped_verlet_agree_on_a_small_packing() {
 fn reruns_are_bitwise_identical() {
     let scene = dense_scene(Friction::High, PressureLaw::L0);
     let proto = ProtocolParams {
-        schedule: vec![0.0, 10.0, 25.0],
+        schedule: vec![0.0, 10.0, 25.0].into(),
         compress: Some(0.01),
         ..Default::default()
     };
@@ -490,7 +490,7 @@ fn ramped_protocol_records_at_schedule_and_is_near_quasistatic_when_slow() {
         ..Default::default()
     };
     let proto = ProtocolParams {
-        schedule: vec![0.0, 5.0, 10.0],
+        schedule: vec![0.0, 5.0, 10.0].into(),
         mode: Mode::Ramped,
         rate: 2.0,
         ..Default::default()
@@ -710,4 +710,91 @@ fn fire_reduction_checks(isas: &[softgrain::forces::Isa]) {
         assert!((st0.v2sum - vv).abs() <= 1e-12 * vv);
         assert_eq!(st0.fmax2, fm);
     }
+}
+
+/// Before any contact the measured area fraction is the exact n-gon form `tau_d_exact` to the
+/// relaxation tolerance, and differs from the paper's circle form by the n-gon/circle ratio.
+#[test]
+fn dilute_area_fraction_is_the_exact_ngon_form() {
+    use softgrain::theory::{tau_dilute_exact, tau_dilute_paper};
+    for n in [8usize, 16, 64] {
+        let scene = SceneParams {
+            n_membranes: 4,
+            n_points: n,
+            box_size: 12.0,
+            seed: 3,
+            // lattice sites 6 apart: no contact up to r_e = 2.5
+            placement: softgrain::params::Placement::Lattice,
+            ..Default::default()
+        };
+        let rp = RelaxParams {
+            tol: 1e-10,
+            ..Default::default()
+        };
+        let proto = ProtocolParams {
+            schedule: vec![0.0, 10.0, 20.0].into(),
+            ..Default::default()
+        };
+        let (recs, sum, _) = run_collect(&scene, &proto, &rp);
+        assert_eq!(sum.stop, StopReason::Converged);
+        for r in &recs {
+            assert_eq!(r.obs.n_contacts, 0, "n={n}: dilute");
+            let tau = 1.0 - r.obs.porosity;
+            let exact = tau_dilute_exact(&scene, r.p_l0).unwrap();
+            let paper = tau_dilute_paper(&scene, r.p_l0).unwrap();
+            assert!(
+                ((tau - exact) / exact).abs() < 1e-8,
+                "n={n} P*l0={}: measured {tau}, exact {exact}",
+                r.p_l0
+            );
+            let ratio = (n as Real / 2.0) * (2.0 * std::f64::consts::PI / n as Real).sin()
+                / std::f64::consts::PI;
+            assert!(((exact / paper) - ratio).abs() < 1e-12);
+            assert!(((tau - paper) / paper).abs() > 0.5 * (1.0 - ratio));
+        }
+    }
+}
+
+/// K is measured at dL/L and dL/2L: a replica whose contact network changes across the strain
+/// step is flagged `rearranged`, one whose two moduli disagree `nonlinear`, and only the rest
+/// `ok` (same contacts, moduli within 10%). The sweep below (E = 300, N = 15 near jamming)
+/// holds both kinds.
+#[test]
+fn bulk_modulus_flags_rearrangements_within_the_strain_step() {
+    use softgrain::protocol::BulkFlag;
+    let plan = softgrain::sweep::Plan::from_str(
+        r#"
+name = "bulk"
+seed = 1
+seeds = 6
+[scene]
+n_membranes = 15
+n_points = 32
+eps_l0 = 300.0
+box = 11.0
+[protocol]
+p_l0 = { start = 0, stop = 30, step = 5 }
+compress = 0.002
+"#,
+        std::path::Path::new("bulk.toml"),
+    )
+    .unwrap();
+    let mut flags = Vec::new();
+    for j in &plan.replicas {
+        let s = run_replica(&j.scene, &j.protocol, &j.relax, |_, _| {}).unwrap();
+        assert_eq!(s.stop, StopReason::Converged);
+        let (k, kh) = (s.bulk_modulus.unwrap(), s.bulk_modulus_half.unwrap());
+        let changes = s.bulk_contact_changes.unwrap();
+        let flag = s.bulk_flag.unwrap();
+        assert_eq!(flag, BulkFlag::judge(k, kh, changes));
+        if flag == BulkFlag::Ok {
+            assert_eq!(changes, 0);
+            assert!((k - kh).abs() <= 0.1 * kh, "{k} {kh}");
+            // the paper's scale K ~ E / (2 r0) within a factor of a few
+            assert!(k > 0.1 * 300.0 && k < 2.0 * 300.0, "{k}");
+        }
+        flags.push(flag);
+    }
+    assert!(flags.contains(&BulkFlag::Ok), "{flags:?}");
+    assert!(flags.iter().any(|f| *f != BulkFlag::Ok), "{flags:?}");
 }

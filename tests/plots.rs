@@ -70,7 +70,11 @@ fn check_svg(p: &Path) {
 fn render_movie_and_plots_of_a_small_sweep() {
     let dir = dataset(SWEEP, "ok");
     let (id, label, frames) = load_frames(&dir, None).unwrap();
-    assert_eq!(frames.len(), 6, "4 inflation + 2 compression records");
+    assert_eq!(
+        frames.len(),
+        8,
+        "4 inflation + 4 compression records (strain ±dL/L and ±dL/2L)"
+    );
     assert!(label.contains("friction high"));
     let f = pick(&frames, None, Some(28.0)).unwrap();
     assert_eq!(f.p_l0, 30.0);

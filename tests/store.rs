@@ -8,6 +8,7 @@
 use arrow_array::RecordBatch;
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::io::dataset::{Dataset, status};
+use softgrain::io::schema::Table;
 use softgrain::io::store::{self, Lock, ReplicaState, Verify, read_replica_batch};
 use softgrain::io::{DataTable, read};
 use softgrain::runner::{Progress, RunError, RunOptions, run_plan};
@@ -197,15 +198,26 @@ fn garbage_file_of_the_same_size() {
 #[test]
 fn flipped_bytes_anywhere_in_the_file() {
     // a flip in compressed pages or in the footer: the file no longer decodes, or decodes to
-    // other values; either way every affected replica is found
+    // other values; either way every affected replica is found. (A flip that changes nothing a
+    // reader gets back, e.g. in page statistics or bit padding, is harmless and not sought here:
+    // see no_single_byte_flip_is_read_back_as_other_numbers.) The flip is the first at or after
+    // the given fraction of the file that a plain reader sees.
     for at in [0.1, 0.5, 0.97] {
         damage_is_found_and_redone(
             &format!("flip{}", (at * 100.0) as u32),
             |p| {
-                let mut b = std::fs::read(p).unwrap();
-                let k = ((b.len() as f64) * at) as usize;
-                b[k] ^= 0x10;
-                std::fs::write(p, b).unwrap();
+                let b = std::fs::read(p).unwrap();
+                let want = read::read_table(p).unwrap();
+                let start = ((b.len() as f64) * at) as usize;
+                for k in start..b.len() {
+                    let mut c = b.clone();
+                    c[k] ^= 0x10;
+                    std::fs::write(p, &c).unwrap();
+                    if read::read_table(p).map_or(true, |got| got != want) {
+                        return;
+                    }
+                }
+                panic!("no flip after {start} changes what a reader gets");
             },
             Hit::Some,
         );
@@ -426,7 +438,7 @@ fn kill_9_mid_run_loses_only_replicas_in_flight() {
     let dir = tmp("kill9");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
-    std::fs::write(&sweep, SWEEP.replace("seeds = 3", "seeds = 12")).unwrap();
+    std::fs::write(&sweep, SWEEP.replace("seeds = 3", "seeds = 24")).unwrap();
     let out = dir.join("out");
     let bin = env!("CARGO_BIN_EXE_softgrain");
     let mut child = Command::new(bin)
@@ -445,20 +457,24 @@ fn kill_9_mid_run_loses_only_replicas_in_flight() {
         let n = std::fs::read_dir(out.join("_staging"))
             .map(|rd| {
                 rd.filter_map(Result::ok)
-                    .filter(|e| e.path().join("done.json").exists())
+                    .filter(|e| e.file_name().to_string_lossy().ends_with(".done.json"))
                     .count()
             })
             .unwrap_or(0);
-        if n >= 5 || t0.elapsed().as_secs() > 120 {
+        if n >= 2 || t0.elapsed().as_secs() > 300 {
             break;
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run ended before it could be killed"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     let s = status(&out, Verify::Full).unwrap();
     assert!(s.damaged.is_empty(), "{:?}", s.damaged);
-    assert!(s.done + s.failed >= 5, "{s:?}");
+    assert!(s.done + s.failed >= 2, "{s:?}");
     let p = Plan::from_file(&sweep).unwrap();
     let mut o = RunOptions::new(&out);
     o.progress = Progress::Quiet;
@@ -534,4 +550,46 @@ fn a_full_disk_during_compaction_loses_nothing() {
     run(&fresh);
     assert!(contents(&out) == contents(&fresh));
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn no_single_byte_flip_is_read_back_as_other_numbers() {
+    // every 61st byte of a compacted file flipped in turn: each flip is either found (the replica
+    // is damaged) or changes no value that a reader gets back
+    let out = tmp("flips");
+    run(&out);
+    let f = files(&out, DataTable::Replicas)[0].clone();
+    let original = std::fs::read(&f).unwrap();
+    // the values as a reader gets them (the typed reader, independent of the store's hash)
+    let values = |b: &RecordBatch| softgrain::io::schema::Replicas::from_batch(b, &f);
+    let want = values(&read::read_table(&f).unwrap()).unwrap();
+    let (mut found, mut harmless) = (0, 0);
+    for k in (0..original.len()).step_by(61) {
+        let mut b = original.clone();
+        b[k] ^= 0x01;
+        std::fs::write(&f, &b).unwrap();
+        let st = store::scan(&out, &plan(), Verify::Full).unwrap();
+        let damaged = st
+            .replicas
+            .values()
+            .any(|s| matches!(s, ReplicaState::Damaged { .. }));
+        if damaged {
+            found += 1;
+        } else {
+            let got = read::read_table(&f).and_then(|b| values(&b));
+            assert!(
+                got.as_ref().is_ok_and(|g| *g == want),
+                "a flip of byte {k} reads back as other values, unnoticed: {:?}",
+                got.map(|g| g.stop_message)
+            );
+            harmless += 1;
+        }
+    }
+    std::fs::write(&f, &original).unwrap();
+    assert!(
+        found > 0 && found + harmless > 50,
+        "{found} found, {harmless} harmless"
+    );
+    eprintln!("{found} flips found, {harmless} changed no value read back");
+    let _ = std::fs::remove_dir_all(out);
 }

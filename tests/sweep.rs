@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "9448e17e7e8e531d");
+    assert_eq!(p.hash, "f4559969ab93e17a");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))
@@ -137,11 +137,11 @@ fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     assert_eq!(
         first,
         [
-            ("cf5b45401bc67e4d", 6669856832231343333),
-            ("e96eadec8e7e7d9a", 3362342309780530945),
-            ("2a79f73f3c056427", 954261278627204515),
-            ("396c8713977ba717", 1208571739702799274),
-            ("aa15e11f984e422f", 8830448271848720892),
+            ("a285d91b9a4e4d81", 3412731949086705752),
+            ("8a350e807a7d685d", 8136529310794586548),
+            ("269ada67695e7634", 497012748332941611),
+            ("789eedce632f4603", 5116287104092818038),
+            ("8ab9984d27092299", 7524191050855232754),
         ]
     );
 }

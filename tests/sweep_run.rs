@@ -254,8 +254,8 @@ fn files_read_back_with_schema_units_and_provenance() {
     ] {
         assert!(sch.field_with_name(k).is_ok(), "steps lacks {k}");
     }
-    // 3 inflation records + 2 compression records, 8 replicas
-    assert_eq!(b.num_rows(), 5 * 8);
+    // 3 inflation records + 4 compression records (strain ±dL/L and ±dL/2L), 8 replicas
+    assert_eq!(b.num_rows(), 7 * 8);
     let reps = files(&out, DataTable::Replicas);
     let rb = &read::read_table(&reps[0]).unwrap();
     assert_eq!(

@@ -41,6 +41,8 @@ pub struct AggregateOptions {
     pub hist_per_decade: usize,
     /// Leave damaged replicas out (counted) instead of refusing to aggregate.
     pub skip_damaged: bool,
+    /// Use bulk moduli flagged `rearranged` or `nonlinear` too (left out and counted by default).
+    pub include_flagged_k: bool,
 }
 
 impl Default for AggregateOptions {
@@ -52,6 +54,7 @@ impl Default for AggregateOptions {
             hist_width: 0.1,
             hist_per_decade: 10,
             skip_damaged: false,
+            include_flagged_k: false,
         }
     }
 }
@@ -107,8 +110,11 @@ struct PointAcc {
     curves: BTreeMap<u64, Vec<CurveSample>>,
     /// P*l0 (bits) -> reduced areas of every membrane of every replica.
     areas: BTreeMap<u64, Vec<f64>>,
-    /// Bulk moduli of the replicas that have one.
+    /// Bulk moduli of the replicas that have a trusted one (flag `ok`), or every one with
+    /// `include_flagged_k`.
     bulk: Vec<f64>,
+    /// Bulk moduli left out for their flag.
+    bulk_flagged: usize,
 }
 
 /// How the contacts of a grid point are binned for P(f).
@@ -225,6 +231,8 @@ struct Contribution {
     curves: Vec<(u64, CurveSample)>,
     areas: Vec<(u64, f64)>,
     bulk: Option<f64>,
+    /// Its bulk modulus flag is `ok`.
+    bulk_trusted: bool,
     unconverged: u64,
     contacts: u64,
     zero_contacts: u64,
@@ -276,7 +284,14 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         for (p, a) in c.areas {
             acc.areas.entry(p).or_default().push(a);
         }
-        acc.bulk.extend(c.bulk);
+        if let Some(k) = c.bulk {
+            if !c.bulk_trusted {
+                acc.bulk_flagged += 1;
+            }
+            if c.bulk_trusted || opts.include_flagged_k {
+                acc.bulk.push(k);
+            }
+        }
     }
     let agg = dir.join("agg");
     std::fs::create_dir_all(&agg).map_err(|source| IoError::Write {
@@ -373,6 +388,12 @@ fn contribution(
         .copied()
         .flatten()
         .filter(|k| k.is_finite());
+    out.bulk_trusted = reps
+        .bulk_flag
+        .first()
+        .cloned()
+        .flatten()
+        .is_some_and(|f| f == "ok");
     // F_a per (step, membrane), areas per pressure
     let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();
     if let Some(m) = table::<Membranes>(dir, batches, DataTable::Membranes)? {
@@ -448,7 +469,10 @@ fn curves_table(
                 ms(|c| c.area_mean),
                 ms(|c| c.p_wall),
             );
-            let tau = theory::tau_dilute(s, p);
+            let (tau_e, tau_p) = (
+                theory::tau_dilute_exact(s, p),
+                theory::tau_dilute_paper(s, p),
+            );
             t.push(CurvesRow {
                 p_l0: p,
                 n_replicas: v.len() as i32,
@@ -465,14 +489,22 @@ fn curves_table(
                 p_wall_mean: p_wall.0,
                 p_wall_se: p_wall.1,
                 // theory beside the measurements (MODEL.md section 7)
-                tau_d: tau,
-                porosity_d: tau.map(|t| 1.0 - t),
-                r_e: theory::equilibrium_radius(s, p),
-                p_tau_l: theory::p_tau_l(s),
-                p_tau_l0_exact: theory::p_tau_l0_exact(s),
-                p_q_l0: theory::p_q_l0(s),
-                f_sq: theory::wall_force_square(s, p, theory::p_q_l0(s)),
-                f_a: theory::mean_contact_force(s, p, (area.0 / std::f64::consts::PI).sqrt(), z.0),
+                tau_d_exact: tau_e,
+                tau_d_paper: tau_p,
+                porosity_d_exact: tau_e.map(|t| 1.0 - t),
+                porosity_d_paper: tau_p.map(|t| 1.0 - t),
+                r_e_exact: theory::equilibrium_radius(s, p),
+                r_e_paper: theory::equilibrium_radius_paper(s, p),
+                p_tau_exact: theory::p_tau_exact(s),
+                p_tau_paper: theory::p_tau_paper(s),
+                p_q_exact: theory::p_q_exact(s),
+                f_sq_paper: theory::wall_force_square(s, p, theory::p_q_exact(s)),
+                f_a_paper: theory::mean_contact_force(
+                    s,
+                    p,
+                    (area.0 / std::f64::consts::PI).sqrt(),
+                    z.0,
+                ),
             });
             js.push(j);
         }
@@ -675,12 +707,16 @@ fn bulk_table(
     jobs: &BTreeMap<usize, &ReplicaJob>,
 ) -> arrow_array::RecordBatch {
     let (mut t, mut js) = (BulkModulus::default(), Vec::new());
-    for (pt, acc) in points.iter().filter(|(_, a)| !a.bulk.is_empty()) {
+    for (pt, acc) in points
+        .iter()
+        .filter(|(_, a)| !a.bulk.is_empty() || a.bulk_flagged > 0)
+    {
         let j = jobs[pt];
         let e = j.scene.eps_l0;
         let (k, se) = mean_se(&acc.bulk);
         t.push(BulkModulusRow {
             n_replicas: acc.bulk.len() as i32,
+            n_flagged: acc.bulk_flagged as i32,
             p_l0: j.protocol.schedule.last().copied(),
             k_mean: k,
             k_se: se,

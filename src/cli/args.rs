@@ -2,7 +2,39 @@
 //! library options happens in [`super::commands`].
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::fmt::Display;
 use std::path::PathBuf;
+use std::str::FromStr;
+
+/// A parser of a finite number in `[lo, hi]`, checked like a scene key: the message names the
+/// range, and NaN as NaN.
+fn real_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+    move |s| {
+        let x: f64 = s
+            .trim()
+            .parse()
+            .map_err(|_| format!("must be a number, got '{s}'"))?;
+        if x.is_finite() && x >= lo && x <= hi {
+            Ok(x)
+        } else {
+            Err(format!(
+                "must be a finite number in [{lo:e}, {hi:e}], got {}",
+                crate::params::registry::fmt_real(x)
+            ))
+        }
+    }
+}
+
+/// A parser of an integer in `[lo, hi]`.
+fn int_in<T>(lo: T, hi: T) -> impl Fn(&str) -> Result<T, String> + Clone + Send + Sync
+where
+    T: FromStr + PartialOrd + Display + Copy + Send + Sync + 'static,
+{
+    move |s| match s.trim().parse::<T>() {
+        Ok(x) if x >= lo && x <= hi => Ok(x),
+        _ => Err(format!("must be an integer in [{lo}, {hi}], got '{s}'")),
+    }
+}
 
 /// The version with the build's commit.
 const VERSION: &str = concat!(
@@ -83,8 +115,8 @@ pub struct RunArgs {
     /// Dataset directory (default: results/<sweep name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Worker threads (default: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// Worker threads (0: one per core).
+    #[arg(long, default_value_t = 0, value_parser = int_in(0usize, 1024))]
     pub threads: usize,
     /// Run shard I of N (0-based): replicas whose plan index is I mod N. Defaults to
     /// SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT when those are set.
@@ -94,7 +126,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub force: bool,
     /// Log lines instead of a progress bar, every this many seconds.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
     pub log_every: Option<f64>,
     /// No progress output.
     #[arg(long)]
@@ -128,19 +160,19 @@ pub struct CompactArgs {
 #[derive(Debug, Clone, Args)]
 pub struct FitArgs {
     /// Cuts f_min of the tail (in units of the force scale), repeatable.
-    #[arg(long = "f-min", num_args = 1.., default_values_t = [0.5, 1.0, 1.5, 2.0])]
+    #[arg(long = "f-min", num_args = 1.., default_values_t = [0.5, 1.0, 1.5, 2.0], value_parser = real_in(0.0, 1e6))]
     pub f_min: Vec<f64>,
     /// Do not add the KS-minimising cut.
     #[arg(long)]
     pub no_ks_cut: bool,
     /// Minimum tail sample for a fit.
-    #[arg(long, default_value_t = 50)]
+    #[arg(long, default_value_t = 50, value_parser = int_in(5usize, 100_000_000))]
     pub min_tail: usize,
     /// Parametric-bootstrap draws for the KS p-value.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = int_in(0usize, 100_000))]
     pub n_boot: usize,
     /// Cluster-bootstrap resamples (replicas) for intervals.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = int_in(0usize, 100_000))]
     pub n_cluster_boot: usize,
     /// Seed of the bootstrap draws.
     #[arg(long, default_value_t = 0)]
@@ -156,14 +188,17 @@ pub struct AggregateArgs {
     #[command(flatten)]
     pub fit: FitArgs,
     /// Equal-width P*l0 bins per grid point.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = int_in(1usize, 1000))]
     pub p_bins: usize,
     /// Width of the Z bins.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = real_in(1e-3, 1e3))]
     pub z_bin_width: f64,
     /// Leave damaged replicas out (and count them) instead of refusing.
     #[arg(long)]
     pub skip_damaged: bool,
+    /// Average bulk moduli flagged rearranged or nonlinear too (left out by default).
+    #[arg(long)]
+    pub include_flagged_k: bool,
 }
 
 /// `softgrain fit`.
@@ -198,10 +233,10 @@ pub struct RenderArgs {
     #[arg(long)]
     pub replica: Option<String>,
     /// Record index to draw.
-    #[arg(long, conflicts_with = "p_l0")]
+    #[arg(long, conflicts_with = "p_l0", value_parser = int_in(0i32, i32::MAX))]
     pub step: Option<i32>,
     /// Draw the record nearest this pressure (default: the last inflation record).
-    #[arg(long)]
+    #[arg(long, value_parser = real_in(0.0, 1e9))]
     pub p_l0: Option<f64>,
     /// What shades the membranes.
     #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
@@ -223,7 +258,7 @@ pub struct MovieArgs {
     #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
     pub color: crate::plot::render::Shade,
     /// Milliseconds per frame.
-    #[arg(long, default_value_t = 250)]
+    #[arg(long, default_value_t = 250, value_parser = int_in(10u32, 60_000))]
     pub delay: u32,
     /// Output file (default: <DIR>/plots/inflation-<replica>.gif).
     #[arg(long)]
@@ -247,7 +282,7 @@ pub struct AccuracyArgs {
     #[arg(long, default_value = "results/accuracy")]
     pub out: PathBuf,
     /// Seeds (placements) per variant.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = int_in(1u64, 100))]
     pub seeds: u64,
     /// Fewer values per knob.
     #[arg(long)]

@@ -161,9 +161,6 @@ impl RunArgs {
         if self.quiet {
             opts.progress = Progress::Quiet;
         } else if let Some(s) = self.log_every {
-            if !(s.is_finite() && s > 0.0) {
-                bail!("--log-every must be a positive number of seconds, got {s}");
-            }
             opts.progress = Progress::Log;
             opts.log_interval = std::time::Duration::from_secs_f64(s);
         }
@@ -350,17 +347,12 @@ pub fn scene(a: SceneArgs) -> Result<()> {
 
 /// `softgrain aggregate`.
 pub fn aggregate(a: AggregateArgs) -> Result<()> {
-    if a.p_bins == 0 || a.p_bins > 1000 {
-        bail!("--p-bins must be in [1, 1000], got {}", a.p_bins);
-    }
-    if !(a.z_bin_width.is_finite() && a.z_bin_width > 0.0) {
-        bail!("--z-bin-width must be > 0, got {}", a.z_bin_width);
-    }
     let opts = crate::aggregate::AggregateOptions {
         fit: a.fit.spec()?.spec().clone(),
         p_bins: a.p_bins,
         z_bin_width: a.z_bin_width,
         skip_damaged: a.skip_damaged,
+        include_flagged_k: a.include_flagged_k,
         ..Default::default()
     };
     let t = std::time::Instant::now();
@@ -509,9 +501,6 @@ pub fn plot(dir: &Path) -> Result<()> {
 /// `softgrain accuracy`.
 pub fn accuracy(a: AccuracyArgs) -> Result<()> {
     use crate::accuracy::{accuracy, default_scene, markdown, save, summarise};
-    if !(1..=100).contains(&a.seeds) {
-        bail!("--seeds must be in [1, 100], got {}", a.seeds);
-    }
     let sc = match &a.scene {
         Some(p) => Scenario::from_file(p)?,
         None => {

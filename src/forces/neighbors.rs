@@ -156,8 +156,11 @@ impl NeighborList {
         // Cap the grid so that a runaway point cannot make it explode; the cap only coarsens
         // cells (more candidates), never loses a pair.
         let max_cells_side = ((4 * np) as f64).sqrt().ceil().max(1.0) as usize;
-        let nx = (((hi.x - lo.x) / cell).floor() as usize + 1).min(max_cells_side);
-        let ny = (((hi.y - lo.y) / cell).floor() as usize + 1).min(max_cells_side);
+        // (in floating point, so that a span of 1e300 cells or NaN cannot overflow the count)
+        let side = |span: Real| {
+            ((span / cell).floor().min(max_cells_side as Real - 1.0)).max(0.0) as usize + 1
+        };
+        let (nx, ny) = (side(hi.x - lo.x), side(hi.y - lo.y));
         let cx_of = |v: Real| (((v - lo.x) / cell) as usize).min(nx - 1);
         let cy_of = |v: Real| (((v - lo.y) / cell) as usize).min(ny - 1);
         let ncell = nx * ny;

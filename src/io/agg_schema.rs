@@ -85,22 +85,28 @@ crate::table! {
         p_wall_mean: f64 = "F/r0",
         /// Its standard error.
         p_wall_se: Option<f64> = "F/r0",
-        /// Dilute space filling N pi r_e^2 / L^2 (the paper's circle form, exact r_e; null at burst).
-        tau_d: Option<f64> = "1",
-        /// Dilute porosity 1 - tau_d.
-        porosity_d: Option<f64> = "1",
-        /// Exact equilibrium radius of an isolated membrane (null at burst).
-        r_e: Option<f64> = "r0",
-        /// The paper's pressure force at which the dilute porosity reaches zero.
-        p_tau_l: f64 = "F",
-        /// The exact P*l0 at which N pi r_e^2 = L^2.
-        p_tau_l0_exact: f64 = "F",
-        /// P*l0 at which a square arrangement first touches the walls.
-        p_q_l0: f64 = "F",
-        /// Wall force of the dense square arrangement, F_sq = P l n_w.
-        f_sq: f64 = "F",
-        /// Predicted mean contact force F_a at the mean area and Z (null when Z = 0).
-        f_a: Option<f64> = "F",
+        /// Dilute space filling, exact: N (n/2) r_e^2 sin(2 pi/n) / L^2 for regular n-gons at the exact r_e (null at burst).
+        tau_d_exact: Option<f64> = "1",
+        /// Dilute space filling, the paper's circle form N pi r_e^2 / L^2 (exact r_e; null at burst).
+        tau_d_paper: Option<f64> = "1",
+        /// Dilute porosity 1 - tau_d_exact.
+        porosity_d_exact: Option<f64> = "1",
+        /// Dilute porosity 1 - tau_d_paper.
+        porosity_d_paper: Option<f64> = "1",
+        /// Equilibrium radius of an isolated regular n-gon, exact (null at burst).
+        r_e_exact: Option<f64> = "r0",
+        /// Equilibrium radius, the paper's large-n form r0 + P l r0 / (2 eps l0 sin(pi/n)).
+        r_e_paper: f64 = "r0",
+        /// P*l0 at which N isolated n-gons at the exact r_e fill the box (law l0).
+        p_tau_exact: f64 = "F",
+        /// The paper's P_tau l at which the dilute porosity (circle form) reaches zero.
+        p_tau_paper: f64 = "F",
+        /// P*l0 at which a square arrangement first touches the walls (exact r_e).
+        p_q_exact: f64 = "F",
+        /// The paper's wall force of the dense square arrangement on one wall, F_sq = P l n_w.
+        f_sq_paper: f64 = "F",
+        /// The paper's mean contact force F_a = abs(f(P, r)) / Z at the mean area and Z (null when Z = 0).
+        f_a_paper: Option<f64> = "F",
     }
 }
 
@@ -259,8 +265,11 @@ crate::table! {
 crate::table! {
     /// `bulk_modulus`: K from the compression protocol, per grid point.
     pub struct BulkModulus / BulkModulusRow ("bulk_modulus", "one row per grid point with a compression") {
-        /// Replicas with a bulk modulus.
+        /// Replicas whose bulk modulus is averaged (flag ok, or every one with --include-flagged-k).
         n_replicas: i32 = "count",
+        /// Replicas whose bulk modulus is flagged rearranged or nonlinear (left out of the mean
+        /// unless aggregated with --include-flagged-k).
+        n_flagged: i32 = "count",
         /// P*l0 of the compression (the last of the schedule).
         p_l0: Option<f64> = "F",
         /// Mean K = -V dp_w/dV.

@@ -56,9 +56,25 @@ fn open(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
     })
 }
 
+/// Runs a Parquet read, turning a panic of the reader (which a damaged file can cause: the
+/// parquet crate asserts on impossible offsets) into an error that names the file.
+fn guarded<T>(path: &Path, f: impl FnOnce() -> Result<T, IoError>) -> Result<T, IoError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let why = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        Err(IoError::Parquet {
+            path: path.to_path_buf(),
+            message: format!("damaged file (the reader failed: {why})"),
+        })
+    })
+}
+
 /// A whole file as one batch (an empty batch with the file's schema when it has no rows).
 pub fn read_table(path: &Path) -> Result<RecordBatch, IoError> {
-    collect(path, open(path)?)
+    guarded(path, || collect(path, open(path)?))
 }
 
 fn collect(
@@ -83,6 +99,10 @@ fn collect(
 /// The own columns of table `T` from a file (only those columns are decoded); the error names
 /// the file and the first column that is missing or of another type.
 pub fn read<T: Table>(path: &Path) -> Result<T, IoError> {
+    guarded(path, || read_unguarded(path))
+}
+
+fn read_unguarded<T: Table>(path: &Path) -> Result<T, IoError> {
     let builder = open(path)?;
     let names: Vec<&str> = T::columns().iter().map(|c| c.name).collect();
     let fields = builder.schema().fields();
@@ -109,7 +129,7 @@ pub fn read<T: Table>(path: &Path) -> Result<T, IoError> {
 
 /// The key-value metadata `key` of a file.
 pub fn file_metadata(path: &Path, key: &str) -> Result<Option<String>, IoError> {
-    let b = open(path)?;
+    let b = guarded(path, || open(path))?;
     let kv = b.metadata().file_metadata().key_value_metadata();
     Ok(kv.and_then(|kv| {
         kv.iter()

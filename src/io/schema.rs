@@ -116,6 +116,67 @@ impl ColumnType for Option<f64> {
     }
 }
 
+impl ColumnType for Option<i32> {
+    fn data_type() -> DataType {
+        DataType::Int32
+    }
+    const NULLABLE: bool = true;
+    fn to_array(v: &[Self]) -> ArrayRef {
+        Arc::new(Int32Array::from(v.to_vec()))
+    }
+    fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
+        (a.data_type() == &DataType::Int32).then(|| a.as_primitive::<Int32Type>().iter().collect())
+    }
+}
+
+impl ColumnType for Option<Cat> {
+    fn data_type() -> DataType {
+        Cat::data_type()
+    }
+    const NULLABLE: bool = true;
+    fn to_array(v: &[Self]) -> ArrayRef {
+        let mut values: Vec<&str> = Vec::new();
+        for c in v.iter().flatten() {
+            if !values.contains(&c.as_str()) {
+                values.push(c.as_str());
+            }
+        }
+        Self::to_array_in(v, Some(&values))
+    }
+    fn to_array_in(v: &[Self], values: Option<&[&str]>) -> ArrayRef {
+        let Some(values) = values else {
+            return Self::to_array(v);
+        };
+        let keys: Vec<Option<i32>> = v
+            .iter()
+            .map(|c| {
+                c.as_ref().map(|c| {
+                    values
+                        .iter()
+                        .position(|d| *d == c.as_str())
+                        .unwrap_or_else(|| {
+                            panic!("'{c}' is not among the column's values {values:?}")
+                        }) as i32
+                })
+            })
+            .collect();
+        let dict = StringArray::from_iter_values(values);
+        Arc::new(
+            DictionaryArray::<Int32Type>::try_new(Int32Array::from(keys), Arc::new(dict))
+                .expect("keys index the dictionary"),
+        )
+    }
+    fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
+        let t = texts(a)?;
+        Some(
+            t.into_iter()
+                .enumerate()
+                .map(|(i, s)| (!a.is_null(i)).then_some(Cat(s)))
+                .collect(),
+        )
+    }
+}
+
 impl ColumnType for bool {
     fn data_type() -> DataType {
         DataType::Boolean
@@ -454,8 +515,14 @@ crate::table! {
         point_steps: i64 = "count",
         /// P*l0 at which a fatal stop happened.
         failed_at_p_l0: Option<f64> = "F",
-        /// Bulk modulus K = -V dp_w/dV of the compression protocol.
+        /// Bulk modulus K = -V dp_w/dV of the compression protocol, at the strain dL/L.
         bulk_modulus: Option<f64> = "F/r0",
+        /// The same at half the strain (linearity check).
+        bulk_modulus_half: Option<f64> = "F/r0",
+        /// Membrane pairs in contact at one end of the strain step and not at the other.
+        bulk_contact_changes: Option<i32> = "count",
+        /// `ok`, `rearranged` (contacts changed across the step) or `nonlinear` (the two strains differ by more than 10%); null without compression.
+        bulk_flag: Option<Cat> = "category" in crate::protocol::BulkFlag::NAMES,
         /// The engine's physics version.
         physics_version: i32 = "version",
         /// Wall-clock seconds of the simulation (timing: differs between reruns).

@@ -21,6 +21,7 @@ use crate::math::Real;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::fmt;
+use std::sync::Arc;
 
 /// Declares a choice parameter: an enum whose variants have fixed lowercase names, used in input
 /// files, in replica ids (serde) and as column values.
@@ -70,6 +71,16 @@ choice! {
         L0 = "l0",
         /// True hydrostatic pressure `-P dA/dx` (conservative, energy `-P*A`).
         Area = "area",
+    }
+}
+
+choice! {
+    /// How the initial placement is made (MODEL.md section 5).
+    Placement {
+        /// Random centres, then overlap removal: disordered at any density a placement reaches.
+        Random = "random",
+        /// Sites of a hexagonal or square lattice, chosen at random and jittered.
+        Lattice = "lattice",
     }
 }
 
@@ -139,6 +150,8 @@ pub struct SceneParams {
     pub mass: Real,
     /// Seed of the initial placement (`scene.seed`).
     pub seed: u64,
+    /// How the initial placement is made (`scene.placement`).
+    pub placement: Placement,
 }
 
 impl Default for SceneParams {
@@ -156,6 +169,7 @@ impl Default for SceneParams {
             wall_stiffness: 10.0,
             mass: 1.0,
             seed: 1,
+            placement: Placement::Random,
         }
     }
 }
@@ -164,14 +178,32 @@ impl SceneParams {
     /// Checks every key's range and the combined limits; the error names the key.
     pub fn validate(&self) -> Result<(), ParamError> {
         registry::validate(registry::SCENE, self)?;
-        if (self.n_membranes as u64) * (self.n_points as u64) > 1u64 << 31 {
+        let points = (self.n_membranes as u64) * (self.n_points as u64);
+        if points > SceneParams::MAX_POINTS {
             return Err(ParamError {
                 key: "scene.n_points",
-                message: "n_membranes * n_points must stay below 2^31 points".into(),
+                message: format!(
+                    "n_membranes * n_points = {points} points, at most 2^24 = {} (a few hundred bytes of state each)",
+                    SceneParams::MAX_POINTS
+                ),
+            });
+        }
+        if self.box_size > SceneParams::MAX_BOX_OVER_R0 * self.r0 {
+            return Err(ParamError {
+                key: "scene.box",
+                message: format!(
+                    "box / r0 = {:e}, at most 1e6: positions far from the origin lose the digits that spring and contact forces are computed from",
+                    self.box_size / self.r0
+                ),
             });
         }
         Ok(())
     }
+
+    /// Most mass points in a scene.
+    pub const MAX_POINTS: u64 = 1 << 24;
+    /// Largest box side in units of r0: f64 positions keep 1e-10 r0 of resolution up to it.
+    pub const MAX_BOX_OVER_R0: Real = 1e6;
 
     /// l0 = 2 r0 sin(pi/n), the rest length of one spring.
     pub fn l0(&self) -> Real {
@@ -220,7 +252,7 @@ impl SceneParams {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProtocolParams {
     /// Recorded pressures P*l0, non-decreasing (`protocol.p_l0`).
-    pub schedule: Vec<Real>,
+    pub schedule: Arc<[Real]>,
     /// Quasi-static or ramped (`protocol.mode`).
     pub mode: Mode,
     /// Ramp rate of P*l0 per unit time (`protocol.rate`).
@@ -337,8 +369,40 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), ParamError> {
         self.scene.validate()?;
         self.protocol.validate()?;
-        self.relax.validate()
+        self.relax.validate()?;
+        check_ramp(&self.scene, &self.protocol, &self.relax)
     }
+
+    /// Most MD steps of one ramped replica.
+    pub const MAX_RAMP_STEPS: Real = 1e12;
+}
+
+/// A ramp's MD steps stay below [`Scenario::MAX_RAMP_STEPS`] (the other keys already checked).
+pub fn check_ramp(
+    scene: &SceneParams,
+    p: &ProtocolParams,
+    relax: &RelaxParams,
+) -> Result<(), ParamError> {
+    if p.mode != Mode::Ramped {
+        return Ok(());
+    }
+    let dt = relax.dt_frac * (scene.mass / scene.k_max()).sqrt();
+    let (first, last) = (p.schedule[0], p.schedule[p.schedule.len() - 1]);
+    let steps = (last - first) / (p.rate * dt);
+    if steps <= Scenario::MAX_RAMP_STEPS {
+        return Ok(());
+    }
+    Err(ParamError {
+        key: "protocol.rate",
+        message: format!(
+            "a ramp over P*l0 {} to {} at rate {} takes {} MD steps of {}, at most 1e12: raise the rate or narrow the schedule",
+            registry::fmt_real(first),
+            registry::fmt_real(last),
+            registry::fmt_real(p.rate),
+            registry::fmt_real(steps),
+            registry::fmt_real(dt)
+        ),
+    })
 }
 
 #[cfg(test)]
@@ -379,10 +443,10 @@ mod tests {
         };
         assert_eq!(
             s.validate().unwrap_err().to_string(),
-            "'scene.n_points': n_membranes * n_points must stay below 2^31 points"
+            "'scene.n_points': n_membranes * n_points = 65536000000 points, at most 2^24 = 16777216 (a few hundred bytes of state each)"
         );
         let p = ProtocolParams {
-            schedule: vec![0.0, 5.0, 3.0],
+            schedule: vec![0.0, 5.0, 3.0].into(),
             ..Default::default()
         };
         assert_eq!(

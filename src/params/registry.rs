@@ -16,11 +16,12 @@
 //! A key's default is read from the section struct's `Default`, never written here.
 
 use super::{
-    Friction, Method, Mode, ParamError, PressureLaw, ProtocolParams, RecordParams, RelaxParams,
-    Scenario, SceneParams,
+    Friction, Method, Mode, ParamError, Placement, PressureLaw, ProtocolParams, RecordParams,
+    RelaxParams, Scenario, SceneParams,
 };
 use crate::math::Real;
 use std::fmt;
+use std::sync::Arc;
 
 /// A section of an input file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -87,7 +88,7 @@ pub enum Kind {
     /// `true` or `false`.
     Bool,
     /// A pressure schedule: `{ start, stop, step }` or a list of numbers, non-decreasing, each
-    /// in `[0, 1e9]`, 1 to 1e7 entries.
+    /// in `[0, 1e9]`, 1 to 100000 entries.
     Schedule,
 }
 
@@ -107,7 +108,7 @@ pub enum Value {
     /// [`Kind::Bool`].
     Bool(bool),
     /// [`Kind::Schedule`].
-    Schedule(Vec<Real>),
+    Schedule(Arc<[Real]>),
 }
 
 /// Numbers as people write them: `0.3`, `1000`, `1e-6`, `1e12`.
@@ -232,7 +233,7 @@ impl Field for bool {
     }
 }
 
-impl Field for Vec<Real> {
+impl Field for Arc<[Real]> {
     fn to_value(&self) -> Value {
         Value::Schedule(self.clone())
     }
@@ -288,7 +289,7 @@ macro_rules! choice_field {
         }
     )*};
 }
-choice_field!(Friction, PressureLaw, Mode, Method);
+choice_field!(Friction, PressureLaw, Mode, Method, Placement);
 
 /// Declares one key of a section: `key!(Section, "name", field, kind, "unit", axis, column,
 /// "doc")`.
@@ -472,6 +473,16 @@ pub static SCENE: &[Key<SceneParams>] = &[
         true,
         "Seed of the initial placement (a sweep derives it from its master seed)."
     ),
+    key!(
+        Scene,
+        "placement",
+        placement,
+        Kind::Choice(Placement::NAMES),
+        "category",
+        Axis::Yes,
+        true,
+        "\"random\": random centres, then overlap removal (disordered at any density); \"lattice\": jittered lattice sites."
+    ),
 ];
 
 /// The keys of `[protocol]` (MODEL.md section 5).
@@ -484,7 +495,7 @@ pub static PROTOCOL: &[Key<ProtocolParams>] = &[
         "F",
         Axis::No("the schedule is part of [protocol]"),
         false,
-        "Recorded pressures P*l0: { start, stop, step } or a list, non-decreasing."
+        "Recorded pressures P*l0, non-decreasing."
     ),
     key!(
         Protocol,
@@ -700,7 +711,7 @@ impl Kind {
                 Some(n) => Value::Choice(n),
                 None => return Err(format!("must be one of {}, got {v}", quoted(names))),
             },
-            Kind::Schedule => Value::Schedule(parse_schedule(v)?),
+            Kind::Schedule => Value::Schedule(parse_schedule(v)?.into()),
         })
     }
 
@@ -720,7 +731,8 @@ impl Kind {
                 if !(x.is_finite() && above && x <= hi) {
                     let lb = if *open { "(" } else { "[" };
                     return Err(format!(
-                        "must be a finite number in {lb}{lo:e}, {hi:e}], got {x}"
+                        "must be a finite number in {lb}{lo:e}, {hi:e}], got {}",
+                        fmt_real(*x)
                     ));
                 }
             }
@@ -752,7 +764,9 @@ impl Kind {
             }
             Kind::Choice(names) => quoted(names).replace(", ", " \\| "),
             Kind::Bool => "true \\| false".into(),
-            Kind::Schedule => "{ start, stop, step } or a list".into(),
+            Kind::Schedule => format!(
+                "{{ start, stop, step }} or a list, 1 to {MAX_PRESSURES} pressures in [0, 1e9]"
+            ),
         }
     }
 }
@@ -775,8 +789,8 @@ fn quoted(names: &[&str]) -> String {
         .join(", ")
 }
 
-/// Longest schedule accepted.
-const MAX_PRESSURES: usize = 10_000_000;
+/// Longest schedule accepted (every pressure is a relaxation and a record).
+pub const MAX_PRESSURES: usize = 100_000;
 
 fn parse_schedule(v: &toml::Value) -> Result<Vec<Real>, String> {
     let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as Real));
@@ -807,7 +821,10 @@ fn parse_schedule(v: &toml::Value) -> Result<Vec<Real>, String> {
             }
             let k = ((b - a) / st * (1.0 + 1e-12)).floor();
             if k >= MAX_PRESSURES as Real {
-                return Err(format!("range has {k} pressures, at most 1e7 allowed"));
+                return Err(format!(
+                    "range has {} pressures, at most {MAX_PRESSURES} allowed",
+                    k + 1.0
+                ));
             }
             Ok((0..=k as u64).map(|i| a + st * i as Real).collect())
         }
@@ -819,10 +836,23 @@ fn parse_schedule(v: &toml::Value) -> Result<Vec<Real>, String> {
 
 fn check_schedule(s: &[Real]) -> Result<(), String> {
     if s.is_empty() || s.len() > MAX_PRESSURES {
-        return Err(format!("needs 1 to 1e7 pressures, got {}", s.len()));
+        return Err(format!(
+            "needs 1 to {MAX_PRESSURES} pressures, got {}",
+            s.len()
+        ));
+    }
+    if let Some((k, p)) = s
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !(p.is_finite() && **p >= 0.0 && **p <= 1e9))
+    {
+        return Err(format!(
+            "pressures must be finite numbers in [0e0, 1e9], got {} (entry {k})",
+            fmt_real(*p)
+        ));
     }
     for (k, w) in s.windows(2).enumerate() {
-        if !(w[1] >= w[0]) {
+        if w[1] < w[0] {
             return Err(format!(
                 "pressures must be non-decreasing, got {} after {} (entry {})",
                 w[1],
@@ -830,12 +860,6 @@ fn check_schedule(s: &[Real]) -> Result<(), String> {
                 k + 1
             ));
         }
-    }
-    if let Some(p) = s
-        .iter()
-        .find(|p| !(p.is_finite() && **p >= 0.0 && **p <= 1e9))
-    {
-        return Err(format!("must be a finite number in [0e0, 1e9], got {p}"));
     }
     Ok(())
 }
@@ -1065,15 +1089,20 @@ mod tests {
         let t: toml::Value = toml::from_str("v = { start = 0, stop = 1, step = 0.25 }").unwrap();
         assert_eq!(
             k.parse(&t["v"]),
-            Ok(Value::Schedule(vec![0.0, 0.25, 0.5, 0.75, 1.0]))
+            Ok(Value::Schedule(vec![0.0, 0.25, 0.5, 0.75, 1.0].into()))
         );
         assert_eq!(
-            Value::Schedule(vec![0.0, 0.25, 0.5, 0.75, 1.0]).to_string(),
+            Value::Schedule(vec![0.0, 0.25, 0.5, 0.75, 1.0].into()).to_string(),
             "{ start = 0, stop = 1, step = 0.25 }"
         );
-        assert_eq!(Value::Schedule(vec![0.0, 5.0]).to_string(), "[0, 5]");
+        assert_eq!(Value::Schedule(vec![0.0, 5.0].into()).to_string(), "[0, 5]");
         let t: toml::Value = toml::from_str("v = { start = 0, stop = 1e9, step = 1e-3 }").unwrap();
-        assert!(k.parse(&t["v"]).unwrap_err().contains("at most 1e7"));
+        assert!(k.parse(&t["v"]).unwrap_err().contains("at most 100000"));
+        let t: toml::Value = toml::from_str("v = [0, nan]").unwrap();
+        assert_eq!(
+            k.parse(&t["v"]).unwrap_err(),
+            "pressures must be finite numbers in [0e0, 1e9], got NaN (entry 1)"
+        );
     }
 
     #[test]

@@ -57,7 +57,7 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             "F_w (force, units of E)",
             "f_wall_mean",
             "f_wall_se",
-            Some("f_sq"),
+            Some("f_sq_paper"),
             "F_sq (square arrangement)",
         ),
         (
@@ -65,8 +65,8 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             "porosity 1 - tau",
             "porosity_mean",
             "porosity_se",
-            Some("porosity_d"),
-            "1 - tau_d (dilute)",
+            Some("porosity_d_exact"),
+            "1 - tau_d (dilute, exact n-gons)",
         ),
         ("z", "Z (contacts per membrane)", "z_mean", "z_se", None, ""),
         (
@@ -74,7 +74,7 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             "mean contact force (units of E)",
             "f_contact_mean_mean",
             "f_contact_mean_se",
-            Some("f_a"),
+            Some("f_a_paper"),
             "F_a (prediction)",
         ),
     ] {

@@ -286,12 +286,20 @@ impl Plan {
                 seen.push(k.name());
             }
         }
-        let n_points: usize = axes.iter().map(|a| a.rows.len()).product();
-        let total = n_points.checked_mul(per_point).filter(|&t| t <= 10_000_000);
-        let Some(total) = total else {
-            return Err(pos.invalid("axes", format!("the grid has {n_points} points x {per_point} seeds, more than the 1e7 replicas allowed")));
+        let n_points = axes
+            .iter()
+            .try_fold(1usize, |acc, a| acc.checked_mul(a.rows.len()))
+            .filter(|&n| n <= 10_000_000);
+        let total = n_points
+            .and_then(|n| n.checked_mul(per_point))
+            .filter(|&t| t <= 10_000_000);
+        let (Some(n_points), Some(total)) = (n_points, total) else {
+            let sizes: Vec<String> = axes.iter().map(|a| a.rows.len().to_string()).collect();
+            return Err(pos.invalid("axes", format!("the grid has {} points x {per_point} seeds, more than the 1e7 replicas allowed", sizes.join(" x "))));
         };
         let mut replicas = Vec::with_capacity(total);
+        let mut digest: Option<(ProtocolParams, String)> = None;
+        let mut total_records = 0u64;
         let mut warnings = Vec::new();
         for point in 0..n_points {
             // mixed-radix digits, last axis fastest
@@ -338,16 +346,47 @@ impl Plan {
                     warnings.push(w);
                 }
             }
-            let point_hash = canonical_hash(&s, &p, &r, None);
+            // the protocol (a schedule may hold 1e5 pressures) is hashed once per distinct
+            // protocol, not once per replica
+            if digest.as_ref().is_none_or(|(q, _)| *q != p) {
+                digest = Some((p.clone(), protocol_digest(&p)));
+            }
+            let pd = &digest.as_ref().expect("just set").1;
+            let point_hash = canonical_hash(&s, pd, &r, None);
             for k in 0..per_point {
                 let seed = match &explicit {
                     Some(v) => v[k],
                     None => derive_seed(master_seed, &point_hash, k as u64),
                 };
                 let scene = SceneParams { seed, ..s.clone() };
-                let id = canonical_hash(&scene, &p, &r, Some(seed))[..16].to_string();
+                let id = canonical_hash(&scene, pd, &r, Some(seed))[..16].to_string();
                 let snapshots = record.snapshots_every > 0
                     && record.snapshot_seeds.is_none_or(|m| (k as u32) < m);
+                let bytes = buffered_bytes(&scene, &p, &record, snapshots);
+                if bytes > MAX_REPLICA_BUFFER {
+                    return Err(vpos.invalid(
+                        "protocol.p_l0",
+                        format!(
+                            "a replica holds its records in memory until it is staged: {} records of {} membranes{} need about {:.1} GiB, at most {} GiB per replica; record fewer pressures, turn off record.contacts or record.membranes, or raise record.snapshots_every",
+                            records_of(&p),
+                            scene.n_membranes,
+                            if snapshots { " with snapshots" } else { "" },
+                            bytes / GIB,
+                            MAX_REPLICA_BUFFER / GIB
+                        ),
+                    ));
+                }
+                total_records += records_of(&p) as u64;
+                if total_records > MAX_PLAN_RECORDS {
+                    return Err(pos.invalid(
+                        "seeds",
+                        format!(
+                            "the plan records more than 1e8 pressures in all (replicas x pressures; {} replicas of {} pressures so far): split it into several sweeps",
+                            replicas.len() + 1,
+                            records_of(&p)
+                        ),
+                    ));
+                }
                 replicas.push(ReplicaJob {
                     index: replicas.len(),
                     id,
@@ -442,17 +481,62 @@ pub fn estimated_point_steps(j: &ReplicaJob) -> f64 {
         }
     };
     let compress = if j.protocol.compress.is_some() {
-        2.0
+        4.0
     } else {
         0.0
     };
     pts * STEPS_PER_RELAXATION * (relaxations + compress)
 }
 
-/// Canonical hash of a replica's parameters (seed excluded when `seed` is `None`).
-pub fn canonical_hash(
+/// Largest record buffer of one replica (bytes); see [`buffered_bytes`].
+pub const MAX_REPLICA_BUFFER: f64 = 2.0 * GIB;
+/// Most pressures a plan records in all (replicas x records per replica).
+pub const MAX_PLAN_RECORDS: u64 = 100_000_000;
+const GIB: f64 = (1u64 << 30) as f64;
+
+/// Records one replica of this protocol emits (the schedule, and four for the compression).
+pub fn records_of(p: &ProtocolParams) -> usize {
+    p.schedule.len() + if p.compress.is_some() { 4 } else { 0 }
+}
+
+/// Upper bound of the memory a replica's records take before it is staged: every record with
+/// its membranes and contacts (a planar contact network has at most 3N pairs) and the point
+/// positions of its snapshots.
+pub fn buffered_bytes(
     s: &SceneParams,
     p: &ProtocolParams,
+    record: &RecordParams,
+    snapshots: bool,
+) -> f64 {
+    use crate::observables::{ContactObs, MembraneObs};
+    let recs = records_of(p) as f64;
+    let n = s.n_membranes as f64;
+    let mut per = std::mem::size_of::<crate::protocol::StepRecord>() as f64;
+    if record.membranes {
+        per += n * std::mem::size_of::<MembraneObs>() as f64;
+    }
+    if record.contacts {
+        per += 3.0 * n * std::mem::size_of::<ContactObs>() as f64;
+    }
+    let mut bytes = recs * per;
+    if snapshots {
+        let every = record.snapshots_every.max(1) as f64;
+        let frames = (recs / every).ceil() + 1.0;
+        bytes += frames * s.n_total() as f64 * std::mem::size_of::<crate::Vec2>() as f64;
+    }
+    bytes
+}
+
+/// Digest of a protocol's canonical form (part of every replica id).
+pub fn protocol_digest(p: &ProtocolParams) -> String {
+    sha256_hex(serde_json::to_string(p).expect("serialisable").as_bytes())
+}
+
+/// Canonical hash of a replica's parameters (seed excluded when `seed` is `None`);
+/// `protocol` is [`protocol_digest`] of its protocol.
+pub fn canonical_hash(
+    s: &SceneParams,
+    protocol: &str,
     r: &RelaxParams,
     seed: Option<u64>,
 ) -> String {
@@ -463,7 +547,7 @@ pub fn canonical_hash(
     let doc = serde_json::json!({
         "physics_version": crate::PHYSICS_VERSION,
         "scene": scene,
-        "protocol": p,
+        "protocol_sha256": protocol,
         "relax": r,
     });
     sha256_hex(doc.to_string().as_bytes())
