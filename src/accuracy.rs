@@ -4,15 +4,26 @@
 //! P*l0 = 0..30), each knob is varied with the others at their defaults: the relaxer (FIRE,
 //! damped Verlet), the MD step fraction, FIRE's largest step, the tolerance, the contact stiffness
 //! ratio and the number of points per membrane n (at fixed physics: E, the pressure P and d_c
-//! are held fixed, so the P*l0 schedule scales with l0 = 2 r0 sin(pi/n)). Each variant is compared, seed by seed, with a tightly converged reference (tol 1e-10,
-//! dt_frac 0.05; for k_c the stiffest value; for n the largest) at the last inflation record:
-//! relative errors of F_w, porosity, mean area and mean contact force, the absolute error of Z,
-//! and the two-sample KS distance between P(f/<f>) and the reference's. Cost is point-steps and
-//! wall time. Runs go in parallel (one per thread), each deterministic.
+//! are held fixed, so the P*l0 schedule scales with l0 = 2 r0 sin(pi/n)).
+//!
+//! A dense packing remembers its path: two runs whose relaxations differ at the 1e-7 level can
+//! end in different, equally valid packings (one contact made or not, a membrane slipped or
+//! not), and comparing those measures the ensemble's spread, not the numerics. So every
+//! relaxation knob and k_c is measured on the same step: each seed is taken through the schedule
+//! but its last pressure by the tight reference (tol 1e-10, dt_frac 0.05), and from that one
+//! state every variant relaxes to the last pressure; its error is against the tight relaxation
+//! from the same state (for k_c, against the stiffest k_c), its cost that one relaxation. The
+//! discretisation n has no shared state: each n runs the whole schedule and is compared with
+//! the largest n, seed by seed, so its errors include the spread of the ensemble.
+//!
+//! Errors: relative for F_w, porosity, mean area and mean contact force, absolute for Z, and
+//! the two-sample KS distance between P(f/<f>) and the reference's. Cost is point-steps and wall
+//! time. Runs go in parallel (one per thread), each deterministic.
 
 use crate::io::schema::Cat;
+use crate::model::Packing;
 use crate::params::{Friction, Method, PressureLaw, ProtocolParams, RelaxParams, SceneParams};
-use crate::protocol::{StepRecord, run_replica};
+use crate::protocol::{StepRecord, relax_from, run_replica};
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -94,6 +105,8 @@ struct Job {
     value: f64,
     label: String,
     reference: bool,
+    /// Relaxes the last step from the shared state (false: runs the whole schedule).
+    restart: bool,
     scene: SceneParams,
     relax: RelaxParams,
     /// Schedule of P*l0 (scaled with l0 for the n knob, so that the pressure P is fixed).
@@ -106,6 +119,51 @@ struct Outcome {
     unconverged: u32,
     point_steps: u64,
     wall_s: f64,
+}
+
+/// The last step only, from `start`.
+fn simulate_from(scene: &SceneParams, rp: &RelaxParams, start: &Packing, p_l0: f64) -> Outcome {
+    let t = Instant::now();
+    let mut pack = start.clone();
+    let r = relax_from(scene, rp, &mut pack, p_l0);
+    let wall_s = t.elapsed().as_secs_f64();
+    match r {
+        Ok(rec) => Outcome {
+            stop: rec.stop.name().to_string(),
+            unconverged: u32::from(rec.stop == crate::StopReason::MaxSteps),
+            point_steps: rec.relax_steps * scene.n_total() as u64,
+            wall_s,
+            last: Some(rec),
+        },
+        Err(e) => Outcome {
+            last: None,
+            stop: e.to_string(),
+            unconverged: 0,
+            point_steps: 0,
+            wall_s,
+        },
+    }
+}
+
+/// The state every restarted variant starts from: the schedule but its last pressure, relaxed
+/// by `tight` (the placement when the schedule has one pressure).
+fn shared_start(
+    scene: &SceneParams,
+    proto: &ProtocolParams,
+    tight: &RelaxParams,
+) -> Option<Packing> {
+    let n = proto.schedule.len();
+    if n < 2 {
+        return crate::model::placement::place(scene).ok();
+    }
+    let head = ProtocolParams {
+        schedule: proto.schedule[..n - 1].into(),
+        compress: None,
+        ..proto.clone()
+    };
+    let mut last = None;
+    let s = run_replica(scene, &head, tight, |_, p| last = Some(p.clone())).ok()?;
+    (!s.stop.is_fatal()).then_some(last).flatten()
 }
 
 fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxParams) -> Outcome {
@@ -190,6 +248,7 @@ pub fn accuracy(
                     reference: bool,
                     s: SceneParams,
                     relax: RelaxParams| {
+        let restart = knob != "n_points";
         // fixed physics across n: E (tension per strain), P (force per length), d_c (length);
         // the schedule is in P*l0, so it scales with l0
         let k = s.l0() / scene.l0();
@@ -202,6 +261,7 @@ pub fn accuracy(
             value,
             label,
             reference,
+            restart,
             scene: s,
             relax,
             protocol,
@@ -346,6 +406,21 @@ pub fn accuracy(
             base.clone(),
         );
     }
+    let starts: Vec<Option<Packing>> = seeds
+        .par_iter()
+        .with_max_len(1)
+        .map(|&seed| {
+            shared_start(
+                &SceneParams {
+                    seed,
+                    ..scene.clone()
+                },
+                proto,
+                &tight,
+            )
+        })
+        .collect();
+    let p_last = proto.schedule[proto.schedule.len() - 1];
     let work: Vec<(usize, u64)> = (0..jobs.len())
         .flat_map(|j| seeds.iter().map(move |&s| (j, s)))
         .collect();
@@ -353,14 +428,29 @@ pub fn accuracy(
         .par_iter()
         .with_max_len(1)
         .map(|&(j, seed)| {
-            simulate(
-                &SceneParams {
-                    seed,
-                    ..jobs[j].scene.clone()
+            let job = &jobs[j];
+            let sc = SceneParams {
+                seed,
+                ..job.scene.clone()
+            };
+            if !job.restart {
+                return simulate(&sc, &job.protocol, &job.relax);
+            }
+            let k = seeds
+                .iter()
+                .position(|&s| s == seed)
+                .expect("a seed of the study");
+            match &starts[k] {
+                Some(start) => simulate_from(&sc, &job.relax, start, p_last),
+                None => Outcome {
+                    last: None,
+                    stop: "no shared start (the reference run failed before the last pressure)"
+                        .into(),
+                    unconverged: 0,
+                    point_steps: 0,
+                    wall_s: 0.0,
                 },
-                &jobs[j].protocol,
-                &jobs[j].relax,
-            )
+            }
         })
         .collect();
     let find = |knob: &str, seed: u64| -> Option<&Outcome> {

@@ -227,6 +227,41 @@ impl Runner<'_> {
     }
 }
 
+/// One quasi-static step from a given state: relaxes `pack` at `p_l0` exactly as a replica's
+/// step does (force field, tolerance scale, topology check) and measures it. For studies that
+/// restart several relaxers from one shared state (`softgrain accuracy`); `pack` is left
+/// relaxed.
+pub fn relax_from(
+    scene: &SceneParams,
+    rp: &RelaxParams,
+    pack: &mut Packing,
+    p_l0: Real,
+) -> Result<StepRecord, SimError> {
+    scene.validate()?;
+    rp.validate()?;
+    let mut r = Runner {
+        scene,
+        rp,
+        pack: pack.clone(),
+        ff: ForceField::new(ForceParams::new(scene, p_l0), rp.skin * scene.dc()),
+        dt_md: md_step(rp.dt_frac, scene.mass, scene.k_max()),
+        gamma: damping_rate(rp, scene.mass, scene.k_max()),
+        total_steps: 0,
+    };
+    let (stop, steps) = r.relax_here(p_l0);
+    let obs = observe(scene, &r.pack, &mut r.ff, p_l0);
+    *pack = r.pack;
+    Ok(StepRecord {
+        step: 0,
+        stage: Stage::Inflate,
+        p_l0,
+        box_size: pack.box_size,
+        stop,
+        relax_steps: steps,
+        obs,
+    })
+}
+
 /// Runs one replica; calls `on_record` with each finished record and the state it describes.
 /// Fatal stops (burst, tangle, divergence) end the run and are reported in the summary; the
 /// records emitted before them stand.

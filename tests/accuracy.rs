@@ -1,11 +1,11 @@
 //! The accuracy study runs end to end on a tiny scene: every knob appears, its rows are what
-//! independent runs of the same settings give (errors against an independently run reference),
-//! tighter tolerances are not worse than looser ones, and the two-sample KS distance is correct
-//! on known samples.
+//! independent runs of the same settings give (the last step from the shared start, errors
+//! against the reference's step from the same start), tighter tolerances are not worse than
+//! looser ones, and the two-sample KS distance is correct on known samples.
 
 use softgrain::SceneParams;
 use softgrain::accuracy::{accuracy, ks_two_sample};
-use softgrain::protocol::{ProtocolParams, run_replica};
+use softgrain::protocol::{ProtocolParams, relax_from, run_replica};
 use softgrain::relax::RelaxParams;
 
 #[test]
@@ -34,31 +34,36 @@ fn tiny_accuracy_study() {
     ] {
         assert!(rows.iter().any(|r| r.knob == knob), "{knob} missing");
     }
-    // the rows are what independent runs of their settings give: the shared reference (tol
-    // 1e-10, dt_frac 0.05) and one variant, with the variant's error computed against it
-    let last = |rp: &RelaxParams| {
-        let mut last = None;
-        run_replica(
-            &SceneParams {
-                seed: 1,
-                ..scene.clone()
-            },
-            &proto,
-            rp,
-            |r, _| {
-                if r.stage == softgrain::Stage::Inflate {
-                    last = Some(r.obs.clone());
-                }
-            },
-        )
-        .unwrap();
-        last.unwrap()
-    };
-    let reference = last(&RelaxParams {
+    // the rows are what independent runs of their settings give: the shared start (the
+    // schedule but its last pressure, relaxed by the tight reference), then the last step from
+    // it by the reference (tol 1e-10, dt_frac 0.05) and by one variant, the variant's error
+    // computed against the reference
+    let tight = RelaxParams {
         tol: 1e-10,
         dt_frac: 0.05,
         ..Default::default()
-    });
+    };
+    let seeded = SceneParams {
+        seed: 1,
+        ..scene.clone()
+    };
+    let mut start = None;
+    run_replica(
+        &seeded,
+        &ProtocolParams {
+            schedule: vec![0.0, 15.0].into(),
+            ..Default::default()
+        },
+        &tight,
+        |_, p| start = Some(p.clone()),
+    )
+    .unwrap();
+    let start = start.unwrap();
+    let last = |rp: &RelaxParams| {
+        let mut pack = start.clone();
+        relax_from(&seeded, rp, &mut pack, 30.0).unwrap().obs
+    };
+    let reference = last(&tight);
     let loose = last(&RelaxParams {
         tol: 1e-4,
         ..Default::default()

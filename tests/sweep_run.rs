@@ -368,3 +368,29 @@ fn unusable_output_directory_is_an_error_before_any_work() {
     );
     let _ = std::fs::remove_dir_all(base);
 }
+
+/// A dataset of another physics version is never mixed with this one's: `run` into it,
+/// `status` and `aggregate` of it refuse, naming the version, and leave it as it was.
+#[test]
+fn a_dataset_of_another_physics_version_is_refused() {
+    let out = tmp("oldversion");
+    run(&out, 1, None);
+    // a plan as version 5 wrote it: no physics_version field
+    let p = out.join("_plan.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("physics_version");
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+    let before = std::fs::read(&p).unwrap();
+    let mut o = RunOptions::new(&out);
+    o.progress = Progress::Quiet;
+    let e = run_plan(&plan(), &o).unwrap_err().to_string();
+    assert!(e.contains("physics version 5 or earlier"), "{e}");
+    let e = status(&out, Verify::Quick).unwrap_err().to_string();
+    assert!(e.contains("physics version 5 or earlier"), "{e}");
+    let e = softgrain::aggregate::aggregate(&out, &Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("physics version 5 or earlier"), "{e}");
+    assert_eq!(std::fs::read(&p).unwrap(), before);
+    let _ = std::fs::remove_dir_all(out);
+}

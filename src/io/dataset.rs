@@ -30,6 +30,20 @@ pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
         path: p.clone(),
         source,
     })?;
+    // a dataset of another physics version is named as such, before its plan is decoded (its
+    // parameters may not be this version's)
+    let version = serde_json::from_str::<serde_json::Value>(&text)
+        .ok()
+        .map(|v| {
+            v.get("physics_version")
+                .and_then(|x| x.as_u64())
+                .unwrap_or(0)
+        });
+    if let Some(v) = version
+        && v != crate::PHYSICS_VERSION as u64
+    {
+        return Err(IoError::OtherVersion { path: p, found: v });
+    }
     serde_json::from_str(&text).map_err(|e| IoError::Format {
         path: p,
         message: e.to_string(),
@@ -52,6 +66,8 @@ pub fn check_owner(out: &Path, plan: &Plan) -> Result<(), IoError> {
             ),
         }),
         Ok(_) => Ok(()),
+        // another physics version's dataset is never mixed with this one's
+        Err(e @ IoError::OtherVersion { .. }) => Err(e),
         // a damaged plan is rewritten: the data's own records say what they are
         Err(_) => Ok(()),
     }

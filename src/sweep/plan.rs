@@ -90,6 +90,10 @@ pub struct Plan {
     pub hash: String,
     /// Physics warnings (stretch past the contact range, bursts).
     pub warnings: Vec<String>,
+    /// The [`crate::PHYSICS_VERSION`] of the engine that expanded it (0 in plans written before
+    /// plans carried it, version 5 and earlier).
+    #[serde(default)]
+    pub physics_version: u32,
 }
 
 fn value_text(v: &toml::Value) -> String {
@@ -435,6 +439,7 @@ impl Plan {
             replicas,
             hash,
             warnings,
+            physics_version: crate::PHYSICS_VERSION,
         })
     }
 
