@@ -186,6 +186,13 @@ impl ForceField {
         }
     }
 
+    /// What rounding can add to one point's displacement in one move beyond the step it was
+    /// given: half an ulp of each coordinate, for points within a few box sides of the origin
+    /// (the walls keep them there). Added to every step of the Verlet-list bound.
+    fn round_step(&self) -> Real {
+        4.0 * Real::EPSILON * self.params.box_size
+    }
+
     /// The distance beyond which no pair can interact, given the longest spring `lmax`.
     fn reach(&self, lmax: Real) -> Real {
         match self.params.friction {
@@ -301,7 +308,8 @@ impl ForceField {
         if let Some(t) = cheap {
             debug_assert!({
                 let (d1, d2) = self.nl.largest_displacements(pos);
-                d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9) + 1e-12
+                d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9)
+                    || pos.iter().any(|p| !(p.x.is_finite() && p.y.is_finite()))
             });
             self.nl.set_disp_bound(span, t);
         } else {

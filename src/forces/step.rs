@@ -129,6 +129,7 @@ impl ForceField {
         let n_pos = pos.len();
         let (mut span, steps) = self.nl.disp_bound();
         let mut steps = steps;
+        let round = self.round_step();
         let mut from = (0, 0);
         let mut resumed = false;
         loop {
@@ -136,7 +137,7 @@ impl ForceField {
             // The list serves ring r's pairs if the points moved so far (rings <= r, the only
             // ones these pairs touch) have not used up the skin.
             let safe = |acc: &RingAcc| {
-                let t = steps + acc.step_bound();
+                let t = steps + acc.step_bound() + round;
                 !nl.needs_rebuild_span(n_pos, span + 2.0 * t, acc.l2max.sqrt(), zero)
             };
             let mut sw = Sweep {
@@ -149,10 +150,12 @@ impl ForceField {
             };
             let stopped = sw.run::<K, KEEP, BACK>(k, from, pos, vel, force, kick, safe);
             let Some((done, moved)) = stopped else {
-                let t = steps + acc.step_bound();
+                let t = steps + acc.step_bound() + round;
+                // (a state gone non-finite escapes the bound: the relaxation stops on it)
                 debug_assert!({
                     let (d1, d2) = self.nl.largest_displacements(pos);
-                    d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9) + 1e-12
+                    d1 + d2 <= (span + 2.0 * t) * (1.0 + 1e-9)
+                        || pos.iter().any(|p| !(p.x.is_finite() && p.y.is_finite()))
                 });
                 self.nl.set_disp_bound(span, t);
                 self.lmax = acc.l2max.sqrt();
@@ -220,7 +223,7 @@ impl ForceField {
             k.kick_ring::<KEEP, BACK>(kick, ring, vring, fring, &mut acc);
             k.ring_forces(params, sc, ring, fring, &mut acc);
         }
-        let step = acc.step_bound();
+        let step = acc.step_bound() + self.round_step();
         self.finish_with(k, pos, force, acc, Some(step), false);
         self.stats_with(k, force, vel)
     }
