@@ -170,3 +170,77 @@ fn ks_distance_is_small_for_the_true_model() {
     assert!(ks_distance(&h, &xs) < 0.03);
     assert!(ks_distance(&e, &xs) > ks_distance(&h, &xs));
 }
+
+/// The sequential parametric-bootstrap p-value is calibrated: on samples of the fitted model
+/// itself, P(p <= alpha) stays within binomial noise of alpha (and never far above it), while it
+/// costs fewer draws than the fixed count; on samples of another model it rejects.
+#[test]
+fn sequential_gof_p_values_are_calibrated() {
+    let spec = FitSpec::default().check().unwrap();
+    let reps = 400;
+    let (mut ps, mut used) = (Vec::new(), 0usize);
+    for r in 0..reps {
+        let mut xs = sample(Model::EXP, 0.5, [2.0, 0.0], 150, &mut rng(1000 + r));
+        xs.sort_by(f64::total_cmp);
+        let f = fit_model(Model::EXP, 0.5, &xs);
+        let (p, n) = spec.gof_p(&f, &xs, r, 0);
+        ps.push(p.unwrap());
+        used += n;
+    }
+    let frac = |alpha: f64| ps.iter().filter(|&&p| p <= alpha).count() as f64 / reps as f64;
+    // alpha, and a band of about 3 binomial standard deviations for 400 tests
+    for (alpha, lo, hi) in [
+        (0.05, 0.02, 0.09),
+        (0.1, 0.055, 0.15),
+        (0.2, 0.14, 0.26),
+        (0.5, 0.42, 0.58),
+    ] {
+        let f = frac(alpha);
+        assert!(
+            (lo..=hi).contains(&f),
+            "P(p <= {alpha}) = {f}, want [{lo}, {hi}]"
+        );
+    }
+    let mean_used = used as f64 / reps as f64;
+    assert!(mean_used < 60.0, "mean draws {mean_used} of at most 100");
+    // power: half-normal tails are not exponential
+    let mut rejected = 0;
+    for r in 0..20 {
+        let mut xs = sample(Model::HALFNORM, 0.5, [1.0, 0.0], 400, &mut rng(5000 + r));
+        xs.sort_by(f64::total_cmp);
+        let f = fit_model(Model::EXP, 0.5, &xs);
+        if spec.gof_p(&f, &xs, r, 0).0.unwrap() <= 0.05 {
+            rejected += 1;
+        }
+    }
+    assert!(
+        rejected >= 18,
+        "{rejected} of 20 wrong-model samples rejected"
+    );
+}
+
+/// Every bootstrap draw has its own generator: the rows are the same bits on 1 and on 4 threads.
+#[test]
+fn fits_do_not_depend_on_the_thread_count() {
+    let xs = sample(Model::CEXP, 0.0, [1.0, 1.5], 2000, &mut rng(21));
+    let cluster: Vec<u32> = (0..xs.len()).map(|i| (i % 12) as u32).collect();
+    let spec = FitSpec {
+        n_boot: 30,
+        n_cluster_boot: 30,
+        ..Default::default()
+    }
+    .check()
+    .unwrap();
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let rows = pool.install(|| spec.fit(&xs, &cluster, 7));
+        format!("{rows:?}")
+    };
+    let one = on(1);
+    assert!(one.contains("gof_p: Some"));
+    assert_eq!(one, on(4));
+    assert_eq!(one, on(3));
+}

@@ -303,7 +303,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         "engine_version": env!("CARGO_PKG_VERSION"),
         "aggregate_of": plan.name,
         "plan_hash": plan.hash,
-        "fit": { "cuts": opts.fit.cuts, "ks_min_cut": opts.fit.ks_min_cut, "min_tail": opts.fit.min_tail, "n_boot": opts.fit.n_boot, "n_cluster_boot": opts.fit.n_cluster_boot, "seed": opts.fit.seed },
+        "fit": { "cuts": opts.fit.cuts, "ks_min_cut": opts.fit.ks_min_cut, "min_tail": opts.fit.min_tail, "n_boot": opts.fit.n_boot, "boot_exceed": opts.fit.boot_exceed, "n_cluster_boot": opts.fit.n_cluster_boot, "seed": opts.fit.seed },
         "p_bins": opts.p_bins, "z_bin_width": opts.z_bin_width,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
     })

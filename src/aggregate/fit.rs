@@ -21,12 +21,14 @@
 //!   Econometrica 57, 307 (1989), doi:10.2307/1912557.
 //! * B. P. van Eerd et al., PRE 75, 060302 (2007): P(f) ~ exp(-c f^alpha) in 2D packings.
 
-use super::special::{inv_ln_q, inv_ln_upper_gamma, ln_q, ln_upper_gamma, mills};
+use super::special::{inv_ln_upper_gamma, ln_q, ln_upper_gamma, mills};
 use crate::io::agg_schema::TailFitsRow;
 use crate::io::schema::Cat;
 use crate::sweep::seed::sha256_hex;
 use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
 use rand_pcg::Pcg64Mcg;
+use rayon::prelude::*;
 use statrs::function::erf::erfc;
 use std::cell::OnceCell;
 use std::fmt;
@@ -53,6 +55,14 @@ pub trait TailModel: Sync {
     fn logpdf(&self, a: f64, t: Params, x: f64) -> f64;
     /// `ln P(X > x | X >= a)` for `x >= a`.
     fn ln_survival(&self, a: f64, t: Params, x: f64) -> f64;
+    /// Log densities at every `x` of `xs` (all `>= a`).
+    fn logpdfs(&self, a: f64, t: Params, xs: &[f64]) -> Vec<f64> {
+        xs.iter().map(|&x| self.logpdf(a, t, x)).collect()
+    }
+    /// The KS distance of a sample in ascending order, all `>= a`, against the model.
+    fn ks_distance(&self, a: f64, t: Params, sorted: &[f64]) -> f64 {
+        ks_with(a, sorted, |x| -self.ln_survival(a, t, x).exp_m1())
+    }
     /// `n` draws (inverse transform), each `>= a`.
     fn sample(&self, a: f64, t: Params, n: usize, rng: &mut Pcg64Mcg) -> Vec<f64>;
     /// Log-likelihood of a whole tail sample (from its sufficient statistics where it can).
@@ -292,10 +302,31 @@ impl TailModel for HalfNorm {
     fn ln_survival(&self, a: f64, t: Params, x: f64) -> f64 {
         ln_q(x / t[0]) - ln_q(a / t[0])
     }
+    fn logpdfs(&self, a: f64, t: Params, xs: &[f64]) -> Vec<f64> {
+        let c = t[0].ln() + LN_SQRT_2PI + ln_q(a / t[0]);
+        xs.iter().map(|&x| -0.5 * (x / t[0]).powi(2) - c).collect()
+    }
+    fn ks_distance(&self, a: f64, t: Params, sorted: &[f64]) -> f64 {
+        let qa = ln_q(a / t[0]);
+        ks_with(a, sorted, |x| -(ln_q(x / t[0]) - qa).exp_m1())
+    }
     fn sample(&self, a: f64, t: Params, n: usize, rng: &mut Pcg64Mcg) -> Vec<f64> {
-        let lq = ln_q(a / t[0]);
+        let c = a / t[0];
         (0..n)
-            .map(|_| (t[0] * inv_ln_q(unit_open(rng).ln() + lq)).max(a))
+            .map(|_| {
+                let z = if c < 0.5 {
+                    // |N(0, 1)| conditioned on >= c: at least 62% accepted
+                    loop {
+                        let z = rng.sample::<f64, _>(StandardNormal).abs();
+                        if z >= c {
+                            break z;
+                        }
+                    }
+                } else {
+                    normal_tail(c, rng)
+                };
+                (t[0] * z).max(a)
+            })
             .collect()
     }
     fn loglik(&self, a: f64, t: Params, tail: &Tail) -> f64 {
@@ -345,10 +376,33 @@ impl TailModel for TruncNorm {
     fn ln_survival(&self, a: f64, t: Params, x: f64) -> f64 {
         ln_q((x - t[0]) / t[1]) - ln_q((a - t[0]) / t[1])
     }
+    fn logpdfs(&self, a: f64, t: Params, xs: &[f64]) -> Vec<f64> {
+        let c = t[1].ln() + LN_SQRT_2PI + ln_q((a - t[0]) / t[1]);
+        xs.iter()
+            .map(|&x| -0.5 * ((x - t[0]) / t[1]).powi(2) - c)
+            .collect()
+    }
+    fn ks_distance(&self, a: f64, t: Params, sorted: &[f64]) -> f64 {
+        let qa = ln_q((a - t[0]) / t[1]);
+        ks_with(a, sorted, |x| -(ln_q((x - t[0]) / t[1]) - qa).exp_m1())
+    }
     fn sample(&self, a: f64, t: Params, n: usize, rng: &mut Pcg64Mcg) -> Vec<f64> {
-        let lq = ln_q((a - t[0]) / t[1]);
+        let c = (a - t[0]) / t[1];
         (0..n)
-            .map(|_| (t[0] + t[1] * inv_ln_q(unit_open(rng).ln() + lq)).max(a))
+            .map(|_| {
+                let z = if c < 0.5 {
+                    // N(0, 1) conditioned on >= c: at least 31% accepted
+                    loop {
+                        let z = rng.sample::<f64, _>(StandardNormal);
+                        if z >= c {
+                            break z;
+                        }
+                    }
+                } else {
+                    normal_tail(c, rng)
+                };
+                (t[0] + t[1] * z).max(a)
+            })
             .collect()
     }
     fn loglik(&self, a: f64, t: Params, tail: &Tail) -> f64 {
@@ -406,9 +460,53 @@ impl TailModel for CExp {
         let s = 1.0 / t[1];
         ln_upper_gamma(s, (x / t[0]).powf(t[1])) - ln_upper_gamma(s, (a / t[0]).powf(t[1]))
     }
+    fn logpdfs(&self, a: f64, t: Params, xs: &[f64]) -> Vec<f64> {
+        let c = CExp::ln_z(a, t);
+        xs.iter().map(|&x| -(x / t[0]).powf(t[1]) - c).collect()
+    }
+    fn ks_distance(&self, a: f64, t: Params, sorted: &[f64]) -> f64 {
+        // the normalisation Gamma(1/beta, (a/f0)^beta) once, not once per sample
+        let s = 1.0 / t[1];
+        let ga = ln_upper_gamma(s, (a / t[0]).powf(t[1]));
+        ks_with(a, sorted, |x| {
+            -(ln_upper_gamma(s, (x / t[0]).powf(t[1])) - ga).exp_m1()
+        })
+    }
     fn sample(&self, a: f64, t: Params, n: usize, rng: &mut Pcg64Mcg) -> Vec<f64> {
         let s = 1.0 / t[1];
-        let g = ln_upper_gamma(s, (a / t[0]).powf(t[1]));
+        let ya = (a / t[0]).powf(t[1]);
+        let g = ln_upper_gamma(s, ya);
+        if g - statrs::function::gamma::ln_gamma(s) > REJECTION_LN_MASS
+            && let Ok(gamma) = rand_distr::Gamma::new(s, 1.0)
+        {
+            // X = f0 G^(1/beta), G ~ Gamma(1/beta) conditioned on G >= (a/f0)^beta
+            return (0..n)
+                .map(|_| {
+                    loop {
+                        let y: f64 = rng.sample(gamma);
+                        if y >= ya {
+                            break (t[0] * y.powf(s)).max(a);
+                        }
+                    }
+                })
+                .collect();
+        }
+        // a thin tail of Gamma(s) beyond its mode: y_a + Exp(lambda), accepted with
+        // (y / y_a)^(s-1) exp(-(1 - lambda)(y - y_a)) <= 1 (lambda = 1 - (s-1)/y_a for s > 1)
+        if ya > (s - 1.0).max(0.0) && ya > 0.0 {
+            let lambda = if s > 1.0 { 1.0 - (s - 1.0) / ya } else { 1.0 };
+            return (0..n)
+                .map(|_| {
+                    loop {
+                        let y = ya - unit_open(rng).ln() / lambda;
+                        let ln_r = (s - 1.0) * (y / ya).ln() - (1.0 - lambda) * (y - ya);
+                        if unit_open(rng).ln() <= ln_r {
+                            break (t[0] * y.powf(s)).max(a);
+                        }
+                    }
+                })
+                .collect();
+        }
         (0..n)
             .map(|_| (t[0] * inv_ln_upper_gamma(s, unit_open(rng).ln() + g).powf(s)).max(a))
             .collect()
@@ -420,6 +518,24 @@ impl TailModel for CExp {
         -sum - tail.n() * CExp::ln_z(a, t)
     }
     fn mle(&self, a: f64, tail: &Tail) -> (Params, FitStatus) {
+        // start from the better of beta = 1 (the exp fit) and beta = 2 (a Gaussian of the
+        // sample's second moment)
+        let e = Exp.mle(a, tail).0;
+        let m2 = tail.s2 / tail.n();
+        let starts = [
+            [(1.0 / e[0]).max(1e-12), 1.0],
+            [(2.0 * m2).sqrt().max(1e-12), 2.0],
+        ];
+        let ll = |t: Params| self.loglik(a, t, tail);
+        let x0 = if ll(starts[0]) >= ll(starts[1]) {
+            starts[0]
+        } else {
+            starts[1]
+        };
+        if let Some(r) = cexp_newton(a, tail, x0) {
+            return r;
+        }
+        // the simplex where Newton's method does not settle
         let (bl, bh) = (BETA_RANGE.0.ln(), BETA_RANGE.1.ln());
         let f = |p: [f64; 2]| {
             let lb = p[1].clamp(bl, bh);
@@ -431,19 +547,7 @@ impl TailModel for CExp {
                 f64::MAX / 4.0
             }
         };
-        // start from the better of beta = 1 (exp) and beta = 2 (halfnorm)
-        let e = Exp.mle(a, tail).0;
-        let h = HalfNorm.mle(a, tail).0;
-        let starts = [
-            [(1.0 / e[0]).max(1e-12).ln(), 0.0],
-            [(2f64.sqrt() * h[0]).max(1e-12).ln(), 2f64.ln()],
-        ];
-        let x0 = if f(starts[0]) <= f(starts[1]) {
-            starts[0]
-        } else {
-            starts[1]
-        };
-        let (p, _, conv) = nelder_mead(&f, x0, [0.2, 0.2], 4000);
+        let (p, _, conv) = nelder_mead(&f, [x0[0].ln(), x0[1].ln()], [0.2, 0.2], 4000);
         let lb = p[1].clamp(bl, bh);
         let mut status = if conv {
             FitStatus::Ok
@@ -453,10 +557,189 @@ impl TailModel for CExp {
         if (lb - bl).abs() < 1e-6 || (lb - bh).abs() < 1e-6 {
             status = FitStatus::BoundHit;
         }
-        ([p[0].exp(), lb.exp()], status)
+        let t = [p[0].exp(), lb.exp()];
+        if status == FitStatus::Ok {
+            (newton_polish(Model::CEXP, a, t, tail), status)
+        } else {
+            (t, status)
+        }
     }
     fn comparison(&self) -> Comparison {
         Comparison::Nested("exp")
+    }
+}
+
+/// Maximum likelihood of `cexp` by Newton's method in `(ln f0, beta)` with a line search: the
+/// data's part of the gradient and Hessian in closed form from three sums over the samples
+/// (`sum u`, `sum u L`, `sum u L^2`, `u = (x/f0)^beta`, `L = ln(x/f0)`; one exponential per
+/// sample and iteration), the normalisation's part (`n ln Z`, no sum) by finite differences.
+/// beta is held in [`BETA_RANGE`] (a bound reached is `bound_hit`). `None` when it does not
+/// converge in 100 iterations (the caller falls back to the simplex).
+fn cexp_newton(a: f64, tail: &Tail, t0: Params) -> Option<(Params, FitStatus)> {
+    let lnx = tail.lnx();
+    let n = tail.n();
+    let (bl, bh) = BETA_RANGE;
+    let z = |phi: f64, b: f64| n * CExp::ln_z(a, [phi.exp(), b]);
+    let sums = |phi: f64, b: f64| {
+        let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+        for lx in lnx {
+            let l = lx - phi;
+            let u = (b * l).exp();
+            s0 += u;
+            s1 += u * l;
+            s2 += u * l * l;
+        }
+        (s0, s1, s2)
+    };
+    let (mut phi, mut b) = (t0[0].ln(), t0[1].clamp(bl, bh));
+    // the sums at the current point, kept from the line search that reached it
+    let mut at = sums(phi, b);
+    let mut f = at.0 + z(phi, b);
+    if !f.is_finite() {
+        return None;
+    }
+    for _ in 0..100 {
+        let (s0, s1, s2) = at;
+        // the normalisation: 5-point first and 3-point second differences
+        let (hp, hb) = (1e-3, 1e-3 * b);
+        let d1 = |g: &dyn Fn(f64) -> f64, h: f64| {
+            (8.0 * (g(h) - g(-h)) - (g(2.0 * h) - g(-2.0 * h))) / (12.0 * h)
+        };
+        let zp = |d: f64| z(phi + d, b);
+        let zb = |d: f64| z(phi, b + d);
+        let z0 = z(phi, b);
+        let gz = [d1(&zp, hp), d1(&zb, hb)];
+        let (kp, kb) = (1e-4, 1e-4 * b);
+        let hzpp = (z(phi + kp, b) - 2.0 * z0 + z(phi - kp, b)) / (kp * kp);
+        let hzbb = (z(phi, b + kb) - 2.0 * z0 + z(phi, b - kb)) / (kb * kb);
+        let hzpb = (z(phi + kp, b + kb) - z(phi + kp, b - kb) - z(phi - kp, b + kb)
+            + z(phi - kp, b - kb))
+            / (4.0 * kp * kb);
+        let g = [-b * s0 + gz[0], s1 + gz[1]];
+        let mut hm = [[b * b * s0 + hzpp, -s0 - b * s1 + hzpb], [0.0, s2 + hzbb]];
+        hm[1][0] = hm[0][1];
+        // beta at a bound with the gradient pushing out: move ln f0 alone
+        let at_lo = b <= bl && g[1] > 0.0;
+        let at_hi = b >= bh && g[1] < 0.0;
+        // far from the optimum the Hessian need not be positive definite: shift its diagonal
+        // until it is (Levenberg-Marquardt), so that the step goes downhill
+        let (h00, h01, h11) = (hm[0][0], hm[0][1], hm[1][1]);
+        let scale = h00.abs().max(h11.abs()).max(h01.abs());
+        if !(scale > 0.0 && scale.is_finite()) {
+            return None;
+        }
+        let shifted;
+        let step = if at_lo || at_hi {
+            shifted = !(h00 > 1e-9 * scale);
+            [-g[0] / if shifted { 1e-3 * scale } else { h00 }, 0.0]
+        } else {
+            let lmin = 0.5 * (h00 + h11 - ((h00 - h11).powi(2) + 4.0 * h01 * h01).sqrt());
+            shifted = !(lmin > 1e-9 * scale);
+            let d = if shifted { 1e-3 * scale - lmin } else { 0.0 };
+            let (h00, h11) = (h00 + d, h11 + d);
+            let det = h00 * h11 - h01 * h01;
+            if !(det > 0.0 && h00 > 0.0) {
+                return None;
+            }
+            [
+                -(h11 * g[0] - h01 * g[1]) / det,
+                -(h00 * g[1] - h01 * g[0]) / det,
+            ]
+        };
+        let mut t = 1.0;
+        let (mut next, mut fnext) = (None, f);
+        while t > 1e-12 {
+            let (p2, b2) = (phi + t * step[0], (b + t * step[1]).clamp(bl, bh));
+            let sm = sums(p2, b2);
+            let v = sm.0 + z(p2, b2);
+            if v <= f {
+                next = Some((p2, b2));
+                fnext = v;
+                at = sm;
+                break;
+            }
+            t *= 0.5;
+        }
+        let Some((p2, b2)) = next else {
+            // no decrease along the step: at the optimum to rounding
+            break;
+        };
+        let moved = (p2 - phi).abs().max((b2 - b).abs() / b);
+        (phi, b) = (p2, b2);
+        let df = f - fnext;
+        f = fnext;
+        if !shifted && (moved < 1e-11 || df <= 1e-15 * f.abs()) {
+            let status = if b <= bl || b >= bh {
+                FitStatus::BoundHit
+            } else {
+                FitStatus::Ok
+            };
+            return Some(([phi.exp(), b], status));
+        }
+    }
+    // ran out of iterations or stalled: accept only a point where the gradient vanishes
+    let (s0, s1, _) = at;
+    let h = 1e-3;
+    let gphi = -b * s0 + (z(phi + h, b) - z(phi - h, b)) / (2.0 * h);
+    let gb = s1 + (z(phi, b + h * b) - z(phi, b - h * b)) / (2.0 * h * b);
+    let scale = n.max(1.0);
+    let interior = b > bl && b < bh;
+    if gphi.abs() < 1e-6 * scale && (!interior || gb.abs() < 1e-6 * scale) {
+        let status = if interior {
+            FitStatus::Ok
+        } else {
+            FitStatus::BoundHit
+        };
+        return Some(([phi.exp(), b], status));
+    }
+    None
+}
+
+/// Truncated samples come from the untruncated distribution by rejection when the tail keeps at
+/// least this much of its mass (ln 0.05: at most 20 trials per sample), else by inverse
+/// transform.
+const REJECTION_LN_MASS: f64 = -2.995_732_273_553_991;
+
+/// What a bootstrap draw is for (part of its generator's key).
+#[derive(Clone, Copy)]
+enum DrawKind {
+    /// A cluster-bootstrap resample.
+    Cluster,
+    /// A parametric draw of the goodness-of-fit test of the model with this index.
+    Gof(u64),
+}
+
+/// SplitMix64's finaliser: a bijective mix of 64 bits.
+fn mix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The generator of one bootstrap draw: from the group's key, what the draw is for, the cut
+/// and the draw's index, so that draws can run in any order on any thread.
+fn draw_rng(key: u64, kind: DrawKind, cut: u64, draw: u64) -> Pcg64Mcg {
+    let what = match kind {
+        DrawKind::Cluster => 0,
+        DrawKind::Gof(m) => 1 + m,
+    };
+    let mut h = key;
+    for v in [what, cut, draw] {
+        h = mix64(h ^ mix64(v));
+    }
+    Pcg64Mcg::seed_from_u64(h)
+}
+
+/// A standard normal draw conditioned on `z >= c`, for `c >= 0.5`: Robert's exponential
+/// rejection (Statistics and Computing 5, 121 (1995)), at least 80% accepted.
+fn normal_tail(c: f64, rng: &mut Pcg64Mcg) -> f64 {
+    let lambda = 0.5 * (c + (c * c + 4.0).sqrt());
+    loop {
+        let z = c - unit_open(rng).ln() / lambda;
+        if unit_open(rng).ln() <= -0.5 * (z - lambda) * (z - lambda) {
+            break z;
+        }
     }
 }
 
@@ -571,14 +854,36 @@ pub fn fit_model(model: Model, a: f64, xs: &[f64]) -> Fitted {
     fit_tail(model, a, &tail)
 }
 
+/// The maximum-likelihood parameters of `model` on `tail` and their status: the model's own
+/// fit, polished by Newton steps for the two-parameter models that fit by the simplex (cexp's
+/// Newton fit is converged already).
+fn fit_theta(model: Model, a: f64, tail: &Tail) -> (Params, FitStatus) {
+    let (theta, status) = model.0.mle(a, tail);
+    if model.k() == 2 && status == FitStatus::Ok && model != Model::CEXP {
+        (newton_polish(model, a, theta, tail), status)
+    } else {
+        (theta, status)
+    }
+}
+
+/// A fit for the bootstraps: parameters and status only (standard errors and log-likelihood
+/// are NaN, not computed).
+fn fit_light(model: Model, a: f64, tail: &Tail) -> Fitted {
+    let (theta, status) = fit_theta(model, a, tail);
+    Fitted {
+        model,
+        a,
+        theta,
+        se: [f64::NAN; 2],
+        loglik: f64::NAN,
+        n: tail.xs.len(),
+        status,
+    }
+}
+
 fn fit_tail(model: Model, a: f64, tail: &Tail) -> Fitted {
     let m = model.0;
-    let (theta, status) = m.mle(a, tail);
-    let theta = if model.k() == 2 && status == FitStatus::Ok {
-        newton_polish(model, a, theta, tail)
-    } else {
-        theta
-    };
+    let (theta, status) = fit_theta(model, a, tail);
     Fitted {
         model,
         a,
@@ -689,10 +994,16 @@ fn numerical_standard_errors<M: TailModel + ?Sized>(
 
 /// KS distance of a sorted sample against the fitted tail CDF.
 pub fn ks_distance(f: &Fitted, sorted: &[f64]) -> f64 {
+    f.model.0.ks_distance(f.a, f.theta, sorted)
+}
+
+/// The KS distance of a sorted sample against the CDF `cdf` of a tail cut at `a` (0 at and
+/// below the cut).
+fn ks_with(a: f64, sorted: &[f64], cdf: impl Fn(f64) -> f64) -> f64 {
     let n = sorted.len() as f64;
-    let mut d: f64 = 0.0;
+    let mut d = 0.0f64;
     for (i, &x) in sorted.iter().enumerate() {
-        let c = cdf(f.model, f.a, f.theta, x);
+        let c = if x <= a { 0.0 } else { cdf(x) };
         d = d.max((i as f64 + 1.0) / n - c).max(c - i as f64 / n);
     }
     d
@@ -702,9 +1013,14 @@ pub fn ks_distance(f: &Fitted, sorted: &[f64]) -> f64 {
 /// `p = erfc(|R| / sqrt(2 n sigma^2))`.
 pub fn vuong(f1: &Fitted, f2: &Fitted, xs: &[f64]) -> (f64, f64, f64) {
     let n = xs.len() as f64;
-    let d: Vec<f64> = xs
+    let l2 = f2.model.0.logpdfs(f2.a, f2.theta, xs);
+    let d: Vec<f64> = f1
+        .model
+        .0
+        .logpdfs(f1.a, f1.theta, xs)
         .iter()
-        .map(|&x| f1.model.0.logpdf(f1.a, f1.theta, x) - f2.model.0.logpdf(f2.a, f2.theta, x))
+        .zip(&l2)
+        .map(|(p, q)| p - q)
         .collect();
     let r: f64 = d.iter().sum();
     let mean = r / n;
@@ -730,8 +1046,12 @@ pub struct FitSpec {
     pub ks_min_cut: bool,
     /// Minimum tail sample (default: `50`).
     pub min_tail: usize,
-    /// Parametric-bootstrap draws for the KS p-value (default: `100`).
+    /// Most parametric-bootstrap draws for the KS p-value (default: `100`).
     pub n_boot: usize,
+    /// Sequential stopping of the parametric bootstrap (Besag and Clifford): stop at the draw
+    /// whose refit KS distance is the `boot_exceed`-th to reach the observed one (default:
+    /// `10`; `0`: always `n_boot` draws).
+    pub boot_exceed: usize,
     /// Cluster-bootstrap resamples of replicas for intervals (default: `100`).
     pub n_cluster_boot: usize,
     /// Seed of every draw (default: `0`).
@@ -745,6 +1065,7 @@ impl Default for FitSpec {
             ks_min_cut: true,
             min_tail: 50,
             n_boot: 100,
+            boot_exceed: 10,
             n_cluster_boot: 100,
             seed: 0,
         }
@@ -792,6 +1113,12 @@ impl FitSpec {
                 message: "bootstrap counts must be at most 100000".into(),
             });
         }
+        if self.boot_exceed > 100_000 {
+            return Err(FitError::Invalid {
+                key: "boot_exceed",
+                message: format!("must be in [0, 100000], got {}", self.boot_exceed),
+            });
+        }
         Ok(ValidFitSpec(self))
     }
 }
@@ -828,6 +1155,10 @@ fn model_index(name: &str) -> usize {
         .expect("a comparison names a model of MODELS")
 }
 
+/// One model refitted to one cluster-bootstrap resample: its parameters and, for Vuong pairs,
+/// the normalised Vuong statistic against its partner.
+type Refit = (Params, Option<f64>);
+
 /// Cluster-bootstrap replicates of one cut: per model, the parameters of each resample, and
 /// the normalised Vuong statistic against its partner.
 struct Bootstrap {
@@ -841,19 +1172,21 @@ impl ValidFitSpec {
         &self.0
     }
 
-    /// The generator of a stream (a group of samples): seeded from the spec's seed and the
-    /// stream, so that groups draw independently and reruns draw the same.
-    pub fn rng(&self, stream: u64) -> Pcg64Mcg {
+    /// The key of a stream (a group of samples): a hash of the spec's seed and the stream, so
+    /// that groups draw independently and reruns draw the same. Every draw of the group takes
+    /// its own generator from this key ([`draw_rng`]).
+    fn stream_key(&self, stream: u64) -> u64 {
         let h = sha256_hex(format!("softgrain-fit-v1/{}/{stream}", self.0.seed).as_bytes());
-        Pcg64Mcg::seed_from_u64(u64::from_str_radix(&h[..16], 16).expect("hex"))
+        u64::from_str_radix(&h[..16], 16).expect("hex")
     }
 
     /// Fits every model at every cut. `xs` are samples (already normalised), `cluster` the
     /// replica of each sample (for the cluster bootstrap and per-replica fits), `stream` names
-    /// the group for the generator ([`ValidFitSpec::rng`]).
+    /// the group for the generators. Cuts, models and bootstrap draws run in parallel; every
+    /// draw has its own generator, so the rows do not depend on the number of threads.
     pub fn fit(&self, xs: &[f64], cluster: &[u32], stream: u64) -> Vec<TailFitsRow> {
         assert_eq!(xs.len(), cluster.len(), "one cluster id per sample");
-        let mut rng = self.rng(stream);
+        let key = self.stream_key(stream);
         let s = &self.0;
         let mut cuts: Vec<(f64, &'static str)> = s.cuts.iter().map(|&c| (c, "fixed")).collect();
         if s.ks_min_cut
@@ -861,11 +1194,12 @@ impl ValidFitSpec {
         {
             cuts.push((c, "ks_min"));
         }
-        let mut rows = Vec::new();
-        for (a, rule) in cuts {
-            rows.extend(self.fit_at(a, rule, xs, cluster, &mut rng));
-        }
-        rows
+        let per_cut: Vec<Vec<TailFitsRow>> = cuts
+            .par_iter()
+            .enumerate()
+            .map(|(ci, &(a, rule))| self.fit_at(a, rule, xs, cluster, key, ci as u64))
+            .collect();
+        per_cut.into_iter().flatten().collect()
     }
 
     /// The cut among the sample's 0-80% quantiles (every 5%) with at least `min_tail` samples
@@ -875,16 +1209,19 @@ impl ValidFitSpec {
         let mut sorted: Vec<f64> = xs.to_vec();
         sorted.sort_by(f64::total_cmp);
         let n = sorted.len();
+        let starts: Vec<usize> = (0..=16)
+            .map(|k| (k as f64 * 0.05 * n as f64) as usize)
+            .take_while(|&i| n - i >= self.0.min_tail)
+            .collect();
+        let ds: Vec<(f64, f64)> = starts
+            .par_iter()
+            .map(|&i| {
+                let (a, tail) = (sorted[i], &sorted[i..]);
+                (a, ks_distance(&fit_model(Model::CEXP, a, tail), tail))
+            })
+            .collect();
         let mut best: Option<(f64, f64)> = None;
-        for k in 0..=16 {
-            let i = (k as f64 * 0.05 * n as f64) as usize;
-            if n - i < self.0.min_tail {
-                break;
-            }
-            let a = sorted[i];
-            let tail = &sorted[i..];
-            let f = fit_model(Model::CEXP, a, tail);
-            let d = ks_distance(&f, tail);
+        for (a, d) in ds {
             if best.is_none_or(|b| d < b.1) {
                 best = Some((a, d));
             }
@@ -892,8 +1229,9 @@ impl ValidFitSpec {
         best.map(|b| b.0)
     }
 
-    /// Resamples whole clusters `n_cluster_boot` times and refits every model.
-    fn cluster_bootstrap(&self, a: f64, by_cluster: &[Vec<f64>], rng: &mut Pcg64Mcg) -> Bootstrap {
+    /// Resamples whole clusters `n_cluster_boot` times and refits every model (resample `i`
+    /// with its own generator, in parallel).
+    fn cluster_bootstrap(&self, a: f64, by_cluster: &[Vec<f64>], key: u64, cut: u64) -> Bootstrap {
         let mut b = Bootstrap {
             params: MODELS.iter().map(|_| [Vec::new(), Vec::new()]).collect(),
             vuong: MODELS.iter().map(|_| Vec::new()).collect(),
@@ -903,26 +1241,95 @@ impl ValidFitSpec {
             return b;
         }
         let n: usize = by_cluster.iter().map(Vec::len).sum();
-        for _ in 0..self.0.n_cluster_boot {
-            let mut pooled = Vec::with_capacity(n);
-            for _ in 0..k {
-                let c = (rng.random::<f64>() * k as f64) as usize;
-                pooled.extend_from_slice(&by_cluster[c.min(k - 1)]);
-            }
-            if pooled.len() < 5 {
-                continue;
-            }
-            let tail = Tail::new(&pooled);
-            let fits: Vec<Fitted> = MODELS.iter().map(|&m| fit_tail(m, a, &tail)).collect();
-            for (i, f) in fits.iter().enumerate() {
-                b.params[i][0].push(f.theta[0]);
-                b.params[i][1].push(f.theta[1]);
-                if let Comparison::Vuong(partner) = f.model.0.comparison() {
-                    b.vuong[i].push(vuong(f, &fits[model_index(partner)], &pooled).1);
+        let resamples: Vec<Option<Vec<Refit>>> = (0..self.0.n_cluster_boot)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = draw_rng(key, DrawKind::Cluster, cut, i as u64);
+                let mut pooled = Vec::with_capacity(n);
+                for _ in 0..k {
+                    let c = (rng.random::<f64>() * k as f64) as usize;
+                    pooled.extend_from_slice(&by_cluster[c.min(k - 1)]);
+                }
+                if pooled.len() < 5 {
+                    return None;
+                }
+                let tail = Tail::new(&pooled);
+                let fits: Vec<Fitted> = MODELS.iter().map(|&m| fit_light(m, a, &tail)).collect();
+                Some(
+                    fits.iter()
+                        .map(|f| {
+                            let v = match f.model.0.comparison() {
+                                Comparison::Vuong(partner) => {
+                                    Some(vuong(f, &fits[model_index(partner)], &pooled).1)
+                                }
+                                Comparison::Nested(_) => None,
+                            };
+                            (f.theta, v)
+                        })
+                        .collect(),
+                )
+            })
+            .collect();
+        for r in resamples.into_iter().flatten() {
+            for (i, (theta, v)) in r.into_iter().enumerate() {
+                b.params[i][0].push(theta[0]);
+                b.params[i][1].push(theta[1]);
+                if let Some(v) = v {
+                    b.vuong[i].push(v);
                 }
             }
         }
         b
+    }
+
+    /// The parametric-bootstrap p-value of the KS distance `d` of `f` (fitted to a sample of
+    /// `n`): draws of `n` from the fitted model, each refitted, count as exceeding when their
+    /// own KS distance is `>= d`. Sequential (Besag and Clifford, Biometrika 78, 301 (1991)):
+    /// draws are taken in order and the test stops at the `boot_exceed`-th exceedance, at draw
+    /// `L`, with `p = boot_exceed / L`; a test that reaches `n_boot` draws gives
+    /// `p = (e + 1) / (n_boot + 1)`. Both are exact p-values (`P(p <= alpha) <= alpha` under the
+    /// model), and a model that fits costs about `boot_exceed / p` draws instead of `n_boot`.
+    /// Draws run in parallel in batches, each with its own generator; the stop is found in draw
+    /// order, so the result does not depend on the batch size or thread count. Returns the
+    /// p-value (`None` with `n_boot = 0`) and the draws it used. `sorted` is the fitted
+    /// sample in ascending order; `stream` and `cut` key the generators as in
+    /// [`ValidFitSpec::fit`].
+    pub fn gof_p(&self, f: &Fitted, sorted: &[f64], stream: u64, cut: u64) -> (Option<f64>, usize) {
+        self.gof_p_keyed(f, ks_distance(f, sorted), self.stream_key(stream), cut)
+    }
+
+    fn gof_p_keyed(&self, f: &Fitted, d: f64, key: u64, cut: u64) -> (Option<f64>, usize) {
+        const BATCH: usize = 16;
+        let (nb, h) = (self.0.n_boot, self.0.boot_exceed);
+        if nb == 0 {
+            return (None, 0);
+        }
+        let (m, a, n) = (f.model, f.a, f.n);
+        let which = DrawKind::Gof(model_index(m.name()) as u64);
+        let mut exceed = 0usize;
+        let mut done = 0usize;
+        while done < nb {
+            let batch: Vec<bool> = (done..nb.min(done + BATCH))
+                .into_par_iter()
+                .map(|j| {
+                    let mut rng = draw_rng(key, which, cut, j as u64);
+                    let mut xb = sample(m, a, f.theta, n, &mut rng);
+                    xb.sort_by(f64::total_cmp);
+                    let fb = fit_light(m, a, &Tail::new(&xb));
+                    ks_distance(&fb, &xb) >= d
+                })
+                .collect();
+            for e in batch {
+                done += 1;
+                if e {
+                    exceed += 1;
+                    if h > 0 && exceed == h {
+                        return (Some(h as f64 / done as f64), done);
+                    }
+                }
+            }
+        }
+        (Some((exceed + 1) as f64 / (nb + 1) as f64), nb)
     }
 
     fn fit_at(
@@ -931,7 +1338,8 @@ impl ValidFitSpec {
         rule: &'static str,
         xs: &[f64],
         cluster: &[u32],
-        rng: &mut Pcg64Mcg,
+        key: u64,
+        cut: u64,
     ) -> Vec<TailFitsRow> {
         let s = &self.0;
         let mut tail: Vec<(f64, u32)> = xs
@@ -1012,22 +1420,18 @@ impl ValidFitSpec {
             .iter()
             .map(|c| tail.iter().filter(|t| t.1 == *c).map(|t| t.0).collect())
             .collect();
-        let boot = self.cluster_bootstrap(a, &by_cluster, rng);
+        let boot = self.cluster_bootstrap(a, &by_cluster, key, cut);
+        let gofs: Vec<(f64, (Option<f64>, usize))> = fits
+            .par_iter()
+            .map(|f| {
+                let d = ks_distance(f, &tx);
+                (d, self.gof_p_keyed(f, d, key, cut))
+            })
+            .collect();
         let mut rows = Vec::new();
         for (i, f) in fits.iter().enumerate() {
             let m = f.model;
-            let d = ks_distance(f, &tx);
-            // parametric bootstrap of the KS distance with refits
-            let mut exceed = 0usize;
-            for _ in 0..s.n_boot {
-                let mut xb = sample(m, a, f.theta, n, rng);
-                xb.sort_by(f64::total_cmp);
-                let fb = fit_model(m, a, &xb);
-                if ks_distance(&fb, &xb) >= d {
-                    exceed += 1;
-                }
-            }
-            let gof_p = (s.n_boot > 0).then(|| (1 + exceed) as f64 / (s.n_boot + 1) as f64);
+            let (d, (gof_p, n_boot)) = gofs[i];
             let (mut vr, mut vn, mut vp, mut nlr) = (None, None, None, None);
             let verdict = match m.0.comparison() {
                 Comparison::Vuong(partner) => {
@@ -1085,7 +1489,7 @@ impl ValidFitSpec {
                 d_bic: finite(bic[i] - bmin),
                 ks_d: finite(d),
                 gof_p,
-                n_boot: s.n_boot as i64,
+                n_boot: n_boot as i64,
                 vuong_r: vr,
                 vuong_r_norm: vn,
                 vuong_p: vp,

@@ -168,9 +168,13 @@ pub struct FitArgs {
     /// Minimum tail sample for a fit.
     #[arg(long, default_value_t = 50, value_parser = int_in(5usize, 100_000_000))]
     pub min_tail: usize,
-    /// Parametric-bootstrap draws for the KS p-value.
+    /// Most parametric-bootstrap draws for the KS p-value.
     #[arg(long, default_value_t = 100, value_parser = int_in(0usize, 100_000))]
     pub n_boot: usize,
+    /// Stop the parametric bootstrap at this many draws at or above the observed KS distance
+    /// (Besag-Clifford sequential p-value; 0: always --n-boot draws).
+    #[arg(long, default_value_t = 10, value_parser = int_in(0usize, 100_000))]
+    pub boot_exceed: usize,
     /// Cluster-bootstrap resamples (replicas) for intervals.
     #[arg(long, default_value_t = 100, value_parser = int_in(0usize, 100_000))]
     pub n_cluster_boot: usize,

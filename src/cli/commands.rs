@@ -22,6 +22,7 @@ impl FitArgs {
             ks_min_cut: !self.no_ks_cut,
             min_tail: self.min_tail,
             n_boot: self.n_boot,
+            boot_exceed: self.boot_exceed,
             n_cluster_boot: self.n_cluster_boot,
             seed: self.seed,
         }

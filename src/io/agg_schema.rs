@@ -195,9 +195,9 @@ crate::table! {
         d_bic: Option<f64> = "1",
         /// KS distance of the tail against the fit.
         ks_d: Option<f64> = "1",
-        /// Parametric-bootstrap p-value of the KS distance (refitting each draw).
+        /// Parametric-bootstrap p-value of the KS distance (refitting each draw; sequential, stopped at the boot_exceed-th exceedance).
         gof_p: Option<f64> = "1",
-        /// Parametric-bootstrap draws.
+        /// Parametric-bootstrap draws the p-value used.
         n_boot: i64 = "count",
         /// The model this row is compared with.
         vs_model: Cat = "category" in fit::model_names(),
