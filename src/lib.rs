@@ -41,6 +41,7 @@ pub mod model;
 pub mod observables;
 pub mod params;
 pub mod plot;
+pub mod progress;
 pub mod protocol;
 pub mod relax;
 pub mod runner;

@@ -230,16 +230,7 @@ pub fn write_replica(out: &Path, o: &ReplicaOutput, record: &RecordParams) -> Re
     )
 }
 
-fn fmt_duration(s: f64) -> String {
-    let s = s.max(0.0) as u64;
-    if s >= 3600 {
-        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
-    } else if s >= 60 {
-        format!("{}m{:02}s", s / 60, s % 60)
-    } else {
-        format!("{s}s")
-    }
-}
+use crate::progress::fmt_duration;
 
 /// Cost per point-step of friction `zero` relative to `high`: 3.8 on the demo sweep
 /// (`softgrain run`, wall_time_s / point_steps of its replicas, 2026-12-15).

@@ -83,12 +83,27 @@ fn aggregation_is_reproducible_and_shard_independent() {
         ra.contacts
     );
     let first = agg_bytes(&a);
+    // agg/ is replaced as a whole: a file of the old one does not survive, no staging is left
+    std::fs::write(a.join("agg").join("stale.txt"), b"old").unwrap();
     aggregate(&a, &opts()).unwrap();
     assert_eq!(
         first,
         agg_bytes(&a),
         "aggregating twice must write identical files"
     );
+    let leftovers: Vec<_> = std::fs::read_dir(&a)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".agg"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    // the same bits on one thread as on several
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    pool.install(|| aggregate(&a, &opts())).unwrap();
+    assert_eq!(first, agg_bytes(&a), "one thread and many must agree");
     aggregate(&b, &opts()).unwrap();
     let sharded = agg_bytes(&b);
     assert_eq!(first.len(), 6);
@@ -243,4 +258,39 @@ fn check_tables(dir: &Path) {
     let a = read_table(&p).unwrap();
     let sd = f64s(&a, "reduced_area_sd", &p).unwrap();
     assert!(sd.iter().all(|x| x.is_finite() && *x >= 0.0));
+}
+
+/// A plan none of whose replicas has data is an error that says so (and writes no agg/); a
+/// dataset damaged under a finished agg/ fails without touching it.
+#[test]
+fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
+    let d = tmp("empty");
+    let plan = Plan::from_str(SWEEP, Path::new("agg.toml")).unwrap();
+    std::fs::create_dir_all(&d).unwrap();
+    softgrain::io::dataset::write_plan(&d, &plan, "test").unwrap();
+    let e = aggregate(&d, &opts()).unwrap_err().to_string();
+    assert!(e.contains("no replica of sweep 'agg' has data"), "{e}");
+    assert!(e.contains("6 planned"), "{e}");
+    assert!(!d.join("agg").exists());
+    // a finished dataset, aggregated; then a byte of its contacts flipped
+    run(&d, None);
+    aggregate(&d, &opts()).unwrap();
+    let before = agg_bytes(&d);
+    let dir = d.join("data").join("contacts");
+    let f = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "parquet"))
+        .unwrap();
+    let mut bytes = std::fs::read(&f).unwrap();
+    let k = bytes.len() / 2;
+    bytes[k] ^= 0x5a;
+    std::fs::write(&f, &bytes).unwrap();
+    assert!(aggregate(&d, &opts()).is_err());
+    assert_eq!(
+        before,
+        agg_bytes(&d),
+        "a failed aggregate must leave agg/ as it was"
+    );
+    let _ = std::fs::remove_dir_all(d);
 }

@@ -140,15 +140,18 @@ fn damage_is_found_and_redone(tag: &str, damage: impl Fn(&Path), hit: Hit) {
         e.contains(&victim.display().to_string()) && e.contains("--skip-damaged"),
         "{tag}: {e}"
     );
-    let r = aggregate(
-        &out,
-        &AggregateOptions {
-            skip_damaged: true,
-            ..agg_opts()
-        },
-    )
-    .unwrap();
-    assert_eq!(r.damaged, bad.len(), "{tag}");
+    let skipping = AggregateOptions {
+        skip_damaged: true,
+        ..agg_opts()
+    };
+    if bad.len() < with_contacts {
+        let r = aggregate(&out, &skipping).unwrap();
+        assert_eq!(r.damaged, bad.len(), "{tag}");
+    } else {
+        // nothing left to aggregate is an error, not empty tables
+        let e = aggregate(&out, &skipping).unwrap_err().to_string();
+        assert!(e.contains("could be read") && e.contains("damaged"), "{tag}: {e}");
+    }
     let r = run(&out);
     assert_eq!(r.damaged, bad.len(), "{tag}");
     assert_eq!(

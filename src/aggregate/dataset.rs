@@ -16,15 +16,18 @@ use crate::io::agg_schema::{
 };
 use crate::io::dataset::Dataset;
 use crate::io::schema::{Cat, Contacts, Membranes, Replicas, Steps, Table, part, point_batch};
-use crate::io::store::Verify;
+use crate::io::store::{ReplicaState, Verify};
 use crate::io::tables::encode;
-use crate::io::{DataTable, IoError, write_atomic};
+use crate::io::{DataTable, IoError, StagedDir, write_atomic};
+use crate::progress::Meter;
+use crate::runner::Progress;
+use crate::sweep::ReplicaJob;
 use crate::sweep::seed::sha256_hex;
-use crate::sweep::{Plan, ReplicaJob};
 use crate::theory;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// Options of `aggregate`.
 #[derive(Clone, Debug)]
@@ -43,6 +46,10 @@ pub struct AggregateOptions {
     pub skip_damaged: bool,
     /// Use bulk moduli flagged `rearranged` or `nonlinear` too (left out and counted by default).
     pub include_flagged_k: bool,
+    /// Progress display.
+    pub progress: Progress,
+    /// Seconds between progress log lines when not on a terminal.
+    pub log_interval: Duration,
 }
 
 impl Default for AggregateOptions {
@@ -55,6 +62,8 @@ impl Default for AggregateOptions {
             hist_per_decade: 10,
             skip_damaged: false,
             include_flagged_k: false,
+            progress: Progress::Quiet,
+            log_interval: Duration::from_secs(30),
         }
     }
 }
@@ -238,45 +247,29 @@ struct Contribution {
     zero_contacts: u64,
 }
 
-/// Aggregates the dataset in `dir`.
-pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport, IoError> {
-    let ds = Dataset::open(dir, Verify::Quick)?;
-    let plan = &ds.plan;
-    let spec: ValidFitSpec = opts.fit.clone().check().map_err(|e| IoError::Format {
-        path: dir.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let mut report = AggregateReport::default();
-    let mut job_of_point: BTreeMap<usize, &ReplicaJob> = BTreeMap::new();
-    for job in &plan.replicas {
-        job_of_point.entry(job.point).or_insert(job);
-    }
-    let mut contributions: BTreeMap<usize, Contribution> = BTreeMap::new();
-    let tables = [
-        DataTable::Replicas,
-        DataTable::Steps,
-        DataTable::Membranes,
-        DataTable::Contacts,
-    ];
-    report.damaged = ds.for_each(&tables, opts.skip_damaged, |job, batches| {
-        if ds.state(job).status() != Some("done") {
-            return Ok(());
-        }
-        let c = contribution(dir, job, batches, opts)?;
-        contributions.insert(job.index, c);
-        Ok(())
-    })?;
-    let mut points: BTreeMap<usize, PointAcc> = BTreeMap::new();
-    for job in &plan.replicas {
-        let Some(c) = contributions.remove(&job.index) else {
-            report.skipped += 1;
-            continue;
-        };
-        report.replicas += 1;
-        report.unconverged_records += c.unconverged;
-        report.contacts += c.contacts;
-        report.zero_contacts += c.zero_contacts;
-        let acc = points.entry(job.point).or_default();
+/// The agg tables of one grid point (or of none: the empty tables).
+struct PointTables {
+    curves: arrow_array::RecordBatch,
+    hist: arrow_array::RecordBatch,
+    fits: arrow_array::RecordBatch,
+    area_dist: arrow_array::RecordBatch,
+    area_hist: arrow_array::RecordBatch,
+    bulk: arrow_array::RecordBatch,
+}
+
+/// Folds the contributions of one grid point's replicas (in plan order) and computes its rows.
+fn point_tables(
+    pt: usize,
+    contributions: BTreeMap<usize, Contribution>,
+    jobs: &BTreeMap<usize, &ReplicaJob>,
+    opts: &AggregateOptions,
+    spec: &ValidFitSpec,
+    master_seed: u64,
+    meter: &Meter,
+) -> PointTables {
+    let mut acc = PointAcc::default();
+    let weight = PROGRESS_PER_REPLICA * contributions.len() as u64;
+    for (_, c) in contributions {
         acc.samples.extend(c.samples);
         for (p, v) in c.curves {
             acc.curves.entry(p).or_default().push(v);
@@ -293,11 +286,152 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
             }
         }
     }
-    let agg = dir.join("agg");
-    std::fs::create_dir_all(&agg).map_err(|source| IoError::Write {
-        path: agg.clone(),
-        source,
+    let one = if jobs.contains_key(&pt) {
+        BTreeMap::from([(pt, acc)])
+    } else {
+        BTreeMap::new()
+    };
+    let (hist, fits) = force_tables(master_seed, &one, jobs, opts, spec, meter, weight);
+    let (area_dist, area_hist) = area_tables(&one, jobs);
+    PointTables {
+        curves: curves_table(&one, jobs),
+        hist,
+        fits,
+        area_dist,
+        area_hist,
+        bulk: bulk_table(&one, jobs),
+    }
+}
+
+/// Progress units of one replica's share of the fits.
+const PROGRESS_PER_REPLICA: u64 = 1000;
+
+/// Aggregates the dataset in `dir` into `dir/agg/`.
+///
+/// Replicas are read commit by commit; a grid point is folded and fitted as soon as its last
+/// finished replica has been read, and its samples are dropped then, so memory holds the grid
+/// points in flight (one or two when replicas were written in plan order, as the runner
+/// schedules them), not the dataset. The tables are written into a new directory that replaces
+/// `agg/` as a whole ([`StagedDir`]): a failed or interrupted aggregate leaves the old `agg/`
+/// (or none). A plan none of whose replicas has data is an error.
+pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport, IoError> {
+    let ds = Dataset::open(dir, Verify::Quick)?;
+    let plan = &ds.plan;
+    let spec: ValidFitSpec = opts.fit.clone().check().map_err(|e| IoError::Format {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
     })?;
+    let mut report = AggregateReport::default();
+    let mut job_of_point: BTreeMap<usize, &ReplicaJob> = BTreeMap::new();
+    for job in &plan.replicas {
+        job_of_point.entry(job.point).or_insert(job);
+    }
+    // finished replicas per grid point: when all of a point's are read, it is complete
+    let mut expect: BTreeMap<usize, usize> = BTreeMap::new();
+    for job in &plan.replicas {
+        if ds.state(job).status() == Some("done") {
+            *expect.entry(job.point).or_default() += 1;
+        }
+    }
+    let finished: usize = expect.values().sum();
+    let n_damaged = plan
+        .replicas
+        .iter()
+        .filter(|j| matches!(ds.state(j), ReplicaState::Damaged { .. }))
+        .count();
+    // (damaged replicas are named by the reading below)
+    if finished == 0 && n_damaged == 0 {
+        let mut by: BTreeMap<String, usize> = BTreeMap::new();
+        for job in &plan.replicas {
+            *by.entry(ds.state(job).status().unwrap_or("pending").to_string())
+                .or_default() += 1;
+        }
+        let counts: Vec<String> = by.iter().map(|(k, n)| format!("{n} {k}")).collect();
+        return Err(IoError::Format {
+            path: dir.to_path_buf(),
+            message: format!(
+                "no replica of sweep '{}' has data here ({} planned: {}); `softgrain run` writes them, `softgrain status` shows what is there",
+                plan.name,
+                plan.replicas.len(),
+                counts.join(", ")
+            ),
+        });
+    }
+    let meter = Meter::new(
+        "aggregate",
+        PROGRESS_PER_REPLICA * finished as u64,
+        opts.progress,
+        opts.log_interval,
+    );
+    let mut pending: BTreeMap<usize, BTreeMap<usize, Contribution>> = BTreeMap::new();
+    let mut done: BTreeMap<usize, PointTables> = BTreeMap::new();
+    let tables = [
+        DataTable::Replicas,
+        DataTable::Steps,
+        DataTable::Membranes,
+        DataTable::Contacts,
+    ];
+    let mut used = std::collections::BTreeSet::new();
+    let mut totals = (0u64, 0u64, 0u64);
+    report.damaged = ds.for_each(&tables, opts.skip_damaged, |job, batches| {
+        if ds.state(job).status() != Some("done") {
+            return Ok(());
+        }
+        let c = contribution(dir, job, batches, opts)?;
+        used.insert(job.index);
+        totals.0 += c.unconverged;
+        totals.1 += c.contacts;
+        totals.2 += c.zero_contacts;
+        let mine = pending.entry(job.point).or_default();
+        mine.insert(job.index, c);
+        if mine.len() == expect[&job.point] {
+            let cs = pending.remove(&job.point).expect("just inserted");
+            let t = point_tables(
+                job.point,
+                cs,
+                &job_of_point,
+                opts,
+                &spec,
+                plan.master_seed,
+                &meter,
+            );
+            done.insert(job.point, t);
+        }
+        Ok(())
+    })?;
+    // points with replicas left out (damaged and skipped) complete here
+    for (pt, cs) in std::mem::take(&mut pending) {
+        let t = point_tables(pt, cs, &job_of_point, opts, &spec, plan.master_seed, &meter);
+        done.insert(pt, t);
+    }
+    meter.finish();
+    report.replicas = used.len();
+    report.skipped = plan.replicas.len() - used.len();
+    (
+        report.unconverged_records,
+        report.contacts,
+        report.zero_contacts,
+    ) = totals;
+    if report.replicas == 0 {
+        return Err(IoError::Format {
+            path: dir.to_path_buf(),
+            message: format!(
+                "no replica of sweep '{}' could be read ({} damaged and skipped); `softgrain status` names them",
+                plan.name, report.damaged
+            ),
+        });
+    }
+    let empty = || {
+        point_tables(
+            usize::MAX,
+            BTreeMap::new(),
+            &job_of_point,
+            opts,
+            &spec,
+            plan.master_seed,
+            &meter,
+        )
+    };
     let prov = serde_json::json!({
         "engine": "softgrain",
         "engine_version": env!("CARGO_PKG_VERSION"),
@@ -308,20 +442,28 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
     })
     .to_string();
+    let agg = dir.join("agg");
+    let staged = StagedDir::new(&agg)?;
+    let concat = |f: fn(&PointTables) -> &arrow_array::RecordBatch| {
+        let e = empty();
+        let parts: Vec<&arrow_array::RecordBatch> = done.values().map(f).collect();
+        arrow_select::concat::concat_batches(&f(&e).schema(), parts)
+            .expect("every grid point's table has the same schema")
+    };
     let mut write = |t: AggTable, b: arrow_array::RecordBatch| -> Result<(), IoError> {
         let p = t.path(dir);
-        write_atomic(&p, &encode(&b, &prov, &p)?)?;
+        let tmp = staged.path().join(p.file_name().expect("a file name"));
+        write_atomic(&tmp, &encode(&b, &prov, &p)?)?;
         report.files.push(p);
         Ok(())
     };
-    write(AggTable::Curves, curves_table(&points, &job_of_point))?;
-    let (hist, fits) = force_tables(plan, &points, &job_of_point, opts, &spec);
-    write(AggTable::ForceHist, hist)?;
-    write(AggTable::TailFits, fits)?;
-    let (ad, ah) = area_tables(&points, &job_of_point);
-    write(AggTable::AreaDist, ad)?;
-    write(AggTable::AreaHist, ah)?;
-    write(AggTable::BulkModulus, bulk_table(&points, &job_of_point))?;
+    write(AggTable::Curves, concat(|t| &t.curves))?;
+    write(AggTable::ForceHist, concat(|t| &t.hist))?;
+    write(AggTable::TailFits, concat(|t| &t.fits))?;
+    write(AggTable::AreaDist, concat(|t| &t.area_dist))?;
+    write(AggTable::AreaHist, concat(|t| &t.area_hist))?;
+    write(AggTable::BulkModulus, concat(|t| &t.bulk))?;
+    staged.commit()?;
     Ok(report)
 }
 
@@ -613,20 +755,26 @@ fn groups(
 }
 
 fn force_tables(
-    plan: &Plan,
+    master_seed: u64,
     points: &BTreeMap<usize, PointAcc>,
     jobs: &BTreeMap<usize, &ReplicaJob>,
     opts: &AggregateOptions,
     spec: &ValidFitSpec,
+    meter: &Meter,
+    weight: u64,
 ) -> (arrow_array::RecordBatch, arrow_array::RecordBatch) {
     let groups = groups(points, jobs, opts);
+    // progress: the points' share split over their groups by sample count
+    let n_all: usize = groups.iter().map(|g| g.xs.len()).sum();
     let results: Vec<([Hist; 2], Vec<TailFitsRow>)> = groups
         .par_iter()
         .map(|g| {
-            (
+            let r = (
                 histograms(&g.xs, opts.hist_width, opts.hist_per_decade),
-                spec.fit(&g.xs, &g.clusters, g.seed(plan.master_seed)),
-            )
+                spec.fit(&g.xs, &g.clusters, g.seed(master_seed)),
+            );
+            meter.inc(weight * g.xs.len() as u64 / n_all.max(1) as u64);
+            r
         })
         .collect();
     let (mut hist, mut hist_groups, mut hist_jobs) =

@@ -203,6 +203,12 @@ pub struct AggregateArgs {
     /// Average bulk moduli flagged rearranged or nonlinear too (left out by default).
     #[arg(long)]
     pub include_flagged_k: bool,
+    /// Log lines instead of a progress bar, every this many seconds.
+    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
+    pub log_every: Option<f64>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `softgrain fit`.

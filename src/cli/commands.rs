@@ -37,6 +37,18 @@ fn load_plan(sweep: Option<&Path>) -> Result<Plan> {
     })
 }
 
+/// This process's peak resident memory (`VmHWM` of /proc/self/status), as `71 MB`.
+fn peak_memory() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        })
+        .map_or_else(|| "unknown".into(), |kb| format!("{} MB", kb / 1024))
+}
+
 fn human_secs(s: f64) -> String {
     if s < 120.0 {
         format!("{s:.0} s")
@@ -354,20 +366,29 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         z_bin_width: a.z_bin_width,
         skip_damaged: a.skip_damaged,
         include_flagged_k: a.include_flagged_k,
+        progress: if a.quiet {
+            Progress::Quiet
+        } else if a.log_every.is_some() {
+            Progress::Log
+        } else {
+            Progress::Auto
+        },
+        log_interval: std::time::Duration::from_secs_f64(a.log_every.unwrap_or(30.0)),
         ..Default::default()
     };
     let t = std::time::Instant::now();
     let r = crate::aggregate::aggregate(&a.dir, &opts)
         .with_context(|| format!("aggregating {}", a.dir.display()))?;
     eprintln!(
-        "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s",
+        "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s, peak memory {}",
         r.replicas,
         r.skipped,
         r.damaged,
         r.contacts,
         r.zero_contacts,
         r.unconverged_records,
-        t.elapsed().as_secs_f64()
+        t.elapsed().as_secs_f64(),
+        peak_memory()
     );
     for f in &r.files {
         println!("{}", f.display());

@@ -103,3 +103,99 @@ pub fn git_commit() -> String {
 }
 
 pub use schema::DataTable;
+
+/// A directory written beside `dest` under a temporary name, that replaces `dest` as a whole
+/// when [`StagedDir::commit`] is called: readers see the old directory or the complete new one,
+/// never a mix. Dropped without a commit (an error, a full disk), it is removed and `dest` is
+/// untouched.
+pub struct StagedDir {
+    tmp: PathBuf,
+    dest: PathBuf,
+    committed: bool,
+}
+
+impl StagedDir {
+    /// Creates the temporary directory for `dest` (`.<name>.<host>.<pid>.<random>.tmp`), first
+    /// removing those that processes of this machine which no longer run left behind.
+    pub fn new(dest: &Path) -> Result<StagedDir, IoError> {
+        let parent = dest.parent().unwrap_or(Path::new("."));
+        let name = dest.file_name().and_then(|n| n.to_str()).unwrap_or("dir");
+        let prefix = format!(".{name}.{}.", store::host());
+        if let Ok(rd) = fs::read_dir(parent) {
+            for e in rd.flatten() {
+                let f = e.file_name();
+                let Some(rest) = f.to_str().and_then(|f| f.strip_prefix(&prefix)) else {
+                    continue;
+                };
+                let pid = rest.split('.').next().and_then(|p| p.parse::<u32>().ok());
+                if rest.ends_with(".tmp") && pid.is_some_and(|p| store::pid_alive(p) == Some(false))
+                {
+                    let _ = fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let tmp = store::tmp_path(dest);
+        fs::create_dir(&tmp).map_err(|source| IoError::Write {
+            path: tmp.clone(),
+            source,
+        })?;
+        Ok(StagedDir {
+            tmp,
+            dest: dest.to_path_buf(),
+            committed: false,
+        })
+    }
+
+    /// Where to write the new directory's files.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// The path a file of the new directory will have once committed.
+    pub fn final_path(&self, file: &Path) -> PathBuf {
+        match file.strip_prefix(&self.tmp) {
+            Ok(rel) => self.dest.join(rel),
+            Err(_) => file.to_path_buf(),
+        }
+    }
+
+    /// Replaces `dest` by the new directory: one atomic exchange of the two names
+    /// (renameat2 RENAME_EXCHANGE) when `dest` exists, a rename when it does not; then the old
+    /// directory is removed and the parent synced. Where the filesystem cannot exchange names,
+    /// the old directory is renamed aside first (readers may then briefly find no directory,
+    /// but never a partial one).
+    pub fn commit(mut self) -> Result<(), IoError> {
+        let werr = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| IoError::Write { path, source }
+        };
+        if self.dest.exists() {
+            use rustix::fs::{CWD, RenameFlags, renameat_with};
+            match renameat_with(CWD, &self.tmp, CWD, &self.dest, RenameFlags::EXCHANGE) {
+                Ok(()) => {}
+                Err(e) if e == rustix::io::Errno::INVAL || e == rustix::io::Errno::NOSYS => {
+                    let aside = store::tmp_path(&self.dest);
+                    fs::rename(&self.dest, &aside).map_err(werr(&self.dest))?;
+                    fs::rename(&self.tmp, &self.dest).map_err(werr(&self.dest))?;
+                    fs::rename(&aside, &self.tmp).map_err(werr(&self.tmp))?;
+                }
+                Err(e) => return Err(werr(&self.dest)(e.into())),
+            }
+        } else {
+            fs::rename(&self.tmp, &self.dest).map_err(werr(&self.dest))?;
+        }
+        self.committed = true;
+        // the old directory now sits at the temporary name
+        let _ = fs::remove_dir_all(&self.tmp);
+        store::sync_dir(&self.dest);
+        Ok(())
+    }
+}
+
+impl Drop for StagedDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = fs::remove_dir_all(&self.tmp);
+        }
+    }
+}

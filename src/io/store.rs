@@ -96,7 +96,7 @@ pub fn host() -> String {
 }
 
 /// Whether process `pid` runs on this machine (`None`: cannot tell here).
-fn pid_alive(pid: u32) -> Option<bool> {
+pub(crate) fn pid_alive(pid: u32) -> Option<bool> {
     Path::new("/proc/self")
         .exists()
         .then(|| Path::new(&format!("/proc/{pid}")).exists())
@@ -104,7 +104,7 @@ fn pid_alive(pid: u32) -> Option<bool> {
 
 /// A temporary name beside `path` that nobody can guess or plant in advance:
 /// `.<name>.<host>.<pid>.<random>.tmp`.
-fn tmp_path(path: &Path) -> PathBuf {
+pub(crate) fn tmp_path(path: &Path) -> PathBuf {
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
     let r = getrandom::u64().unwrap_or_else(|_| {
@@ -151,7 +151,7 @@ pub fn write_file(path: &Path, bytes: &[u8], durable: bool) -> Result<(), IoErro
 }
 
 /// Makes a rename in `path`'s directory durable (not every filesystem can sync a directory).
-fn sync_dir(path: &Path) {
+pub(crate) fn sync_dir(path: &Path) {
     if let Some(d) = path.parent().and_then(|d| File::open(d).ok()) {
         let _ = d.sync_all();
     }

@@ -1,0 +1,106 @@
+//! Progress of long commands on stderr: a bar with an ETA on a terminal, log lines with an ETA
+//! otherwise (indicatif draws nothing when stderr is not a terminal), or nothing.
+
+use crate::runner::Progress;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::IsTerminal;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// Progress over a known amount of work, safe to advance from any thread.
+pub struct Meter {
+    what: String,
+    total: u64,
+    done: AtomicU64,
+    t0: Instant,
+    bar: Option<ProgressBar>,
+    log: Option<(Duration, Mutex<Instant>)>,
+}
+
+impl Meter {
+    /// Progress of `what` (e.g. "aggregate"), `total` units of work, shown as `mode` says (log
+    /// lines every `interval`).
+    pub fn new(what: &str, total: u64, mode: Progress, interval: Duration) -> Meter {
+        let tty = std::io::stderr().is_terminal();
+        let bar = (mode == Progress::Auto && tty).then(|| {
+            let b = ProgressBar::new(total.max(1));
+            b.set_style(
+                ProgressStyle::with_template(&format!(
+                    "{what} {{elapsed_precise}} [{{bar:30}}] {{percent}}% {{msg}} ETA {{eta}}"
+                ))
+                .expect("valid template")
+                .progress_chars("=> "),
+            );
+            b
+        });
+        let log = (mode == Progress::Log || (mode == Progress::Auto && !tty))
+            .then(|| (interval, Mutex::new(Instant::now())));
+        Meter {
+            what: what.to_string(),
+            total: total.max(1),
+            done: AtomicU64::new(0),
+            t0: Instant::now(),
+            bar,
+            log,
+        }
+    }
+
+    /// Adds `n` units of finished work.
+    pub fn inc(&self, n: u64) {
+        let k = self.done.fetch_add(n, Ordering::Relaxed) + n;
+        if let Some(b) = &self.bar {
+            b.set_position(k.min(self.total));
+        }
+        if let Some((every, last)) = &self.log {
+            let mut l = last.lock().unwrap_or_else(|e| e.into_inner());
+            if l.elapsed() >= *every {
+                *l = Instant::now();
+                eprintln!("[softgrain] {}", self.line(k));
+            }
+        }
+    }
+
+    /// Shows `msg` beside the bar.
+    pub fn message(&self, msg: String) {
+        if let Some(b) = &self.bar {
+            b.set_message(msg);
+        }
+    }
+
+    /// `what: 45%, elapsed 12s, eta 15s`.
+    fn line(&self, k: u64) -> String {
+        let el = self.t0.elapsed().as_secs_f64();
+        let f = (k as f64 / self.total as f64).min(1.0);
+        let eta = if f > 0.0 {
+            fmt_duration(el / f * (1.0 - f))
+        } else {
+            "?".into()
+        };
+        format!(
+            "{}: {:.0}%, elapsed {}, eta {eta}",
+            self.what,
+            100.0 * f,
+            fmt_duration(el)
+        )
+    }
+
+    /// Removes the bar.
+    pub fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// `1h02m`, `3m05s`, `42s`.
+pub fn fmt_duration(s: f64) -> String {
+    let s = s.max(0.0) as u64;
+    if s >= 3600 {
+        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
+    } else if s >= 60 {
+        format!("{}m{:02}s", s / 60, s % 60)
+    } else {
+        format!("{s}s")
+    }
+}
