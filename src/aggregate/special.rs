@@ -73,7 +73,7 @@ pub fn ln_upper_gamma(s: f64, y: f64) -> f64 {
             a += 1.0;
             term *= y / a;
             sum += term;
-            if term.abs() < sum.abs() * 1e-17 {
+            if term.abs() <= sum.abs() * (0.5 * f64::EPSILON) {
                 break;
             }
         }
@@ -100,7 +100,8 @@ pub fn ln_upper_gamma(s: f64, y: f64) -> f64 {
             d = 1.0 / d;
             let del = d * c;
             h *= del;
-            if (del - 1.0).abs() < 1e-16 {
+            // (1e-16 is below the spacing of doubles near 1: it would never stop early)
+            if (del - 1.0).abs() <= 2.0 * f64::EPSILON {
                 break;
             }
         }
