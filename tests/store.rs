@@ -150,7 +150,10 @@ fn damage_is_found_and_redone(tag: &str, damage: impl Fn(&Path), hit: Hit) {
     } else {
         // nothing left to aggregate is an error, not empty tables
         let e = aggregate(&out, &skipping).unwrap_err().to_string();
-        assert!(e.contains("could be read") && e.contains("damaged"), "{tag}: {e}");
+        assert!(
+            e.contains("could be read") && e.contains("damaged"),
+            "{tag}: {e}"
+        );
     }
     let r = run(&out);
     assert_eq!(r.damaged, bad.len(), "{tag}");

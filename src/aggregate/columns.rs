@@ -1,6 +1,5 @@
-//! Any numeric column of any Parquet file (written by softgrain, pandas, pyarrow, Spark, ...):
-//! typed access with errors that name the file and column, and the tail fits of `softgrain
-//! fit`.
+//! Any numeric or text column of any Parquet file (written by softgrain, pandas, pyarrow, Spark,
+//! ...): typed access with errors that name the file and column.
 
 use crate::io::IoError;
 use arrow_array::cast::AsArray;
@@ -62,70 +61,5 @@ pub fn strings(b: &RecordBatch, name: &str, path: &Path) -> Result<Vec<String>, 
     crate::io::schema::texts(c.as_ref()).ok_or_else(|| IoError::Format {
         path: path.to_path_buf(),
         message: format!("column '{name}' is not text"),
-    })
-}
-
-/// The tail fits of one column of one file (`softgrain fit`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct ColumnFit {
-    /// Finite samples fitted.
-    pub n: usize,
-    /// Non-finite values dropped.
-    pub dropped: usize,
-    /// Distinct clusters.
-    pub clusters: usize,
-    /// The long-format rows.
-    pub rows: Vec<crate::io::agg_schema::TailFitsRow>,
-}
-
-/// Fits every tail model to `column` of the Parquet file `path`. `cluster` names a column
-/// (text or numeric) whose values group the samples for the cluster bootstrap (default: every
-/// sample its own cluster); `normalize` divides by the mean first (f / <f>).
-pub fn fit_column(
-    path: &Path,
-    column: &str,
-    cluster: Option<&str>,
-    normalize: bool,
-    spec: &super::fit::ValidFitSpec,
-) -> Result<ColumnFit, IoError> {
-    let b = crate::io::read::read_table(path)?;
-    let xs = f64s(&b, column, path)?;
-    let labels: Vec<String> = match cluster {
-        Some(c) => match strings(&b, c, path) {
-            Ok(v) => v,
-            Err(_) => f64s(&b, c, path)?.iter().map(|x| x.to_string()).collect(),
-        },
-        None => (0..xs.len()).map(|i| i.to_string()).collect(),
-    };
-    // cluster ids in order of first appearance
-    let mut ids: std::collections::BTreeMap<&str, u32> = std::collections::BTreeMap::new();
-    for c in &labels {
-        let k = ids.len() as u32;
-        ids.entry(c.as_str()).or_insert(k);
-    }
-    let (mut kept, mut cl) = (Vec::with_capacity(xs.len()), Vec::with_capacity(xs.len()));
-    for (x, c) in xs.iter().zip(&labels) {
-        if x.is_finite() {
-            kept.push(*x);
-            cl.push(ids[c.as_str()]);
-        }
-    }
-    if normalize {
-        let m = kept.iter().sum::<f64>() / kept.len().max(1) as f64;
-        if !(m > 0.0) {
-            return Err(IoError::Format {
-                path: path.to_path_buf(),
-                message: format!("--normalize: the mean of '{column}' is {m}, not positive"),
-            });
-        }
-        for x in &mut kept {
-            *x /= m;
-        }
-    }
-    Ok(ColumnFit {
-        n: kept.len(),
-        dropped: xs.len() - kept.len(),
-        clusters: ids.len(),
-        rows: spec.fit(&kept, &cl, 0),
     })
 }

@@ -5,6 +5,7 @@
 pub mod columns;
 pub mod dataset;
 pub mod fit;
+pub mod query;
 pub mod special;
 
 pub use dataset::{AggregateOptions, AggregateReport, aggregate};

@@ -214,24 +214,42 @@ pub struct AggregateArgs {
 /// `softgrain fit`.
 #[derive(Debug, Args)]
 pub struct FitFileArgs {
-    /// A Parquet file.
-    pub file: PathBuf,
+    /// Parquet files, directories of them, glob patterns ('runs/*/agg/tail_fits.parquet'), or a
+    /// dataset's table directory (DIR/data/contacts: its finished replicas, checked).
+    #[arg(required = true, value_name = "SOURCE")]
+    pub sources: Vec<PathBuf>,
     /// The column to fit.
     #[arg(long)]
     pub column: String,
-    /// Column of cluster ids (e.g. replica_id) for the cluster bootstrap; default: each
-    /// sample is its own cluster.
+    /// Keep rows meeting a condition, repeatable: COLUMN OP VALUE with OP one of = != < <= > >=
+    /// (numbers compare as numbers; text columns take = and != only).
+    #[arg(long = "where", value_name = "CONDITION")]
+    pub filters: Vec<crate::aggregate::query::Filter>,
+    /// Fit each combination of these columns' values separately (comma-separated).
+    #[arg(long, value_delimiter = ',', value_name = "COLUMNS")]
+    pub by: Vec<String>,
+    /// Column of cluster ids for the cluster bootstrap; `none`: each sample its own cluster.
+    /// Default: replica_id where the data have it, else none.
     #[arg(long)]
     pub cluster: Option<String>,
-    /// Divide the column by its mean first (the f / <f> convention).
+    /// Divide each group's samples by the group's mean first (the f / <f> convention).
     #[arg(long)]
     pub normalize: bool,
+    /// Leave damaged replicas of a dataset out (and count them) instead of refusing.
+    #[arg(long)]
+    pub skip_damaged: bool,
     /// Tail-fit settings.
     #[command(flatten)]
     pub fit: FitArgs,
-    /// Write the long-format table here (Parquet).
+    /// Write the long-format table here (Parquet): the --by columns, then the tail_fits columns.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Log lines instead of a progress bar, every this many seconds.
+    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
+    pub log_every: Option<f64>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `softgrain render`.

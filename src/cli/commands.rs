@@ -398,23 +398,82 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
 
 /// `softgrain fit`.
 pub fn fit(a: FitFileArgs) -> Result<()> {
-    use crate::io::agg_schema::TailFits;
+    use crate::aggregate::query::{Clusters, FitQuery};
     let spec = a.fit.spec()?;
-    let fit = crate::aggregate::columns::fit_column(
-        &a.file,
-        &a.column,
-        a.cluster.as_deref(),
-        a.normalize,
-        &spec,
-    )?;
+    let sources = crate::aggregate::query::resolve(&a.sources)?;
+    let q = FitQuery {
+        column: a.column.clone(),
+        clusters: match a.cluster.as_deref() {
+            None => Clusters::Auto,
+            Some("none") => Clusters::None,
+            Some(c) => Clusters::Column(c.to_string()),
+        },
+        normalize: a.normalize,
+        filters: a.filters.clone(),
+        by: a.by.clone(),
+        skip_damaged: a.skip_damaged,
+    };
+    let progress = if a.quiet {
+        Progress::Quiet
+    } else if a.log_every.is_some() {
+        Progress::Log
+    } else {
+        Progress::Auto
+    };
+    let interval = std::time::Duration::from_secs_f64(a.log_every.unwrap_or(30.0));
+    let t = std::time::Instant::now();
+    let r = crate::aggregate::query::fit_sources(&sources, &q, &spec, progress, interval)?;
+    let names: Vec<String> = a.sources.iter().map(|p| p.display().to_string()).collect();
     println!(
-        "{} samples of '{}' from {} ({} non-finite dropped), {} clusters",
-        fit.n,
+        "'{}' from {} ({} sources): {} rows read, {} kept{}; clusters: {}; {} group{} in {:.1} s",
         a.column,
-        a.file.display(),
-        fit.dropped,
-        fit.clusters
+        names.join(" "),
+        sources.len(),
+        r.rows_read,
+        r.rows_kept,
+        if r.damaged_skipped > 0 {
+            format!(", {} damaged replicas skipped", r.damaged_skipped)
+        } else {
+            String::new()
+        },
+        r.cluster_column
+            .as_deref()
+            .unwrap_or("none (each sample its own)"),
+        r.groups.len(),
+        if r.groups.len() == 1 { "" } else { "s" },
+        t.elapsed().as_secs_f64()
     );
+    for g in &r.groups {
+        let key: Vec<String> =
+            r.by.iter()
+                .zip(&g.key)
+                .map(|(b, k)| format!("{}={k}", b.name))
+                .collect();
+        println!();
+        println!(
+            "{}{} samples ({} non-finite dropped), {} clusters",
+            if key.is_empty() {
+                String::new()
+            } else {
+                format!("[{}] ", key.join(" "))
+            },
+            g.n,
+            g.dropped,
+            g.clusters
+        );
+        print_fits(&g.rows);
+    }
+    if let Some(out) = &a.out {
+        let filters: Vec<String> = a.filters.iter().map(|f| f.to_string()).collect();
+        let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": names, "column": a.column, "where": filters, "by": a.by, "cluster": r.cluster_column, "normalize": a.normalize, "fit": { "cuts": spec.spec().cuts, "ks_min_cut": spec.spec().ks_min_cut, "min_tail": spec.spec().min_tail, "n_boot": spec.spec().n_boot, "boot_exceed": spec.spec().boot_exceed, "n_cluster_boot": spec.spec().n_cluster_boot, "seed": spec.spec().seed } }).to_string();
+        crate::io::tables::write_parquet(out, &crate::aggregate::query::batch(&r), &prov)?;
+        eprintln!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// The table of one group's tail fits.
+fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
     println!(
         "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
         "f_min",
@@ -434,7 +493,7 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
         "verdict"
     );
     let o = |x: Option<f64>| x.map_or_else(|| "-".into(), |v| format!("{v:.4}"));
-    for r in &fit.rows {
+    for r in rows {
         let cmp = match (r.vuong_r_norm, r.nested_lr_p) {
             (Some(z), _) => format!(
                 "z={z:.2} p={}",
@@ -466,16 +525,6 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
             }
         );
     }
-    if let Some(out) = &a.out {
-        let mut t = TailFits::default();
-        for r in fit.rows {
-            t.push(r);
-        }
-        let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": a.file.display().to_string(), "column": a.column, "normalize": a.normalize, "seed": a.fit.seed }).to_string();
-        crate::io::tables::write_parquet(out, &crate::io::schema::plain_batch(&t), &prov)?;
-        eprintln!("wrote {}", out.display());
-    }
-    Ok(())
 }
 
 /// `softgrain render`.
