@@ -228,13 +228,24 @@ fn normalised_forces(r: &StepRecord) -> Vec<f64> {
     f.iter().map(|x| x / m).collect()
 }
 
-/// Runs every variant for every seed; `quick` uses fewer values.
+/// Advances a meter by one when dropped (at every return of a run).
+struct Tick<'a>(&'a crate::progress::Meter);
+
+impl Drop for Tick<'_> {
+    fn drop(&mut self) {
+        self.0.inc(1);
+    }
+}
+
+/// Runs every variant for every seed; `quick` uses fewer values; `meter` advances by one per
+/// shared start and per run.
 pub fn accuracy(
     scene: &SceneParams,
     proto: &ProtocolParams,
     base: &RelaxParams,
     seeds: &[u64],
     quick: bool,
+    meter: &crate::progress::Meter,
 ) -> Vec<AccuracyRow> {
     let tight = RelaxParams {
         tol: 1e-10,
@@ -406,18 +417,21 @@ pub fn accuracy(
             base.clone(),
         );
     }
+    meter.set_total((seeds.len() * (1 + jobs.len())) as u64);
     let starts: Vec<Option<Packing>> = seeds
         .par_iter()
         .with_max_len(1)
         .map(|&seed| {
-            shared_start(
+            let s = shared_start(
                 &SceneParams {
                     seed,
                     ..scene.clone()
                 },
                 proto,
                 &tight,
-            )
+            );
+            meter.inc(1);
+            s
         })
         .collect();
     let p_last = proto.schedule[proto.schedule.len() - 1];
@@ -433,6 +447,7 @@ pub fn accuracy(
                 seed,
                 ..job.scene.clone()
             };
+            let _done = Tick(meter);
             if !job.restart {
                 return simulate(&sc, &job.protocol, &job.relax);
             }

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 /// Progress over a known amount of work, safe to advance from any thread.
 pub struct Meter {
     what: String,
-    total: u64,
+    total: AtomicU64,
     done: AtomicU64,
     t0: Instant,
     bar: Option<ProgressBar>,
@@ -38,7 +38,7 @@ impl Meter {
             .then(|| (interval, Mutex::new(Instant::now())));
         Meter {
             what: what.to_string(),
-            total: total.max(1),
+            total: AtomicU64::new(total.max(1)),
             done: AtomicU64::new(0),
             t0: Instant::now(),
             bar,
@@ -46,11 +46,24 @@ impl Meter {
         }
     }
 
+    /// No display (for library callers that show nothing).
+    pub fn quiet() -> Meter {
+        Meter::new("", 0, Progress::Quiet, Duration::from_secs(3600))
+    }
+
+    /// Sets the amount of work (when it is known only after the meter is made).
+    pub fn set_total(&self, total: u64) {
+        self.total.store(total.max(1), Ordering::Relaxed);
+        if let Some(b) = &self.bar {
+            b.set_length(total.max(1));
+        }
+    }
+
     /// Adds `n` units of finished work.
     pub fn inc(&self, n: u64) {
         let k = self.done.fetch_add(n, Ordering::Relaxed) + n;
         if let Some(b) = &self.bar {
-            b.set_position(k.min(self.total));
+            b.set_position(k.min(self.total.load(Ordering::Relaxed)));
         }
         if let Some((every, last)) = &self.log {
             let mut l = last.lock().unwrap_or_else(|e| e.into_inner());
@@ -71,7 +84,7 @@ impl Meter {
     /// `what: 45%, elapsed 12s, eta 15s`.
     fn line(&self, k: u64) -> String {
         let el = self.t0.elapsed().as_secs_f64();
-        let f = (k as f64 / self.total as f64).min(1.0);
+        let f = (k as f64 / self.total.load(Ordering::Relaxed) as f64).min(1.0);
         let eta = if f > 0.0 {
             fmt_duration(el / f * (1.0 - f))
         } else {

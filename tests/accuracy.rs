@@ -22,7 +22,14 @@ fn tiny_accuracy_study() {
         schedule: vec![0.0, 15.0, 30.0].into(),
         ..Default::default()
     };
-    let rows = accuracy(&scene, &proto, &RelaxParams::default(), &[1], true);
+    let rows = accuracy(
+        &scene,
+        &proto,
+        &RelaxParams::default(),
+        &[1],
+        true,
+        &softgrain::progress::Meter::quiet(),
+    );
     for knob in [
         "numerics",
         "method",

@@ -69,7 +69,8 @@ pub enum Command {
     /// Aggregate a dataset: force histograms, tail fits, area distributions, curves, bulk moduli
     /// into <DIR>/agg/*.parquet (reads files only, never simulates).
     Aggregate(AggregateArgs),
-    /// Tail fits (exp, halfnorm, truncnorm, cexp) of any numeric column of any Parquet file.
+    /// Tail fits (exp, halfnorm, truncnorm, cexp) of a numeric column of Parquet files,
+    /// directories, glob patterns or a dataset's table, filtered (--where) and grouped (--by).
     Fit(FitFileArgs),
     /// Draw a packing with its force-chain network (SVG and PNG) from the snapshots table.
     Render(RenderArgs),
@@ -125,12 +126,9 @@ pub struct RunArgs {
     /// Redo replicas that are already written.
     #[arg(long)]
     pub force: bool,
-    /// Log lines instead of a progress bar, every this many seconds.
-    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
-    pub log_every: Option<f64>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Progress display.
+    #[command(flatten)]
+    pub progress: ProgressArgs,
     /// Test hook: exit abruptly (code 3) after writing this many replicas, like a killed run.
     #[arg(long, hide = true)]
     pub stop_after: Option<usize>,
@@ -154,6 +152,36 @@ pub struct CompactArgs {
     /// Merge every compacted file set into as few as possible.
     #[arg(long)]
     pub merge: bool,
+}
+
+/// Progress display of the long commands (`run`, `aggregate`, `fit`, `accuracy`).
+#[derive(Debug, Clone, Args)]
+pub struct ProgressArgs {
+    /// Log lines instead of a progress bar, every this many seconds.
+    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
+    pub log_every: Option<f64>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl ProgressArgs {
+    /// The display and the interval of its log lines (a bar on a terminal, else log lines
+    /// every 30 s, unless told otherwise).
+    pub fn mode(&self) -> (crate::runner::Progress, std::time::Duration) {
+        use crate::runner::Progress;
+        let mode = if self.quiet {
+            Progress::Quiet
+        } else if self.log_every.is_some() {
+            Progress::Log
+        } else {
+            Progress::Auto
+        };
+        (
+            mode,
+            std::time::Duration::from_secs_f64(self.log_every.unwrap_or(30.0)),
+        )
+    }
 }
 
 /// Tail-fit settings shared by `aggregate` and `fit`.
@@ -203,12 +231,9 @@ pub struct AggregateArgs {
     /// Average bulk moduli flagged rearranged or nonlinear too (left out by default).
     #[arg(long)]
     pub include_flagged_k: bool,
-    /// Log lines instead of a progress bar, every this many seconds.
-    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
-    pub log_every: Option<f64>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Progress display.
+    #[command(flatten)]
+    pub progress: ProgressArgs,
 }
 
 /// `softgrain fit`.
@@ -244,12 +269,9 @@ pub struct FitFileArgs {
     /// Write the long-format table here (Parquet): the --by columns, then the tail_fits columns.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Log lines instead of a progress bar, every this many seconds.
-    #[arg(long, value_name = "SECONDS", value_parser = real_in(0.01, 1e6))]
-    pub log_every: Option<f64>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
+    /// Progress display.
+    #[command(flatten)]
+    pub progress: ProgressArgs,
 }
 
 /// `softgrain render`.
@@ -315,6 +337,9 @@ pub struct AccuracyArgs {
     /// Fewer values per knob.
     #[arg(long)]
     pub quick: bool,
+    /// Progress display.
+    #[command(flatten)]
+    pub progress: ProgressArgs,
 }
 
 /// `softgrain scene`.

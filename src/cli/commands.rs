@@ -8,7 +8,7 @@ use super::args::{
 use crate::aggregate::fit::{FitSpec, ValidFitSpec};
 use crate::params::Scenario;
 use crate::protocol::{StepRecord, run_replica};
-use crate::runner::{OnWritten, Progress, RunOptions, run_plan};
+use crate::runner::{OnWritten, RunOptions, run_plan};
 use crate::sweep::Plan;
 use anyhow::{Context, Result, bail};
 use std::io::Write;
@@ -171,12 +171,7 @@ impl RunArgs {
         opts.threads = self.threads;
         opts.shard = shard;
         opts.force = self.force;
-        if self.quiet {
-            opts.progress = Progress::Quiet;
-        } else if let Some(s) = self.log_every {
-            opts.progress = Progress::Log;
-            opts.log_interval = std::time::Duration::from_secs_f64(s);
-        }
+        (opts.progress, opts.log_interval) = self.progress.mode();
         if let Some(k) = self.stop_after {
             // the hidden test hook: die like a killed process, finishing nothing else
             opts.on_written = Some(OnWritten(std::sync::Arc::new(move |w| {
@@ -366,14 +361,8 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         z_bin_width: a.z_bin_width,
         skip_damaged: a.skip_damaged,
         include_flagged_k: a.include_flagged_k,
-        progress: if a.quiet {
-            Progress::Quiet
-        } else if a.log_every.is_some() {
-            Progress::Log
-        } else {
-            Progress::Auto
-        },
-        log_interval: std::time::Duration::from_secs_f64(a.log_every.unwrap_or(30.0)),
+        progress: a.progress.mode().0,
+        log_interval: a.progress.mode().1,
         ..Default::default()
     };
     let t = std::time::Instant::now();
@@ -413,22 +402,16 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
         by: a.by.clone(),
         skip_damaged: a.skip_damaged,
     };
-    let progress = if a.quiet {
-        Progress::Quiet
-    } else if a.log_every.is_some() {
-        Progress::Log
-    } else {
-        Progress::Auto
-    };
-    let interval = std::time::Duration::from_secs_f64(a.log_every.unwrap_or(30.0));
+    let (progress, interval) = a.progress.mode();
     let t = std::time::Instant::now();
     let r = crate::aggregate::query::fit_sources(&sources, &q, &spec, progress, interval)?;
     let names: Vec<String> = a.sources.iter().map(|p| p.display().to_string()).collect();
     println!(
-        "'{}' from {} ({} sources): {} rows read, {} kept{}; clusters: {}; {} group{} in {:.1} s",
+        "'{}' from {} ({} source{}): {} rows read, {} kept{}; clusters: {}; {} group{} in {:.1} s",
         a.column,
         names.join(" "),
         sources.len(),
+        if sources.len() == 1 { "" } else { "s" },
         r.rows_read,
         r.rows_kept,
         if r.damaged_skipped > 0 {
@@ -586,7 +569,10 @@ pub fn accuracy(a: AccuracyArgs) -> Result<()> {
     crate::io::check_writable(&a.out)?;
     let seeds: Vec<u64> = (1..=a.seeds).collect();
     let t = std::time::Instant::now();
-    let rows = accuracy(&sc.scene, &sc.protocol, &sc.relax, &seeds, a.quick);
+    let (mode, interval) = a.progress.mode();
+    let meter = crate::progress::Meter::new("accuracy", 0, mode, interval);
+    let rows = accuracy(&sc.scene, &sc.protocol, &sc.relax, &seeds, a.quick, &meter);
+    meter.finish();
     eprintln!(
         "[softgrain] accuracy: {} runs in {:.1} s",
         rows.len(),
