@@ -162,6 +162,16 @@ fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() 
     );
     let zero_at_30 = group(&two, "zero,30");
     assert!(zero_at_30.n > 0);
+    // numbers compare equal to 12 significant digits
+    let exact = fit(std::slice::from_ref(&table), &query(&["p_l0=20"], &[])).unwrap();
+    let near = fit(
+        std::slice::from_ref(&table),
+        &query(&["p_l0=20.00000000000001"], &[]),
+    )
+    .unwrap();
+    assert_eq!(exact.rows_kept, near.rows_kept);
+    assert!(exact.rows_kept > 0 && exact.rows_kept < all.rows_kept);
+    assert!(fit(std::slice::from_ref(&table), &query(&["p_l0=20.001"], &[])).is_err());
 
     // Parquet files written elsewhere: one file per friction in a directory, read by directory
     // and by pattern, give the dataset's fits

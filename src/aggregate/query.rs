@@ -402,6 +402,12 @@ fn kind_of(t: &DataType) -> Kind {
     }
 }
 
+/// Numbers equal to 12 significant digits (a sweep's computed grid values, such as 0.1 * 3,
+/// match the value as written, 0.3).
+fn same(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * a.abs().max(b.abs())
+}
+
 /// A condition compiled against one batch.
 enum Test<'a> {
     Num(&'a [f64], Op, f64),
@@ -414,8 +420,8 @@ impl Test<'_> {
             Test::Num(v, op, x) => {
                 let y = v[i];
                 match op {
-                    Op::Eq => y == x,
-                    Op::Ne => y != x,
+                    Op::Eq => same(y, x),
+                    Op::Ne => !same(y, x),
                     Op::Lt => y < x,
                     Op::Le => y <= x,
                     Op::Gt => y > x,

@@ -247,7 +247,8 @@ pub struct FitFileArgs {
     #[arg(long)]
     pub column: String,
     /// Keep rows meeting a condition, repeatable: COLUMN OP VALUE with OP one of = != < <= > >=
-    /// (numbers compare as numbers; text columns take = and != only).
+    /// (numbers compare as numbers, = and != to 12 significant digits; text columns take = and
+    /// != only).
     #[arg(long = "where", value_name = "CONDITION")]
     pub filters: Vec<crate::aggregate::query::Filter>,
     /// Fit each combination of these columns' values separately (comma-separated).
