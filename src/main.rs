@@ -6,10 +6,10 @@ use std::process::ExitCode;
 fn main() -> ExitCode {
     let cli = softgrain::cli::Cli::parse();
     match softgrain::cli::run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            eprintln!("error: {}", softgrain::cli::error_text(&e));
+            ExitCode::from(softgrain::cli::exit::ERROR)
         }
     }
 }

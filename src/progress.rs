@@ -22,7 +22,7 @@ impl Meter {
     /// Progress of `what` (e.g. "aggregate"), `total` units of work, shown as `mode` says (log
     /// lines every `interval`).
     pub fn new(what: &str, total: u64, mode: Progress, interval: Duration) -> Meter {
-        let tty = std::io::stderr().is_terminal();
+        let tty = bar_terminal();
         let bar = (mode == Progress::Auto && tty).then(|| {
             let b = ProgressBar::new(total.max(1));
             b.set_style(
@@ -116,4 +116,28 @@ pub fn fmt_duration(s: f64) -> String {
     } else {
         format!("{s}s")
     }
+}
+
+/// Text for a terminal: control characters (other than newline and tab) escaped, so that a
+/// sweep's name or a file's content cannot move the cursor or recolour the terminal.
+pub fn escape_controls(s: &str) -> String {
+    let bad = |c: char| c.is_control() && c != '\n' && c != '\t';
+    if !s.chars().any(bad) {
+        return s.to_string();
+    }
+    s.chars()
+        .map(|c| {
+            if bad(c) {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
+/// Whether stderr can show a progress bar: a terminal that is not `TERM=dumb` (where a bar
+/// would draw nothing; log lines are used instead).
+pub fn bar_terminal() -> bool {
+    std::io::stderr().is_terminal() && std::env::var("TERM").map_or(true, |t| t != "dumb")
 }

@@ -16,7 +16,6 @@ use crate::sweep::{Plan, RecordParams, ReplicaJob};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::collections::BTreeSet;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -367,7 +366,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             threads,
             message: e.to_string(),
         })?;
-    let tty = std::io::stderr().is_terminal();
+    let tty = crate::progress::bar_terminal();
     let bar = match opts.progress {
         Progress::Auto if tty => {
             let b = ProgressBar::new(todo.len() as u64);
@@ -386,7 +385,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     if opts.progress != Progress::Quiet {
         eprintln!(
             "[softgrain] sweep '{}': {} replicas planned, {} in this shard, {} already written, {} to run on {} threads -> {}",
-            plan.name,
+            crate::progress::escape_controls(&plan.name),
             report.planned,
             report.selected,
             report.skipped,

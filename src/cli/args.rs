@@ -59,9 +59,14 @@ pub enum Command {
     /// Expand a sweep and show its replicas, axes and estimated cost (no simulation).
     Plan(PlanArgs),
     /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped).
+    /// Exit code 0: every selected replica done; 10: some failed (the rest is written).
     Run(RunArgs),
-    /// Done, failed, pending and damaged replicas of a dataset (verifies every file).
+    /// Done, failed, pending and damaged replicas of a dataset (verifies every file). Exit
+    /// code 0: complete; 10: failed replicas; 11: pending ones; 12: damaged ones.
     Status(StatusArgs),
+    /// Write (and with --submit, submit) the Slurm batch scripts of a sweep: a job array of
+    /// shards, then a final job that checks, merges and aggregates the dataset.
+    Slurm(SlurmArgs),
     /// Compact a dataset no writer is running on: finish interrupted commits, compact every
     /// staged replica, and with --merge rewrite all files into as few as possible (one per table
     /// for most sweeps; run it after the shards of a cluster run).
@@ -89,6 +94,8 @@ pub enum Command {
     /// Every table and its columns with type, unit and meaning, as Markdown; with a dataset
     /// directory, that dataset's provenance first.
     Schema(SchemaArgs),
+    /// Shell completions (bash, zsh, fish, elvish, powershell) on stdout.
+    Completions(CompletionsArgs),
 }
 
 /// `softgrain schema`.
@@ -116,13 +123,19 @@ pub struct RunArgs {
     /// Dataset directory (default: results/<sweep name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Worker threads (0: one per core).
-    #[arg(long, default_value_t = 0, value_parser = int_in(0usize, 1024))]
-    pub threads: usize,
-    /// Run shard I of N (0-based): replicas whose plan index is I mod N. Defaults to
-    /// SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT when those are set.
+    /// Worker threads (0: one per core; default: SLURM_CPUS_PER_TASK when set, else one per
+    /// core).
+    #[arg(long, value_parser = int_in(0usize, 1024))]
+    pub threads: Option<usize>,
+    /// Run shard I of N (0-based): replicas whose plan index is I mod N. Inside a Slurm array
+    /// the default is the task's position in the array of SLURM_ARRAY_TASK_COUNT tasks (an
+    /// array with gaps is refused).
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// The number of shards the sweep was split into (written by `softgrain slurm`): a Slurm
+    /// array of another size is refused instead of skipping shards.
+    #[arg(long, value_name = "N", value_parser = int_in(1usize, 100_000))]
+    pub array_shards: Option<usize>,
     /// Redo replicas that are already written.
     #[arg(long)]
     pub force: bool,
@@ -142,6 +155,55 @@ pub struct StatusArgs {
     /// Check file presence and sizes only, not every checksum (which reads every file).
     #[arg(long)]
     pub quick: bool,
+    /// One JSON object on stdout (counts, and the ids of pending, failed and damaged replicas).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softgrain slurm`.
+#[derive(Debug, Args)]
+pub struct SlurmArgs {
+    /// Sweep file (default: the built-in demo sweep, sweeps/demo.toml).
+    pub sweep: Option<PathBuf>,
+    /// Dataset directory, on a filesystem every node sees (default: results/<sweep name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Shards: tasks of the job array.
+    #[arg(long, default_value_t = 4, value_parser = int_in(1usize, 100_000))]
+    pub shards: usize,
+    /// CPUs per array task (each task runs that many replicas at once).
+    #[arg(long, default_value_t = 1, value_parser = int_in(1usize, 1024))]
+    pub cpus_per_task: usize,
+    /// Time limit per task in Slurm's format (e.g. 12:00:00; default: the partition's).
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Memory per array task (e.g. 4G; default: the partition's).
+    #[arg(long)]
+    pub mem: Option<String>,
+    /// Partition (default: the cluster's).
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Account (default: the user's).
+    #[arg(long)]
+    pub account: Option<String>,
+    /// The final job aggregates whatever finished instead of failing on pending or failed
+    /// replicas.
+    #[arg(long)]
+    pub allow_partial: bool,
+    /// The softgrain binary the jobs run, on a path every node sees (default: this one).
+    #[arg(long)]
+    pub bin: Option<PathBuf>,
+    /// Also submit: sbatch the array, then the final job after every task.
+    #[arg(long)]
+    pub submit: bool,
+}
+
+/// `softgrain completions`.
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
 }
 
 /// `softgrain compact`.

@@ -3,10 +3,13 @@
 
 use super::args::{
     AccuracyArgs, AggregateArgs, CompactArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs,
-    RenderArgs, RunArgs, SceneArgs, SchemaArgs, StatusArgs,
+    RenderArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
 };
+use super::exit;
+use super::slurm::quote;
 use crate::aggregate::fit::{FitSpec, ValidFitSpec};
 use crate::params::Scenario;
+use crate::progress::escape_controls;
 use crate::protocol::{StepRecord, run_replica};
 use crate::runner::{OnWritten, RunOptions, run_plan};
 use crate::sweep::Plan;
@@ -62,7 +65,11 @@ fn human_secs(s: f64) -> String {
 /// `softgrain plan`.
 pub fn plan(a: PlanArgs) -> Result<()> {
     let plan = load_plan(a.sweep.as_deref())?;
-    println!("sweep '{}': {}", plan.name, plan.description);
+    println!(
+        "sweep '{}': {}",
+        escape_controls(&plan.name),
+        escape_controls(&plan.description)
+    );
     println!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
     for ax in &plan.axes {
         let vals: Vec<String> = ax.values.iter().map(|r| r.join("/")).collect();
@@ -154,21 +161,24 @@ impl RunArgs {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+        let env = |k: &str| std::env::var(k).ok();
         let shard = match &self.shard {
-            Some(s) => Some(parse_shard(s)?),
-            None => match (
-                std::env::var("SLURM_ARRAY_TASK_ID"),
-                std::env::var("SLURM_ARRAY_TASK_COUNT"),
-            ) {
-                (Ok(i), Ok(n)) => Some(
-                    parse_shard(&format!("{i}/{n}"))
-                        .context("from SLURM_ARRAY_TASK_ID / SLURM_ARRAY_TASK_COUNT")?,
-                ),
-                _ => None,
-            },
+            Some(s) => {
+                let (i, n) = parse_shard(s)?;
+                if let Some(m) = self.array_shards
+                    && m != n
+                {
+                    bail!("--shard {s} and --array-shards {m} disagree on the number of shards");
+                }
+                Some((i, n))
+            }
+            None => super::slurm::shard_from_env(env, self.array_shards)?,
         };
         let mut opts = RunOptions::new(out);
-        opts.threads = self.threads;
+        opts.threads = match self.threads {
+            Some(t) => t,
+            None => super::slurm::threads_from_env(env)?.unwrap_or(0),
+        };
         opts.shard = shard;
         opts.force = self.force;
         (opts.progress, opts.log_interval) = self.progress.mode();
@@ -184,8 +194,8 @@ impl RunArgs {
     }
 }
 
-/// `softgrain run`.
-pub fn run(a: RunArgs) -> Result<()> {
+/// `softgrain run`: [`exit::FAILED`] when a selected replica failed.
+pub fn run(a: RunArgs) -> Result<u8> {
     let plan = load_plan(a.sweep.as_deref())?;
     let opts = a.options(&plan)?;
     for w in &plan.warnings {
@@ -215,18 +225,70 @@ pub fn run(a: RunArgs) -> Result<()> {
         r.compact_s,
         r.commits,
     );
-    Ok(())
+    let dir = quote(&opts.out.display().to_string());
+    if r.failed > 0 {
+        eprintln!(
+            "[softgrain] {} replicas failed (their stop reasons are recorded): `softgrain status {dir}` lists them; next: `softgrain aggregate {dir}` (uses the done ones)",
+            r.failed
+        );
+        return Ok(exit::FAILED);
+    }
+    if !a.progress.quiet {
+        eprintln!(
+            "[softgrain] next: `softgrain status {dir}`, `softgrain aggregate {dir}`, then `softgrain plot {dir}`"
+        );
+    }
+    Ok(exit::OK)
 }
 
-/// `softgrain status`.
-pub fn status(a: StatusArgs) -> Result<()> {
+/// The exit code of a dataset's status: damaged, then failed, then pending (the most urgent
+/// first), else complete.
+fn status_code(s: &crate::io::dataset::StatusReport) -> u8 {
+    if !s.damaged.is_empty() {
+        exit::DAMAGED
+    } else if s.failed > 0 {
+        exit::FAILED
+    } else if s.pending > 0 {
+        exit::PENDING
+    } else {
+        exit::OK
+    }
+}
+
+/// `softgrain status`: [`exit::OK`] when complete, else [`status_code`].
+pub fn status(a: StatusArgs) -> Result<u8> {
     use crate::io::store::Verify;
     let verify = if a.quick { Verify::Quick } else { Verify::Full };
     let s = crate::io::dataset::status(&a.dir, verify)?;
+    let code = status_code(&s);
+    if a.json {
+        let v = serde_json::json!({
+            "dir": a.dir.display().to_string(),
+            "sweep": s.sweep,
+            "complete": code == exit::OK,
+            "exit_code": code,
+            "planned": s.planned,
+            "done": s.done,
+            "failed": s.failed,
+            "pending": s.pending,
+            "damaged": s.damaged.len(),
+            "staged": s.staged,
+            "compacted_file_sets": s.commits,
+            "pending_ids": s.pending_ids,
+            "failures": s.failures.iter().map(|(id, stop)| serde_json::json!({"id": id, "stop": stop})).collect::<Vec<_>>(),
+            "damaged_replicas": s.damaged.iter().map(|(id, f, why)| serde_json::json!({"id": id, "file": f.display().to_string(), "reason": why})).collect::<Vec<_>>(),
+            "writers": s.writers,
+            "orphans": s.orphans,
+            "foreign_files": s.foreign.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+            "temporaries": s.temporaries,
+        });
+        println!("{v}");
+        return Ok(code);
+    }
     println!(
         "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending, {} damaged ({} not yet compacted, {} compacted file sets)",
-        s.sweep,
-        a.dir.display(),
+        escape_controls(&s.sweep),
+        escape_controls(&a.dir.display().to_string()),
         s.planned,
         s.done,
         s.failed,
@@ -236,16 +298,27 @@ pub fn status(a: StatusArgs) -> Result<()> {
         s.commits
     );
     for (id, stop) in &s.failures {
-        println!("  failed {id}: {stop}");
+        println!("  failed {id}: {}", escape_controls(stop));
+    }
+    const LISTED: usize = 20;
+    for id in s.pending_ids.iter().take(LISTED) {
+        println!("  pending {id}");
+    }
+    if s.pending_ids.len() > LISTED {
+        println!(
+            "  ... and {} more pending (`softgrain status --json` lists all)",
+            s.pending_ids.len() - LISTED
+        );
     }
     for (id, file, reason) in &s.damaged {
         println!(
-            "  damaged {id}: {} ({reason}); `softgrain run` redoes it",
-            file.display()
+            "  damaged {id}: {} ({}); `softgrain run` redoes it",
+            escape_controls(&file.display().to_string()),
+            escape_controls(reason)
         );
     }
     for w in &s.writers {
-        println!("  running: {w}");
+        println!("  running: {}", escape_controls(w));
     }
     if s.orphans > 0 {
         println!(
@@ -256,13 +329,96 @@ pub fn status(a: StatusArgs) -> Result<()> {
     for f in &s.foreign {
         println!(
             "  {} is not part of this dataset's records (readers of data/ will see it)",
-            f.display()
+            escape_controls(&f.display().to_string())
         );
     }
     if s.temporaries > 0 {
         println!(
             "  {} temporary files of interrupted or running writes (ignored by readers; the next run removes stale ones)",
             s.temporaries
+        );
+    }
+    Ok(code)
+}
+
+/// `softgrain slurm`.
+pub fn slurm(a: SlurmArgs) -> Result<()> {
+    use super::slurm::{SlurmJob, job_name};
+    let plan = load_plan(a.sweep.as_deref())?;
+    let sweep_text = match &a.sweep {
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+        None => crate::sweep::DEMO_SWEEP.to_string(),
+    };
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let out = std::path::absolute(&out).with_context(|| format!("resolving {}", out.display()))?;
+    crate::io::dataset::check_owner(&out, &plan)?;
+    let bin = match &a.bin {
+        Some(b) => std::path::absolute(b)?,
+        None => std::env::current_exe().context("finding this softgrain binary")?,
+    };
+    if a.shards > plan.replicas.len() {
+        bail!(
+            "--shards {}: the sweep has {} replicas; more shards would run nothing",
+            a.shards,
+            plan.replicas.len()
+        );
+    }
+    let job = SlurmJob {
+        out: out.clone(),
+        bin,
+        shards: a.shards,
+        cpus_per_task: a.cpus_per_task,
+        time: a.time.clone(),
+        mem: a.mem.clone(),
+        partition: a.partition.clone(),
+        account: a.account.clone(),
+        allow_partial: a.allow_partial,
+        name: job_name(&plan.name),
+    };
+    let scripts = job.scripts()?;
+    // the plan first, so that `status` counts every replica as pending until its shard runs
+    crate::io::dataset::write_plan(&out, &plan, &crate::io::git_commit())?;
+    let dir = out.join("slurm");
+    std::fs::create_dir_all(dir.join("logs"))
+        .with_context(|| format!("creating {}", dir.display()))?;
+    crate::io::write_atomic(&dir.join("sweep.toml"), sweep_text.as_bytes())?;
+    for (name, text) in &scripts {
+        let p = dir.join(name);
+        crate::io::write_atomic(&p, text.as_bytes())?;
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755))
+            .with_context(|| format!("making {} executable", p.display()))?;
+    }
+    let submit = dir.join("submit.sh");
+    eprintln!(
+        "[softgrain] wrote {} (array of {} shards, {} CPUs each; the final job {})",
+        dir.display(),
+        a.shards,
+        a.cpus_per_task,
+        if a.allow_partial {
+            "aggregates what finished"
+        } else {
+            "fails unless every replica is done"
+        }
+    );
+    if !a.submit {
+        println!("bash {}", quote(&submit.display().to_string()));
+        return Ok(());
+    }
+    let st = std::process::Command::new("bash")
+        .arg(&submit)
+        .status()
+        .with_context(|| format!("running {}", submit.display()))?;
+    if !st.success() {
+        bail!(
+            "{} failed ({st}): is sbatch on PATH and the cluster up?",
+            submit.display()
         );
     }
     Ok(())

@@ -218,6 +218,8 @@ pub struct StatusReport {
     pub failed: usize,
     /// Not written.
     pub pending: usize,
+    /// Ids of the pending replicas, in plan order.
+    pub pending_ids: Vec<String>,
     /// Written, finished, not yet compacted (in `_staging`).
     pub staged: usize,
     /// Failed replicas: id and stop reason.
@@ -246,6 +248,7 @@ pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
         done: 0,
         failed: 0,
         pending: 0,
+        pending_ids: Vec::new(),
         staged: 0,
         failures: Vec::new(),
         damaged: Vec::new(),
@@ -260,7 +263,10 @@ pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
     };
     for j in &plan.replicas {
         match &st.replicas[&j.id] {
-            ReplicaState::Pending => r.pending += 1,
+            ReplicaState::Pending => {
+                r.pending += 1;
+                r.pending_ids.push(j.id.clone());
+            }
             ReplicaState::Damaged { file, reason } => {
                 r.damaged.push((j.id.clone(), file.clone(), reason.clone()))
             }
