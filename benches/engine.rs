@@ -1,4 +1,5 @@
-//! Engine benchmark: prints a table. Run with `cargo bench --bench engine` (`-- --quick` for a fast look).
+//! Engine benchmark: prints a table. Run with `cargo bench --bench engine` (`-- --quick` for a fast look;
+//! `-- --friction` for only the cost per point-step of friction high against zero).
 //!
 //! Bench scene: N = 50, n = 64, E = 1000, L = 18, friction high, law l0, d_c = 2 l0, k_c = 10 eps,
 //! dense at P*l0 = 60. Measures, single-threaded:
@@ -273,11 +274,49 @@ fn placement_table(scene: &SceneParams, quick: bool) {
     }
 }
 
+/// Point-steps/s of FIRE steps with friction high and friction zero on the same dense state
+/// (the bench packing relaxed at P*l0 = 50, stepped at 60), in interleaved rounds (best of each),
+/// and candidate pairs per point.
+fn friction_table(scene: &SceneParams, quick: bool) {
+    let at50 = prepare(scene, (0..=10).map(|k| 5.0 * k as Real).collect());
+    let n_steps = if quick { 1000 } else { 5000 };
+    let rounds = if quick { 1 } else { 5 };
+    let frictions = [Friction::High, Friction::Zero];
+    let mut best = [0.0 as Real; 2];
+    let mut ppp = [0.0 as Real; 2];
+    for _ in 0..rounds {
+        for (i, &friction) in frictions.iter().enumerate() {
+            let sc = SceneParams {
+                friction,
+                ..scene.clone()
+            };
+            let (tp, _) = throughput(&sc, &at50, 60.0, n_steps, 1, true, Sample::BestRun);
+            best[i] = best[i].max(tp);
+            ppp[i] = PAIRS_PER_POINT.with(|c| c.get());
+        }
+    }
+    println!("| friction | point-steps/s (best of {rounds} rounds) | candidate pairs per point | cost per point-step against high |");
+    println!("|---|---|---|---|");
+    for (i, f) in frictions.iter().enumerate() {
+        println!(
+            "| {f} | {:.3e} | {:.1} | {:.2}x |",
+            best[i],
+            ppp[i],
+            best[0] / best[i]
+        );
+    }
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     // `--placement`: only the placement table
     if std::env::args().any(|a| a == "--placement") {
         placement_table(&bench_scene(), quick);
+        return;
+    }
+    // `--friction`: only the table of cost per point-step of both frictions
+    if std::env::args().any(|a| a == "--friction") {
+        friction_table(&bench_scene(), quick);
         return;
     }
     // `--scaling`: one seed, then only the N-scaling table (full length)
