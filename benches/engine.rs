@@ -295,7 +295,9 @@ fn friction_table(scene: &SceneParams, quick: bool) {
             ppp[i] = PAIRS_PER_POINT.with(|c| c.get());
         }
     }
-    println!("| friction | point-steps/s (best of {rounds} rounds) | candidate pairs per point | cost per point-step against high |");
+    println!(
+        "| friction | point-steps/s (best of {rounds} rounds) | candidate pairs per point | cost per point-step against high |"
+    );
     println!("|---|---|---|---|");
     for (i, f) in frictions.iter().enumerate() {
         println!(

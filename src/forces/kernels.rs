@@ -7,7 +7,7 @@
 //! dispatch.)
 //!
 //! [`Kernels`] is what the ring sweep needs from an instruction set: the kick of one ring, its
-//! springs, pressure and walls, the contacts of friction `high`, and FIRE's reductions.
+//! springs, pressure and walls, the contacts of both frictions, and FIRE's reductions.
 //! [`Portable`] implements it with code the compiler vectorises for the target's baseline;
 //! [`Avx2Token`] with the intrinsics of [`super::avx2`], one `#[target_feature]` entry per
 //! operation. Both compute the same IEEE operations in the same order (fixed lanes, no fused
@@ -16,7 +16,7 @@
 //! [`Isa`] is [`with_kernels!`].
 
 use super::ForceParams;
-use super::contacts::{ContactScratch, contacts_high};
+use super::contacts::{ContactScratch, contacts_high, contacts_zero};
 use super::reduce::{StatAcc, stats_ring};
 use super::ring::{RingAcc, RingScratch, ring_forces};
 use super::step::{Kick, kick_ring};
@@ -104,6 +104,15 @@ pub(super) trait Kernels: Copy {
         force: &mut [Vec2],
         cs: &mut ContactScratch,
     );
+    /// Friction `zero`'s contacts of `pairs` (adds to `force`).
+    fn contacts_zero(
+        self,
+        fp: &ForceParams,
+        pairs: &[(u32, u32)],
+        pos: &[Vec2],
+        force: &mut [Vec2],
+        cs: &mut ContactScratch,
+    );
     /// Adds one ring's forces and velocities to FIRE's reductions.
     fn stats_ring(self, st: &mut StatAcc, force: &[Vec2], vel: &[Vec2]);
 }
@@ -150,6 +159,17 @@ impl Kernels for Portable {
         contacts_high(fp, pairs, pos, force, cs)
     }
     #[inline(always)]
+    fn contacts_zero(
+        self,
+        fp: &ForceParams,
+        pairs: &[(u32, u32)],
+        pos: &[Vec2],
+        force: &mut [Vec2],
+        cs: &mut ContactScratch,
+    ) {
+        contacts_zero(fp, pairs, pos, force, &mut cs.zero)
+    }
+    #[inline(always)]
     fn stats_ring(self, st: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
         stats_ring(st, force, vel)
     }
@@ -192,6 +212,18 @@ impl Kernels for Avx2Token {
     ) {
         // SAFETY: as above.
         unsafe { super::avx2::contacts_high(fp, pairs, pos, force, cs) }
+    }
+    #[inline(always)]
+    fn contacts_zero(
+        self,
+        fp: &ForceParams,
+        pairs: &[(u32, u32)],
+        pos: &[Vec2],
+        force: &mut [Vec2],
+        cs: &mut ContactScratch,
+    ) {
+        // SAFETY: as above.
+        unsafe { super::avx2::contacts_zero(fp, pairs, pos, force, &mut cs.zero) }
     }
     #[inline(always)]
     fn stats_ring(self, st: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {

@@ -440,6 +440,92 @@ impl ForceField {
 #[cfg(test)]
 mod tests {
 
+    /// Friction `zero`'s blocked contact pass adds exactly the forces of the plain loop over
+    /// pairs, bit for bit, on every instruction set: for pair lists of every length around the
+    /// block size and the groups of 4, pairs in range through one, two or three of their terms,
+    /// out of range, at zero distance, on zero-length segments and at NaN.
+    #[test]
+    fn zero_friction_contacts_are_bitwise_the_plain_loop_on_every_instruction_set() {
+        use super::contacts::{ContactScratch, ZERO_BLOCK, contacts_zero_reference};
+        use super::kernels::Kernels;
+        use super::terms::{RingIndex, point_term, segment_term};
+        use crate::math::Vec2;
+        use crate::params::{Friction, PressureLaw};
+        use rand::{RngExt, SeedableRng};
+        let (n, rings) = (12usize, 40usize);
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(11);
+        let mut pos: Vec<Vec2> = (0..n * rings)
+            .map(|_| Vec2::new(rng.random::<f64>() * 3.0, rng.random::<f64>() * 3.0))
+            .collect();
+        pos[5] = pos[4]; // a zero-length segment
+        pos[30] = pos[77]; // two points at zero distance
+        pos[100] = Vec2::new(f64::NAN, 1.0);
+        let fp = super::ForceParams {
+            eps: 1.0,
+            l0: 0.25,
+            p: 1.0,
+            law: PressureLaw::L0,
+            friction: Friction::Zero,
+            dc: 0.35,
+            kc: 10.0,
+            kw: 10.0,
+            box_size: 3.0,
+            n_points: n,
+        };
+        let bits = |f: &[Vec2]| -> Vec<(u64, u64)> {
+            f.iter().map(|v| (v.x.to_bits(), v.y.to_bits())).collect()
+        };
+        let ri = RingIndex::new(n);
+        let mut hits = [0usize; 3];
+        for len in [
+            0,
+            1,
+            2,
+            3,
+            4,
+            5,
+            7,
+            64,
+            ZERO_BLOCK - 1,
+            ZERO_BLOCK,
+            ZERO_BLOCK + 3,
+            1000,
+        ] {
+            let mut pairs: Vec<(u32, u32)> = Vec::new();
+            while pairs.len() < len {
+                let a = rng.random_range(0..(n * rings) as u32);
+                let b = rng.random_range(0..(n * rings) as u32);
+                if a / n as u32 != b / n as u32 {
+                    pairs.push((a, b));
+                }
+            }
+            if len > 3 {
+                pairs[0] = (4, 60);
+                pairs[1] = (30, 77);
+                pairs[2] = (100, 200);
+            }
+            let mut want = vec![Vec2::ZERO; n * rings];
+            contacts_zero_reference(&fp, &pairs, &pos, &mut want);
+            for isa in super::Isa::available() {
+                let mut got = vec![Vec2::ZERO; n * rings];
+                let mut cs = ContactScratch::default();
+                super::kernels::with_kernels!(isa, k => k.contacts_zero(&fp, &pairs, &pos, &mut got, &mut cs));
+                assert_eq!(bits(&got), bits(&want), "{len} pairs on {}", isa.name());
+            }
+            for &(a, b) in &pairs {
+                let (a, b) = (a as usize, b as usize);
+                let k = usize::from(
+                    segment_term(pos[a], pos[b], pos[ri.next(b)], fp.dc, fp.kc).is_some(),
+                ) + usize::from(
+                    segment_term(pos[b], pos[a], pos[ri.next(a)], fp.dc, fp.kc).is_some(),
+                ) + usize::from(point_term(pos[a], pos[b], fp.dc, fp.kc).is_some());
+                hits[k.min(2)] += 1;
+            }
+        }
+        // pairs with no term, one term and several terms in range all occur often
+        assert!(hits.iter().all(|&h| h > 50), "{hits:?}");
+    }
+
     /// The AVX2 selection of friction `high`'s contacts stores exactly what the portable one
     /// stores, bit for bit, for every block length (whole groups of 4 and every remainder) and
     /// every pattern of pairs in range, out of range, at zero distance and at NaN.

@@ -2,7 +2,7 @@
 //! that moves each ring and computes its forces while it is in cache
 //! ([`ForceField::advance_and_compute`]), generic over the instruction set's [`Kernels`].
 
-use super::contacts::{ContactScratch, contacts_zero};
+use super::contacts::ContactScratch;
 use super::kernels::{Kernels, with_kernels};
 use super::reduce::{PassStats, StatAcc};
 use super::ring::{LANES, RingAcc, RingScratch};
@@ -328,7 +328,7 @@ pub(super) fn contacts<K: Kernels>(
 ) {
     match fp.friction {
         Friction::High => k.contacts_high(fp, pairs, pos, force, cs),
-        Friction::Zero => contacts_zero(fp, pairs, pos, force),
+        Friction::Zero => k.contacts_zero(fp, pairs, pos, force, cs),
     }
 }
 
