@@ -4,7 +4,7 @@
 //! (three terms per pair).
 
 use super::ForceParams;
-use super::terms::RingIndex;
+use super::terms::{RingIndex, segment_separation};
 use crate::math::{Real, Vec2, rsqrt};
 
 /// Pairs per block of the contact pass (its scratch stays in L1).
@@ -137,20 +137,6 @@ impl Default for ZeroScratch {
             t: [[0.0; ZERO_BLOCK]; 2],
         }
     }
-}
-
-/// The separation of point `a` from segment `[p, q]` and the lever parameter, by the operations
-/// of [`super::terms::segment_term`] (without its branch on the range).
-#[inline(always)]
-pub(super) fn segment_separation(a: Vec2, p: Vec2, q: Vec2) -> (Vec2, Real) {
-    let e = q - p;
-    let e2 = e.norm2();
-    let t = if e2 > 0.0 {
-        ((a - p).dot(e) / e2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (a - (p + e * t), t)
 }
 
 /// The selection pass of friction `zero`: every term of every pair of `block` computed without

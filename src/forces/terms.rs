@@ -59,11 +59,11 @@ pub fn point_term(pa: Vec2, pb: Vec2, dc: Real, kc: Real) -> Option<(Vec2, Real)
     }
 }
 
-/// A point-segment term of friction `zero`: point `a` against segment `[p, q]`. Returns the force
-/// on `a`, the lever parameter `t` (the reaction is `-(1-t) F` on `p`, `-t F` on `q`) and the
-/// energy, or `None` out of range.
+/// The separation of point `a` from segment `[p, q]` (from the nearest point of the segment)
+/// and the lever parameter `t` of that point (0 at `p`, 1 at `q`). The one definition that
+/// [`segment_term`] and the blocked contact passes share, so that they give the same bits.
 #[inline(always)]
-pub fn segment_term(a: Vec2, p: Vec2, q: Vec2, dc: Real, kc: Real) -> Option<(Vec2, Real, Real)> {
+pub fn segment_separation(a: Vec2, p: Vec2, q: Vec2) -> (Vec2, Real) {
     let e = q - p;
     let e2 = e.norm2();
     let t = if e2 > 0.0 {
@@ -71,7 +71,15 @@ pub fn segment_term(a: Vec2, p: Vec2, q: Vec2, dc: Real, kc: Real) -> Option<(Ve
     } else {
         0.0
     };
-    let d = a - (p + e * t);
+    (a - (p + e * t), t)
+}
+
+/// A point-segment term of friction `zero`: point `a` against segment `[p, q]`. Returns the force
+/// on `a`, the lever parameter `t` (the reaction is `-(1-t) F` on `p`, `-t F` on `q`) and the
+/// energy, or `None` out of range.
+#[inline(always)]
+pub fn segment_term(a: Vec2, p: Vec2, q: Vec2, dc: Real, kc: Real) -> Option<(Vec2, Real, Real)> {
+    let (d, t) = segment_separation(a, p, q);
     let r2 = d.norm2();
     if r2 < dc * dc && r2 > 0.0 {
         let inv = rsqrt(r2);
