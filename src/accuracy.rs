@@ -66,6 +66,9 @@ crate::table! {
         ks_pf: f64 = "1",
         /// Integration steps times points.
         point_steps: i64 = "count",
+        /// Force evaluations (one per integration step) per pressure step relaxed: the whole
+        /// schedule's for the `n_points` variants, the last step's for the others.
+        evals_per_pressure: f64 = "count",
         /// Wall-clock seconds (timing).
         wall_time_s: f64 = "s",
     }
@@ -118,7 +121,20 @@ struct Outcome {
     stop: String,
     unconverged: u32,
     point_steps: u64,
+    /// Force evaluations (one per integration step) and the pressure steps they relaxed.
+    evals: u64,
+    pressures: u32,
     wall_s: f64,
+}
+
+impl Outcome {
+    fn evals_per_pressure(&self) -> f64 {
+        if self.pressures == 0 {
+            f64::NAN
+        } else {
+            self.evals as f64 / f64::from(self.pressures)
+        }
+    }
 }
 
 /// The last step only, from `start`.
@@ -132,6 +148,8 @@ fn simulate_from(scene: &SceneParams, rp: &RelaxParams, start: &Packing, p_l0: f
             stop: rec.stop.name().to_string(),
             unconverged: u32::from(rec.stop == crate::StopReason::MaxSteps),
             point_steps: rec.relax_steps * scene.n_total() as u64,
+            evals: rec.relax_steps,
+            pressures: 1,
             wall_s,
             last: Some(rec),
         },
@@ -140,6 +158,8 @@ fn simulate_from(scene: &SceneParams, rp: &RelaxParams, start: &Packing, p_l0: f
             stop: e.to_string(),
             unconverged: 0,
             point_steps: 0,
+            evals: 0,
+            pressures: 0,
             wall_s,
         },
     }
@@ -169,9 +189,11 @@ fn shared_start(
 fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxParams) -> Outcome {
     let t = Instant::now();
     let mut last = None;
+    let mut pressures = 0;
     let r = run_replica(scene, proto, rp, |rec, _| {
         if rec.stage == crate::Stage::Inflate {
             last = Some(rec.clone());
+            pressures += 1;
         }
     });
     let wall_s = t.elapsed().as_secs_f64();
@@ -181,6 +203,8 @@ fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxParams) -> Ou
             stop: s.stop.name().to_string(),
             unconverged: s.n_unconverged,
             point_steps: s.point_steps,
+            evals: s.total_steps,
+            pressures,
             wall_s,
         },
         Err(e) => Outcome {
@@ -188,6 +212,8 @@ fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxParams) -> Ou
             stop: e.to_string(),
             unconverged: 0,
             point_steps: 0,
+            evals: 0,
+            pressures: 0,
             wall_s,
         },
     }
@@ -463,6 +489,8 @@ pub fn accuracy(
                         .into(),
                     unconverged: 0,
                     point_steps: 0,
+                    evals: 0,
+                    pressures: 0,
                     wall_s: 0.0,
                 },
             }
@@ -502,6 +530,7 @@ pub fn accuracy(
                 err_f_contact: f64::NAN,
                 ks_pf: f64::NAN,
                 point_steps: o.point_steps as i64,
+                evals_per_pressure: o.evals_per_pressure(),
                 wall_time_s: o.wall_s,
             });
             continue;
@@ -527,6 +556,7 @@ pub fn accuracy(
             err_f_contact: rel(a.f_contact_mean, b.f_contact_mean),
             ks_pf: ks_two_sample(&normalised_forces(last), &normalised_forces(rf)),
             point_steps: o.point_steps as i64,
+            evals_per_pressure: o.evals_per_pressure(),
             wall_time_s: o.wall_s,
         });
     }
@@ -558,6 +588,8 @@ pub struct VariantSummary {
     pub ks_pf: f64,
     /// Mean point-steps.
     pub point_steps: f64,
+    /// Mean force evaluations per pressure step.
+    pub evals_per_pressure: f64,
     /// Mean wall seconds.
     pub wall_time_s: f64,
     /// The distinct stop reasons, sorted.
@@ -595,6 +627,7 @@ pub fn summarise(rows: &[AccuracyRow]) -> Vec<VariantSummary> {
                 err_f_contact: m(|r| r.err_f_contact),
                 ks_pf: m(|r| r.ks_pf),
                 point_steps: m(|r| r.point_steps as f64),
+                evals_per_pressure: m(|r| r.evals_per_pressure),
                 wall_time_s: m(|r| r.wall_time_s),
                 stops: stops.into_iter().collect(),
             }
@@ -605,11 +638,11 @@ pub fn summarise(rows: &[AccuracyRow]) -> Vec<VariantSummary> {
 /// The summary as the Markdown table of the README.
 pub fn markdown(summary: &[VariantSummary]) -> String {
     let mut s = String::from(
-        "| knob | value | err F_w | err porosity | err Z | err area | err f_contact | KS P(f) | point-steps | wall s | stops |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| knob | value | err F_w | err porosity | err Z | err area | err f_contact | KS P(f) | point-steps | evals / pressure | wall s | stops |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for v in summary {
         s.push_str(&format!(
-            "| {} | {} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2} | {} |\n",
+            "| {} | {} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.2e} | {:.3} | {:.2e} | {:.0} | {:.2} | {} |\n",
             v.knob,
             v.label,
             v.err_f_wall,
@@ -619,6 +652,7 @@ pub fn markdown(summary: &[VariantSummary]) -> String {
             v.err_f_contact,
             v.ks_pf,
             v.point_steps,
+            v.evals_per_pressure,
             v.wall_time_s,
             v.stops.join(",")
         ));
