@@ -360,6 +360,20 @@ const PAIR_MASK: [usize; 16] = {
     t
 };
 
+/// The flat positions `[x0, y0, x1, y1, ...]` for the unchecked loads of a selection pass,
+/// after checking once that `block` fits a scratch of `scratch` pairs and that every index of
+/// it is a point of `pos`.
+#[inline(always)]
+fn checked_positions(block: &[(u32, u32)], pos: &[Vec2], scratch: usize) -> *const Real {
+    assert!(block.len() <= scratch);
+    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
+    assert!(
+        block.is_empty() || (top as usize) < pos.len(),
+        "pair index out of range"
+    );
+    flat(pos).as_ptr()
+}
+
 /// Friction `zero`'s contacts of `pairs` with the selection in AVX2 intrinsics
 /// ([`select_zero`]: the same values in the same order as the portable selection, so the same
 /// bits); the force factors and the accumulation are the portable code, compiled for AVX2.
@@ -396,15 +410,9 @@ pub(super) fn select_zero(
     zs: &mut ZeroScratch,
 ) -> usize {
     let len = block.len();
-    assert!(len <= zs.idx.len());
-    // every index and its ring successor are checked once here, so the loads below stay in
-    // bounds
-    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
-    assert!(
-        len == 0 || (top as usize) < pos.len(),
-        "pair index out of range"
-    );
-    let xs = flat(pos).as_ptr();
+    // every index is checked here, and its ring successor is on the same (whole) ring, so the
+    // loads below stay in bounds
+    let xs = checked_positions(block, pos, zs.idx.len());
     let whole = len / 4 * 4;
     let dc2v = _mm256_set1_pd(dc2);
     let zero = _mm256_setzero_pd();
@@ -521,14 +529,8 @@ pub(super) fn select_high(
     cs: &mut ContactScratch,
 ) -> usize {
     let len = block.len();
-    assert!(len <= cs.idx.len());
-    // every index is checked once here, so the loads below stay in bounds
-    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
-    assert!(
-        len == 0 || (top as usize) < pos.len(),
-        "pair index out of range"
-    );
-    let xs = flat(pos).as_ptr();
+    // every index is checked here, so the loads below stay in bounds
+    let xs = checked_positions(block, pos, cs.idx.len());
     let whole = len / 4 * 4;
     let dc2v = _mm256_set1_pd(dc2);
     let zero = _mm256_setzero_pd();
