@@ -140,7 +140,12 @@ fn throughput(
         total += dt;
         assert_eq!(out.steps, steps, "{}", out.stop);
         builds = ff.nl.builds;
-        PAIRS_PER_POINT.with(|c| c.set(ff.nl.pairs.len() as Real / start.len() as Real));
+        // candidates per point: pairs (friction high) or terms (friction zero)
+        let candidates = match scene.friction {
+            Friction::High => ff.nl.pairs.len(),
+            Friction::Zero => ff.nl.terms.len(),
+        };
+        PAIRS_PER_POINT.with(|c| c.set(candidates as Real / start.len() as Real));
         if std::env::var_os("BENCH_DIAG").is_some() {
             // how far back in memory the lower ring of each pair lies (in rings)
             let n = start.n_points as u32;
@@ -276,7 +281,8 @@ fn placement_table(scene: &SceneParams, quick: bool) {
 
 /// Point-steps/s of FIRE steps with friction high and friction zero on the same dense state
 /// (the bench packing relaxed at P*l0 = 50, stepped at 60), in interleaved rounds (best of each),
-/// and candidate pairs per point.
+/// and candidates per point (pairs for friction high, point-segment and point-point terms for
+/// friction zero).
 fn friction_table(scene: &SceneParams, quick: bool) {
     let at50 = prepare(scene, (0..=10).map(|k| 5.0 * k as Real).collect());
     let n_steps = if quick { 1000 } else { 5000 };
@@ -296,7 +302,7 @@ fn friction_table(scene: &SceneParams, quick: bool) {
         }
     }
     println!(
-        "| friction | point-steps/s (best of {rounds} rounds) | candidate pairs per point | cost per point-step against high |"
+        "| friction | point-steps/s (best of {rounds} rounds) | candidates per point (high: pairs, zero: terms) | cost per point-step against high |"
     );
     println!("|---|---|---|---|");
     for (i, f) in frictions.iter().enumerate() {

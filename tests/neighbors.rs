@@ -84,6 +84,74 @@ proptest! {
         }
     }
 
+    /// Friction `zero`'s terms: built from the pairs within `d_c + l_max + skin`, they hold
+    /// every point-segment and point-point term within `d_c` after any moves that leave the
+    /// skin criterion unmet, however much the moves stretch the springs (no rebuild for
+    /// stretching).
+    #[test]
+    fn zero_friction_terms_keep_every_term_in_range_while_the_skin_holds(seed in 0u64..1_000_000, n_mem in 2usize..9, n in 3usize..18, frac in 0.0f64..1.2, stretch in 1.0f64..1.6) {
+        use softgrain::forces::terms::{RingIndex, point_term, segment_term};
+        let pos = config(seed, n_mem, n, 5.0, false);
+        let (dc, skin) = (0.3, 0.15);
+        let ri = RingIndex::new(n);
+        let lmax = (0..pos.len()).map(|i| (pos[ri.next(i)] - pos[i]).norm()).fold(0.0, Real::max);
+        let mut nl = NeighborList::new();
+        nl.build(&pos, n, dc + lmax, skin, lmax);
+        nl.build_terms(&pos, n, dc + skin);
+        // stretch every membrane about its first point, then shift membranes 2k and 2k + 1
+        // towards each other, the two moves together by frac * skin / 2 per point
+        let centroid = |k: usize| {
+            pos[k * n..(k + 1) * n].iter().fold(Vec2::ZERO, |a, &p| a + p) * (1.0 / n as Real)
+        };
+        let dirs: Vec<Vec2> = (0..n_mem)
+            .map(|k| {
+                let other = if k % 2 == 0 { k + 1 } else { k - 1 };
+                if other >= n_mem {
+                    return Vec2::ZERO;
+                }
+                let d = centroid(other) - centroid(k);
+                d * (1.0 / d.norm().max(1e-12))
+            })
+            .collect();
+        let mut moved = pos.clone();
+        for ring in moved.chunks_mut(n) {
+            let c = ring[0];
+            for p in ring.iter_mut() {
+                let d = *p - c;
+                let s = (frac * 0.25 * skin / d.norm().max(1e-12)).min(stretch - 1.0);
+                *p = c + d * (1.0 + s);
+            }
+        }
+        for (i, (p, q)) in moved.iter_mut().zip(&pos).enumerate() {
+            let left = frac * 0.5 * skin - (*p - *q).norm();
+            if left > 0.0 {
+                *p += dirs[i / n] * left;
+            }
+        }
+        if !nl.needs_rebuild(&moved, 0.0, false) {
+            let mut have = nl.terms.clone();
+            have.sort_unstable();
+            for p in 0..moved.len() {
+                for s in 0..moved.len() {
+                    if p / n == s / n {
+                        continue;
+                    }
+                    let q = ri.next(s);
+                    if segment_term(moved[p], moved[s], moved[q], dc, 1.0).is_some() {
+                        let t = [p as u32, s as u32, q as u32];
+                        prop_assert!(have.binary_search(&t).is_ok(), "segment term {:?} in range but not in the list", t);
+                    }
+                    if p < s && point_term(moved[p], moved[s], dc, 1.0).is_some() {
+                        let t = [p as u32, s as u32, s as u32];
+                        prop_assert!(have.binary_search(&t).is_ok(), "point term {:?} in range but not in the list", t);
+                    }
+                }
+            }
+        } else {
+            prop_assert!(frac > 0.0);
+        }
+    }
+
     #[test]
     fn skin_criterion_keeps_every_interacting_pair(seed in 0u64..1_000_000, n_mem in 2usize..10, n in 3usize..20, frac in 0.0f64..1.2) {
         use rand::RngExt;

@@ -12,13 +12,11 @@
 
 use super::ForceParams;
 use super::contacts::{
-    ContactScratch, ZeroScratch, contacts_high_with, contacts_zero_with, select_high_from,
-    select_zero_from,
+    ContactScratch, contacts_high_with, contacts_zero_with, select_high_from, select_zero_from,
 };
 use super::reduce::{StatAcc, stats_remainder};
 use super::ring::{RingAcc, SpringConsts, WallConsts, spring, wall_component};
 use super::step::{Kick, kick_one};
-use super::terms::RingIndex;
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use crate::params::PressureLaw;
 use std::arch::x86_64::*;
@@ -361,58 +359,51 @@ const PAIR_MASK: [usize; 16] = {
 };
 
 /// The flat positions `[x0, y0, x1, y1, ...]` for the unchecked loads of a selection pass,
-/// after checking once that `block` fits a scratch of `scratch` pairs and that every index of
-/// it is a point of `pos`.
+/// after checking once that a block of `len` entries fits a scratch of `scratch` and that
+/// `top`, the largest point index of the block, is a point of `pos`.
 #[inline(always)]
-fn checked_positions(block: &[(u32, u32)], pos: &[Vec2], scratch: usize) -> *const Real {
-    assert!(block.len() <= scratch);
-    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
+fn checked_positions(len: usize, top: u32, pos: &[Vec2], scratch: usize) -> *const Real {
+    assert!(len <= scratch);
     assert!(
-        block.is_empty() || (top as usize) < pos.len(),
-        "pair index out of range"
+        len == 0 || (top as usize) < pos.len(),
+        "point index out of range"
     );
     flat(pos).as_ptr()
 }
 
-/// Friction `zero`'s contacts of `pairs` with the selection in AVX2 intrinsics
+/// Friction `zero`'s contacts of `terms` with the selection in AVX2 intrinsics
 /// ([`select_zero`]: the same values in the same order as the portable selection, so the same
 /// bits); the force factors and the accumulation are the portable code, compiled for AVX2.
 #[target_feature(enable = "avx2")]
 pub(super) fn contacts_zero(
     fp: &ForceParams,
-    pairs: &[(u32, u32)],
+    terms: &[[u32; 3]],
     pos: &[Vec2],
     force: &mut [Vec2],
-    zs: &mut ZeroScratch,
+    cs: &mut ContactScratch,
 ) {
-    // whole rings: the ring successor of every point indexes `pos` (the loads of `select_zero`)
-    assert!(
-        pos.len().is_multiple_of(fp.n_points),
-        "positions of whole rings"
-    );
-    contacts_zero_with(fp, pairs, pos, force, zs, |b, ri, x, d, z| {
-        select_zero(b, ri, x, d, z)
+    contacts_zero_with(fp, terms, pos, force, cs, |b, x, d, c| {
+        select_zero(b, x, d, c)
     })
 }
 
-/// The selection pass of friction `zero` (`super::contacts::select_zero`), 4 pairs at a time:
-/// the four points of each pair (a, b and the next points on their rings) loaded into x and y
-/// vectors in the lane order of [`select_high`], the three terms of the 4 pairs computed by the
-/// portable pass's IEEE operations in the same order (the clamp by `max`/`min` with operands
-/// ordered so that NaN and -0 pass as in `f64::clamp`), and the pairs with a term in range moved
-/// to the front by the same permutation. Same values at the same places as the portable pass.
+/// The selection pass of friction `zero` (`super::contacts::select_zero`), 4 terms at a time:
+/// the three points of each term loaded into x and y vectors in the lane order of
+/// [`select_high`], the separations computed by the portable pass's IEEE operations in the
+/// same order (the clamp by `max`/`min` with operands ordered so that NaN and -0 pass as in
+/// `f64::clamp`), and the terms in range moved to the front by the same permutation. Same
+/// values at the same places as the portable pass.
 #[target_feature(enable = "avx2")]
 pub(super) fn select_zero(
-    block: &[(u32, u32)],
-    ri: RingIndex,
+    block: &[[u32; 3]],
     pos: &[Vec2],
     dc2: Real,
-    zs: &mut ZeroScratch,
+    cs: &mut ContactScratch,
 ) -> usize {
     let len = block.len();
-    // every index is checked here, and its ring successor is on the same (whole) ring, so the
-    // loads below stay in bounds
-    let xs = checked_positions(block, pos, zs.idx.len());
+    let top = block.iter().flatten().fold(0u32, |t, &i| t.max(i));
+    // every index is checked here, so the loads below stay in bounds
+    let xs = checked_positions(len, top, pos, cs.idx.len());
     let whole = len / 4 * 4;
     let dc2v = _mm256_set1_pd(dc2);
     let zero = _mm256_setzero_pd();
@@ -420,84 +411,57 @@ pub(super) fn select_zero(
     let mut m = 0;
     let mut k = 0;
     while k < whole {
-        // SAFETY: k + 4 <= len; every a, b < pos.len() (checked above) and their ring
-        // successors are on the same rings (so also < pos.len()), so 2 i + 1 indexes the flat
-        // positions; m <= k, so the stores at m..m + 4 stay below len <= the scratch length
+        // SAFETY: k + 4 <= len; every index < pos.len() (checked above), so 2 i + 1 indexes
+        // the flat positions; m <= k, so the stores at m..m + 4 stay below len <= the scratch
+        // length
         unsafe {
-            let p = block.as_ptr().add(k);
-            let ld = |i: usize| _mm_loadu_pd(xs.add(2 * i));
-            // x and y vectors, lanes [p0, p2, p1, p3], of the points picked by `pick`
-            let xy = |pick: &dyn Fn((u32, u32)) -> usize| {
-                let two = |q: (u32, u32), r: (u32, u32)| {
-                    _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(ld(pick(q))), ld(pick(r)))
+            let e = block.as_ptr().add(k);
+            let ld = |i: u32| _mm_loadu_pd(xs.add(2 * i as usize));
+            // x and y vectors, lanes [t0, t2, t1, t3], of point `c` of each term
+            let xy = |c: usize| {
+                let two = |q: &[u32; 3], r: &[u32; 3]| {
+                    _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(ld(q[c])), ld(r[c]))
                 };
-                let v01 = two(*p, *p.add(1));
-                let v23 = two(*p.add(2), *p.add(3));
+                let v01 = two(&*e, &*e.add(1));
+                let v23 = two(&*e.add(2), &*e.add(3));
                 (_mm256_unpacklo_pd(v01, v23), _mm256_unpackhi_pd(v01, v23))
             };
-            let (ax, ay) = xy(&|q| q.0 as usize);
-            let (bx, by) = xy(&|q| q.1 as usize);
-            let (nax, nay) = xy(&|q| ri.next(q.0 as usize));
-            let (nbx, nby) = xy(&|q| ri.next(q.1 as usize));
+            let (ax, ay) = xy(0);
+            let (px, py) = xy(1);
+            let (qx, qy) = xy(2);
             // point (ax, ay) against segment [p, q]: separation, lever parameter
-            let seg =
-                |ax: __m256d, ay: __m256d, px: __m256d, py: __m256d, qx: __m256d, qy: __m256d| {
-                    let ex = _mm256_sub_pd(qx, px);
-                    let ey = _mm256_sub_pd(qy, py);
-                    let e2 = _mm256_add_pd(_mm256_mul_pd(ex, ex), _mm256_mul_pd(ey, ey));
-                    let wx = _mm256_sub_pd(ax, px);
-                    let wy = _mm256_sub_pd(ay, py);
-                    let dot = _mm256_add_pd(_mm256_mul_pd(wx, ex), _mm256_mul_pd(wy, ey));
-                    let raw = _mm256_div_pd(dot, e2);
-                    let clamped = _mm256_min_pd(one, _mm256_max_pd(zero, raw));
-                    let t = _mm256_blendv_pd(zero, clamped, _mm256_cmp_pd::<_CMP_GT_OQ>(e2, zero));
-                    let dx = _mm256_sub_pd(ax, _mm256_add_pd(px, _mm256_mul_pd(ex, t)));
-                    let dy = _mm256_sub_pd(ay, _mm256_add_pd(py, _mm256_mul_pd(ey, t)));
-                    (dx, dy, t)
-                };
-            let (d1x, d1y, t1) = seg(ax, ay, bx, by, nbx, nby);
-            let (d2x, d2y, t2) = seg(bx, by, ax, ay, nax, nay);
-            let d3x = _mm256_sub_pd(ax, bx);
-            let d3y = _mm256_sub_pd(ay, by);
-            let norm2 =
-                |x: __m256d, y: __m256d| _mm256_add_pd(_mm256_mul_pd(x, x), _mm256_mul_pd(y, y));
-            let (r1, r2, r3) = (norm2(d1x, d1y), norm2(d2x, d2y), norm2(d3x, d3y));
-            let inr = |r: __m256d| {
-                _mm256_movemask_pd(_mm256_and_pd(
-                    _mm256_cmp_pd::<_CMP_LT_OQ>(r, dc2v),
-                    _mm256_cmp_pd::<_CMP_GT_OQ>(r, zero),
-                )) as usize
-            };
-            let (m1, m2, m3) = (inr(r1), inr(r2), inr(r3));
-            let lanes = m1 | m2 | m3;
+            let ex = _mm256_sub_pd(qx, px);
+            let ey = _mm256_sub_pd(qy, py);
+            let e2 = _mm256_add_pd(_mm256_mul_pd(ex, ex), _mm256_mul_pd(ey, ey));
+            let wx = _mm256_sub_pd(ax, px);
+            let wy = _mm256_sub_pd(ay, py);
+            let dot = _mm256_add_pd(_mm256_mul_pd(wx, ex), _mm256_mul_pd(wy, ey));
+            let raw = _mm256_div_pd(dot, e2);
+            let clamped = _mm256_min_pd(one, _mm256_max_pd(zero, raw));
+            let t = _mm256_blendv_pd(zero, clamped, _mm256_cmp_pd::<_CMP_GT_OQ>(e2, zero));
+            let dx = _mm256_sub_pd(ax, _mm256_add_pd(px, _mm256_mul_pd(ex, t)));
+            let dy = _mm256_sub_pd(ay, _mm256_add_pd(py, _mm256_mul_pd(ey, t)));
+            let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            let ok = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(r2, dc2v),
+                _mm256_cmp_pd::<_CMP_GT_OQ>(r2, zero),
+            );
+            let lanes = _mm256_movemask_pd(ok) as usize;
             let perm = _mm256_loadu_si256(PERM[lanes].as_ptr() as *const __m256i);
             let mv =
                 |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm));
-            for (i, (dx, dy, r)) in [(d1x, d1y, r1), (d2x, d2y, r2), (d3x, d3y, r3)]
-                .into_iter()
-                .enumerate()
-            {
-                _mm256_storeu_pd(zs.dx[i].as_mut_ptr().add(m), mv(dx));
-                _mm256_storeu_pd(zs.dy[i].as_mut_ptr().add(m), mv(dy));
-                _mm256_storeu_pd(zs.r2[i].as_mut_ptr().add(m), mv(r));
-            }
-            _mm256_storeu_pd(zs.t[0].as_mut_ptr().add(m), mv(t1));
-            _mm256_storeu_pd(zs.t[1].as_mut_ptr().add(m), mv(t2));
-            // indices and term bits in pair order
-            for (pair, &lane) in LANE_OF_PAIR.iter().enumerate() {
-                let bit = 1usize << lane;
-                if lanes & bit != 0 {
-                    *zs.idx.get_unchecked_mut(m) = (k + pair) as u32;
-                    *zs.terms.get_unchecked_mut(m) = u8::from(m1 & bit != 0)
-                        | (u8::from(m2 & bit != 0) << 1)
-                        | (u8::from(m3 & bit != 0) << 2);
-                    m += 1;
-                }
-            }
+            _mm256_storeu_pd(cs.dx.as_mut_ptr().add(m), mv(dx));
+            _mm256_storeu_pd(cs.dy.as_mut_ptr().add(m), mv(dy));
+            _mm256_storeu_pd(cs.r2.as_mut_ptr().add(m), mv(r2));
+            _mm256_storeu_pd(cs.t.as_mut_ptr().add(m), mv(t));
+            let sel = _mm_loadu_si128(SEL[PAIR_MASK[lanes]].as_ptr() as *const __m128i);
+            let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), sel);
+            _mm_storeu_si128(cs.idx.as_mut_ptr().add(m) as *mut __m128i, idx);
+            m += lanes.count_ones() as usize;
         }
         k += 4;
     }
-    select_zero_from(block, whole, m, ri, pos, dc2, zs)
+    select_zero_from(block, whole, m, pos, dc2, cs)
 }
 
 /// Friction `high`'s contacts of `pairs` with the selection in AVX2 intrinsics
@@ -530,7 +494,8 @@ pub(super) fn select_high(
 ) -> usize {
     let len = block.len();
     // every index is checked here, so the loads below stay in bounds
-    let xs = checked_positions(block, pos, cs.idx.len());
+    let top = block.iter().fold(0u32, |t, &(a, b)| t.max(a).max(b));
+    let xs = checked_positions(len, top, pos, cs.idx.len());
     let whole = len / 4 * 4;
     let dc2v = _mm256_set1_pd(dc2);
     let zero = _mm256_setzero_pd();

@@ -104,11 +104,11 @@ pub(super) trait Kernels: Copy {
         force: &mut [Vec2],
         cs: &mut ContactScratch,
     );
-    /// Friction `zero`'s contacts of `pairs` (adds to `force`).
+    /// Friction `zero`'s contacts of `terms` (see [`NeighborList::terms`](super::NeighborList::terms); adds to `force`).
     fn contacts_zero(
         self,
         fp: &ForceParams,
-        pairs: &[(u32, u32)],
+        terms: &[[u32; 3]],
         pos: &[Vec2],
         force: &mut [Vec2],
         cs: &mut ContactScratch,
@@ -162,12 +162,12 @@ impl Kernels for Portable {
     fn contacts_zero(
         self,
         fp: &ForceParams,
-        pairs: &[(u32, u32)],
+        terms: &[[u32; 3]],
         pos: &[Vec2],
         force: &mut [Vec2],
         cs: &mut ContactScratch,
     ) {
-        contacts_zero(fp, pairs, pos, force, &mut cs.zero)
+        contacts_zero(fp, terms, pos, force, cs)
     }
     #[inline(always)]
     fn stats_ring(self, st: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {
@@ -217,13 +217,13 @@ impl Kernels for Avx2Token {
     fn contacts_zero(
         self,
         fp: &ForceParams,
-        pairs: &[(u32, u32)],
+        terms: &[[u32; 3]],
         pos: &[Vec2],
         force: &mut [Vec2],
         cs: &mut ContactScratch,
     ) {
         // SAFETY: as above.
-        unsafe { super::avx2::contacts_zero(fp, pairs, pos, force, &mut cs.zero) }
+        unsafe { super::avx2::contacts_zero(fp, terms, pos, force, cs) }
     }
     #[inline(always)]
     fn stats_ring(self, st: &mut StatAcc, force: &[Vec2], vel: &[Vec2]) {

@@ -205,11 +205,18 @@ impl ForceField {
     pub fn update_list(&mut self, pos: &[Vec2], lmax: Real) {
         let zero = self.params.friction == Friction::Zero;
         if self.nl.needs_rebuild(pos, lmax, zero) {
-            // Reserve growth room for zero friction: a list built with l_max would be rebuilt at
-            // once if springs keep stretching.
-            let reach = self.reach(lmax);
-            self.nl
-                .build(pos, self.params.n_points, reach, self.skin, lmax);
+            self.rebuild_list(pos, lmax);
+        }
+    }
+
+    /// Builds the Verlet list at `pos` (and friction `zero`'s terms), `lmax` the longest spring.
+    fn rebuild_list(&mut self, pos: &[Vec2], lmax: Real) {
+        let (n, dc) = (self.params.n_points, self.params.dc);
+        self.nl.build(pos, n, self.reach(lmax), self.skin, lmax);
+        if self.params.friction == Friction::Zero {
+            // a margin for the rounding of the separations computed here and in the passes
+            let range = dc + self.skin + 16.0 * self.round_step();
+            self.nl.build_terms(pos, n, range);
         }
     }
 
@@ -315,9 +322,7 @@ impl ForceField {
         } else {
             let (d1, d2) = self.nl.largest_displacements(pos);
             if rebuild || self.nl.needs_rebuild_span(n_pos, d1 + d2, lmax, zero) {
-                let reach = self.reach(lmax);
-                self.nl
-                    .build(pos, self.params.n_points, reach, self.skin, lmax);
+                self.rebuild_list(pos, lmax);
             } else {
                 self.nl.set_disp_bound(d1 + d2, 0.0);
             }
@@ -325,7 +330,8 @@ impl ForceField {
         step::contacts(
             k,
             &self.params,
-            &self.nl.pairs,
+            &self.nl,
+            None,
             pos,
             force,
             &mut self.contact_scratch,
@@ -366,25 +372,24 @@ impl ForceField {
             }
         }
         self.update_list(pos, lmax);
-        let ri = RingIndex::new(n);
-        for &(a, b) in &self.nl.pairs {
-            let (a, b) = (a as usize, b as usize);
-            match fp.friction {
-                Friction::High => {
-                    if let Some((_, u)) = point_term(pos[a], pos[b], fp.dc, fp.kc) {
+        match fp.friction {
+            Friction::High => {
+                for &(a, b) in &self.nl.pairs {
+                    if let Some((_, u)) = point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc)
+                    {
                         e.contacts += u;
                     }
                 }
-                Friction::Zero => {
-                    let (na, nb) = (ri.next(a), ri.next(b));
-                    if let Some((_, _, u)) = segment_term(pos[a], pos[b], pos[nb], fp.dc, fp.kc) {
+            }
+            Friction::Zero => {
+                for &[p, s, q] in &self.nl.terms {
+                    let (x, y, z) = (pos[p as usize], pos[s as usize], pos[q as usize]);
+                    if q == s {
+                        if let Some((_, u)) = point_term(x, y, fp.dc, fp.kc) {
+                            e.contacts -= 2.0 * u;
+                        }
+                    } else if let Some((_, _, u)) = segment_term(x, y, z, fp.dc, fp.kc) {
                         e.contacts += u;
-                    }
-                    if let Some((_, _, u)) = segment_term(pos[b], pos[a], pos[na], fp.dc, fp.kc) {
-                        e.contacts += u;
-                    }
-                    if let Some((_, u)) = point_term(pos[a], pos[b], fp.dc, fp.kc) {
-                        e.contacts -= 2.0 * u;
                     }
                 }
             }
@@ -397,41 +402,55 @@ impl ForceField {
     /// [`ForceField::compute`] keeps valid.
     pub fn pair_forces(&self, pos: &[Vec2]) -> BTreeMap<(u32, u32), PairForce> {
         let fp = self.params;
-        let n = fp.n_points;
+        let n = fp.n_points as u32;
         let mut out: BTreeMap<(u32, u32), PairForce> = BTreeMap::new();
-        let ri = RingIndex::new(n);
-        for &(a, b) in &self.nl.pairs {
-            let (a, b) = (a as usize, b as usize);
-            let key = ((a / n) as u32, (b / n) as u32);
-            let mut f = Vec2::ZERO;
-            let mut terms = 0;
-            match fp.friction {
-                Friction::High => {
-                    if let Some((fa, _)) = point_term(pos[a], pos[b], fp.dc, fp.kc) {
-                        f += fa;
-                        terms += 1;
-                    }
-                }
-                Friction::Zero => {
-                    let (na, nb) = (ri.next(a), ri.next(b));
-                    if let Some((fa, _, _)) = segment_term(pos[a], pos[b], pos[nb], fp.dc, fp.kc) {
-                        f += fa;
-                        terms += 1;
-                    }
-                    // b against A's segment: the reaction on A's points is -F_b.
-                    if let Some((fb, _, _)) = segment_term(pos[b], pos[a], pos[na], fp.dc, fp.kc) {
-                        f -= fb;
-                        terms += 1;
-                    }
-                    if let Some((fa, _)) = point_term(pos[a], pos[b], fp.dc, fp.kc) {
-                        f -= fa * 2.0;
+        let mut add = |(a, b): (u32, u32), f: Vec2, terms: u32| {
+            if terms > 0 {
+                let e = out.entry((a / n, b / n)).or_default();
+                e.force += f;
+                e.terms += terms;
+            }
+        };
+        match fp.friction {
+            Friction::High => {
+                for &(a, b) in &self.nl.pairs {
+                    if let Some((fa, _)) =
+                        point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc)
+                    {
+                        add((a, b), fa, 1);
                     }
                 }
             }
-            if terms > 0 {
-                let e = out.entry(key).or_default();
-                e.force += f;
-                e.terms += terms;
+            Friction::Zero => {
+                // the terms of one point pair (a, b) are consecutive: sum them, then add the sum
+                let mut cur = None;
+                let (mut f, mut terms) = (Vec2::ZERO, 0);
+                for &[p, s, q] in &self.nl.terms {
+                    let pair = (p.min(s), p.max(s));
+                    if cur != Some(pair) {
+                        if let Some(c) = cur {
+                            add(c, f, terms);
+                        }
+                        (cur, f, terms) = (Some(pair), Vec2::ZERO, 0);
+                    }
+                    let (x, y, z) = (pos[p as usize], pos[s as usize], pos[q as usize]);
+                    if q == s {
+                        if let Some((fa, _)) = point_term(x, y, fp.dc, fp.kc) {
+                            f -= fa * 2.0;
+                        }
+                    } else if let Some((fp_, _, _)) = segment_term(x, y, z, fp.dc, fp.kc) {
+                        // the force on p; when p is on B (p > s) the reaction on A is -F_p
+                        if p < s {
+                            f += fp_;
+                        } else {
+                            f -= fp_;
+                        }
+                        terms += 1;
+                    }
+                }
+                if let Some(c) = cur {
+                    add(c, f, terms);
+                }
             }
         }
         out
@@ -441,12 +460,15 @@ impl ForceField {
 mod tests {
 
     /// Friction `zero`'s blocked contact pass adds exactly the forces of the plain loop over
-    /// pairs, bit for bit, on every instruction set: for pair lists of every length around the
-    /// block size and the groups of 4, pairs in range through one, two or three of their terms,
-    /// out of range, at zero distance, on zero-length segments and at NaN.
+    /// its terms, bit for bit, on every instruction set, and the terms of a list of pairs add
+    /// exactly what the pairs' three terms add: for lists of every length around the block size
+    /// and the groups of 4, terms in range and out of range, at zero distance, on zero-length
+    /// segments and at NaN.
     #[test]
     fn zero_friction_contacts_are_bitwise_the_plain_loop_on_every_instruction_set() {
-        use super::contacts::{ContactScratch, ZERO_BLOCK, contacts_zero_reference};
+        use super::contacts::{
+            CONTACT_BLOCK, ContactScratch, contacts_zero_pairs_reference, contacts_zero_reference,
+        };
         use super::kernels::Kernels;
         use super::terms::{RingIndex, point_term, segment_term};
         use crate::math::Vec2;
@@ -477,20 +499,7 @@ mod tests {
         };
         let ri = RingIndex::new(n);
         let mut hits = [0usize; 3];
-        for len in [
-            0,
-            1,
-            2,
-            3,
-            4,
-            5,
-            7,
-            64,
-            ZERO_BLOCK - 1,
-            ZERO_BLOCK,
-            ZERO_BLOCK + 3,
-            1000,
-        ] {
+        for len in [0, 1, 2, 3, 4, 5, 7, 64, 85, 86, 87, 300, 1000] {
             let mut pairs: Vec<(u32, u32)> = Vec::new();
             while pairs.len() < len {
                 let a = rng.random_range(0..(n * rings) as u32);
@@ -504,13 +513,30 @@ mod tests {
                 pairs[1] = (30, 77);
                 pairs[2] = (100, 200);
             }
+            // every term of every pair, in the list's order
+            let terms: Vec<[u32; 3]> = pairs
+                .iter()
+                .flat_map(|&(a, b)| {
+                    let (na, nb) = (ri.next(a as usize) as u32, ri.next(b as usize) as u32);
+                    [[a, b, nb], [b, a, na], [a, b, b]]
+                })
+                .collect();
             let mut want = vec![Vec2::ZERO; n * rings];
-            contacts_zero_reference(&fp, &pairs, &pos, &mut want);
+            contacts_zero_reference(&fp, &terms, &pos, &mut want);
+            let mut by_pairs = vec![Vec2::ZERO; n * rings];
+            contacts_zero_pairs_reference(&fp, &pairs, &pos, &mut by_pairs);
+            assert_eq!(bits(&by_pairs), bits(&want), "{len} pairs as terms");
             for isa in super::Isa::available() {
                 let mut got = vec![Vec2::ZERO; n * rings];
                 let mut cs = ContactScratch::default();
-                super::kernels::with_kernels!(isa, k => k.contacts_zero(&fp, &pairs, &pos, &mut got, &mut cs));
-                assert_eq!(bits(&got), bits(&want), "{len} pairs on {}", isa.name());
+                super::kernels::with_kernels!(isa, k => k.contacts_zero(&fp, &terms, &pos, &mut got, &mut cs));
+                assert_eq!(
+                    bits(&got),
+                    bits(&want),
+                    "{} terms on {}",
+                    terms.len(),
+                    isa.name()
+                );
             }
             for &(a, b) in &pairs {
                 let (a, b) = (a as usize, b as usize);
@@ -522,6 +548,8 @@ mod tests {
                 hits[k.min(2)] += 1;
             }
         }
+        // the blocks cover lengths around a block's
+        const { assert!(3 * 86 > CONTACT_BLOCK && 3 * 85 < CONTACT_BLOCK) };
         // pairs with no term, one term and several terms in range all occur often
         assert!(hits.iter().all(|&h| h > 50), "{hits:?}");
     }

@@ -1,17 +1,26 @@
 //! Candidate pairs: a Verlet list with a skin, built from a cell list (the broad phase).
 //!
 //! The list holds every pair of points of *different* membranes closer than
-//! `r_list = reach + skin` when it was built, where `reach` is the largest distance at which a
-//! pair can matter: `d_c` for friction `high` (point-point terms) and `d_c + l_max` for friction
-//! `zero` (a point against a segment whose start point may be up to a segment length further
-//! away). The list stays valid while no two points have together closed the skin:
-//! `d_1 + d_2 + (l_max - l_max_at_build) < skin`, with `d_1 >= d_2` the two largest displacements
-//! since the build (tighter than the usual `2 d_1` when one point moves much faster than the
-//! rest, which is what triggers rebuilds in large packings).
-//! [`NeighborList::needs_rebuild`] checks exactly that, so no interacting pair is ever missed
-//! (the property test in `tests/` compares against brute force). Building costs O(points) with a
-//! counting-sort cell list; there is no all-pairs loop anywhere.
+//! `r_list = reach + skin` when it was built. Friction `high` uses these pairs directly
+//! (`reach = d_c`, point-point terms). Friction `zero` builds them with `reach = d_c + l_max` (a
+//! point within `d_c + skin` of a segment is within that of the segment's start point) and keeps
+//! the *terms* closer than `d_c + skin`: a point against a segment, or against a point
+//! ([`NeighborList::terms`]), about half of the three terms of every pair.
+//!
+//! The list stays valid while no two points have together closed the skin: `d_1 + d_2 < skin`,
+//! with `d_1 >= d_2` the two largest displacements since the build (tighter than the usual
+//! `2 d_1` when one point moves much faster than the rest, which is what triggers rebuilds in
+//! large packings). A point-point distance changes by at most the displacements of its two
+//! points, and a point-segment distance by at most the point's displacement plus the larger
+//! of its end points' (the nearest point of the segment moves no more than its ends), so that
+//! bound holds for both kinds of terms however far the springs stretch. Friction `zero` also
+//! rebuilds when the longest spring has grown by the rest of the skin, which keeps its pairs
+//! (reach `d_c + l_max`) complete as well: the terms alone would not need it.
+//! [`NeighborList::needs_rebuild`] checks exactly that, so no interacting pair or term is ever
+//! missed (the property tests in `tests/` compare against brute force). Building costs
+//! O(points) with a counting-sort cell list; there is no all-pairs loop anywhere.
 
+use super::terms::{RingIndex, segment_separation};
 use crate::math::{Real, Vec2};
 
 /// A Verlet list of point pairs `(a, b)`, `a < b`, from different membranes.
@@ -32,6 +41,15 @@ pub struct NeighborList {
     pub fin_start: Vec<u32>,
     /// See [`NeighborList::fin_start`].
     pub fin_rings: Vec<u32>,
+    /// Friction `zero`'s contact terms closer than `d_c + skin` at the build
+    /// ([`NeighborList::build_terms`]; empty for friction `high`): `[p, s, q]` is point `p`
+    /// against segment `[s, q]` of another membrane (`q` the ring successor of `s`), or against
+    /// point `s` alone when `q = s` (the subtracted point term). In the order of `pairs` and, for
+    /// each pair `(a, b)`: `a` against `b`'s segment, `b` against `a`'s segment, `a` against `b`.
+    pub terms: Vec<[u32; 3]>,
+    /// `terms[ring_terms[r]..ring_terms[r + 1]]` are the terms of the pairs whose `b` is on ring
+    /// r (so they touch no later ring).
+    pub ring_terms: Vec<u32>,
     ref_pos: Vec<Vec2>,
     ref_lmax: Real,
     /// Exact `d_1 + d_2` at the last check (see [`NeighborList::disp_bound`]).
@@ -57,9 +75,8 @@ impl NeighborList {
         self.r_list
     }
 
-    /// True when the list may miss a pair: the two largest displacements since the build, plus
-    /// growth of the longest spring (which matters only when `lmax_matters`), have eaten the
-    /// skin.
+    /// True when the list may miss a pair or a term: the two largest displacements since the
+    /// build, plus growth of the longest spring (when `lmax_matters`), have eaten the skin.
     pub fn needs_rebuild(&self, pos: &[Vec2], lmax: Real, lmax_matters: bool) -> bool {
         let (d1, d2) = self.largest_displacements(pos);
         self.needs_rebuild_span(pos.len(), d1 + d2, lmax, lmax_matters)
@@ -130,7 +147,8 @@ impl NeighborList {
     }
 
     /// Rebuilds the list: pairs of points of different membranes (membrane = index / `n_points`)
-    /// closer than `reach + skin`. `lmax` is recorded for the rebuild criterion.
+    /// closer than `reach + skin`. `lmax` is recorded for the rebuild criterion. Clears the
+    /// terms (see [`NeighborList::build_terms`]).
     pub fn build(&mut self, pos: &[Vec2], n_points: usize, reach: Real, skin: Real, lmax: Real) {
         self.builds += 1;
         self.span_checked = 0.0;
@@ -138,6 +156,8 @@ impl NeighborList {
         self.skin = skin;
         self.ref_lmax = lmax;
         self.r_list = reach + skin;
+        self.terms.clear();
+        self.ring_terms.clear();
         self.ref_pos.clear();
         self.ref_pos.extend_from_slice(pos);
         self.pairs.clear();
@@ -237,6 +257,34 @@ impl NeighborList {
         for (q, &l) in last.iter().enumerate() {
             self.fin_rings[fill[l as usize] as usize] = q as u32;
             fill[l as usize] += 1;
+        }
+    }
+
+    /// Friction `zero`'s terms ([`NeighborList::terms`]) from the pairs of the last build at the
+    /// same positions: the terms closer than `range`, which is `d_c + skin` (plus a rounding
+    /// margin) for a list built with `reach = d_c + l_max`.
+    pub fn build_terms(&mut self, pos: &[Vec2], n_points: usize, range: Real) {
+        let ri = RingIndex::new(n_points);
+        let r2 = range * range;
+        self.terms.clear();
+        self.ring_terms.clear();
+        self.ring_terms.push(0);
+        for r in 0..self.ring_pairs.len().saturating_sub(1) {
+            let span = self.ring_pairs[r] as usize..self.ring_pairs[r + 1] as usize;
+            for &(a, b) in &self.pairs[span] {
+                let (na, nb) = (ri.next(a as usize) as u32, ri.next(b as usize) as u32);
+                let (pa, pb) = (pos[a as usize], pos[b as usize]);
+                if segment_separation(pa, pb, pos[nb as usize]).0.norm2() < r2 {
+                    self.terms.push([a, b, nb]);
+                }
+                if segment_separation(pb, pa, pos[na as usize]).0.norm2() < r2 {
+                    self.terms.push([b, a, na]);
+                }
+                if (pa - pb).norm2() < r2 {
+                    self.terms.push([a, b, b]);
+                }
+            }
+            self.ring_terms.push(self.terms.len() as u32);
         }
     }
 }

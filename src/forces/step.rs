@@ -9,6 +9,7 @@ use super::ring::{LANES, RingAcc, RingScratch};
 use super::{ForceField, ForceParams, NeighborList};
 use crate::math::{Real, Vec2, bigger, flat, flat_mut};
 use crate::params::Friction;
+use std::ops::Range;
 
 /// The integrator update of one step, applied to every Cartesian component of every point (x,
 /// v: a component of a position and of its velocity, f: of the force from the last evaluation):
@@ -265,7 +266,9 @@ impl Sweep<'_> {
     ) -> Option<(usize, usize)> {
         let (n, nl) = (self.fp.n_points, self.nl);
         let nr = pos.len() / n;
-        if nl.ring_pairs.len() != nr + 1 || nl.fin_start.len() != nr + 1 {
+        let zero = self.fp.friction == Friction::Zero;
+        let keyed = if zero { &nl.ring_terms } else { &nl.ring_pairs };
+        if keyed.len() != nr + 1 || nl.fin_start.len() != nr + 1 {
             // no list for these points
             return Some(from);
         }
@@ -300,8 +303,15 @@ impl Sweep<'_> {
                 return Some((pending, next));
             }
             let hi = end * n;
-            let pr = &nl.pairs[nl.ring_pairs[pending] as usize..nl.ring_pairs[end] as usize];
-            contacts(k, self.fp, pr, &pos[..hi], &mut force[..hi], self.cs);
+            contacts(
+                k,
+                self.fp,
+                nl,
+                Some(pending..end),
+                &pos[..hi],
+                &mut force[..hi],
+                self.cs,
+            );
             for &q in &nl.fin_rings[nl.fin_start[pending] as usize..nl.fin_start[end] as usize] {
                 let q = q as usize;
                 k.stats_ring(
@@ -316,19 +326,38 @@ impl Sweep<'_> {
     }
 }
 
-/// The contacts of `pairs` for the scene's friction (adds to `force`).
+/// The contacts for the scene's friction of the pairs (friction `high`) or terms (friction
+/// `zero`) of `nl` keyed to the rings `rings` (all of them when `None`); adds to `force`.
 #[inline(always)]
 pub(super) fn contacts<K: Kernels>(
     k: K,
     fp: &ForceParams,
-    pairs: &[(u32, u32)],
+    nl: &NeighborList,
+    rings: Option<Range<usize>>,
     pos: &[Vec2],
     force: &mut [Vec2],
     cs: &mut ContactScratch,
 ) {
+    let part = |offsets: &[u32]| {
+        rings
+            .clone()
+            .map(|r| offsets[r.start] as usize..offsets[r.end] as usize)
+    };
     match fp.friction {
-        Friction::High => k.contacts_high(fp, pairs, pos, force, cs),
-        Friction::Zero => k.contacts_zero(fp, pairs, pos, force, cs),
+        Friction::High => {
+            let pairs = match part(&nl.ring_pairs) {
+                Some(r) => &nl.pairs[r],
+                None => &nl.pairs[..],
+            };
+            k.contacts_high(fp, pairs, pos, force, cs)
+        }
+        Friction::Zero => {
+            let terms = match part(&nl.ring_terms) {
+                Some(r) => &nl.terms[r],
+                None => &nl.terms[..],
+            };
+            k.contacts_zero(fp, terms, pos, force, cs)
+        }
     }
 }
 
