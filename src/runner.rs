@@ -231,13 +231,14 @@ pub fn write_replica(out: &Path, o: &ReplicaOutput, record: &RecordParams) -> Re
 
 use crate::progress::fmt_duration;
 
-/// Cost per point-step of friction `zero` relative to `high`: 3.8 on the demo sweep
-/// (`softgrain run`, wall_time_s / point_steps of its replicas, 2026-12-15).
-const ZERO_FRICTION_COST: f64 = 3.8;
+/// Cost of a friction `zero` replica relative to a `high` one of the same scene: on the demo
+/// sweep (`softgrain run`, mean wall_time_s of its replicas, 2026-12-18) 1.8 at E = 300 and 2.3
+/// at E = 1000 (1.65 per point-step; zero needs more steps there).
+const ZERO_FRICTION_COST: f64 = 2.0;
 
 /// A relative cost estimate for scheduling the longest replicas first: points x recorded
-/// pressures x steps per unit time (1/dt_md grows with sqrt(k_max / m)) x the cost per
-/// point-step of the friction type. On the demo sweep it orders the four kinds of replica as
+/// pressures x steps per unit time (1/dt_md grows with sqrt(k_max / m)) x the relative cost per
+/// replica of the friction type. On the demo sweep it orders the four kinds of replica as
 /// their measured wall times do.
 pub fn expected_cost(j: &ReplicaJob) -> f64 {
     let friction = match j.scene.friction {
