@@ -110,7 +110,8 @@ pub fn observe(
     p_l0: Real,
 ) -> Observation {
     let nm = pack.n_membranes;
-    let l = pack.box_size;
+    let (lx, ly) = pack.sides();
+    let box_area = lx * ly;
     let walls = ff.walls;
     let net = inflation_net_force(&ff.params, &pack.pos);
     let mut membranes: Vec<MembraneObs> = Vec::with_capacity(nm);
@@ -124,15 +125,15 @@ pub fn observe(
         let mut touch = [false; 4];
         for p in ring {
             touch[0] |= p.x < h;
-            touch[1] |= p.x > l - h;
+            touch[1] |= p.x > lx - h;
             touch[2] |= p.y < h;
-            touch[3] |= p.y > l - h;
+            touch[3] |= p.y > ly - h;
         }
         membranes.push(MembraneObs {
             membrane: k as u32,
             area: a,
             perimeter: polygon_perimeter(ring),
-            reduced_area: nm as Real * a / (l * l),
+            reduced_area: nm as Real * a / box_area,
             cx: c.x,
             cy: c.y,
             n_contacts: 0,
@@ -168,7 +169,7 @@ pub fn observe(
         m.f_a = theory::mean_contact_force(scene, p_l0, r_i, z);
     }
     let total_area: Real = membranes.iter().map(|m| m.area).sum();
-    let tau = total_area / (l * l);
+    let tau = total_area / box_area;
     let f_mean = if contacts.is_empty() {
         0.0
     } else {
@@ -182,7 +183,7 @@ pub fn observe(
         f_wall_right: walls.right,
         f_wall_bottom: walls.bottom,
         f_wall_top: walls.top,
-        p_wall: walls.total() / (4.0 * l),
+        p_wall: walls.total() / (2.0 * (lx + ly)),
         f_inflation_net_x: net.x,
         f_inflation_net_y: net.y,
         area_fraction: tau,

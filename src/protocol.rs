@@ -28,11 +28,13 @@ pub enum Stage {
     Inflate,
     /// Compression at the last pressure (box L(1 +- dL/L)).
     Compress,
+    /// Pure shear at the last pressure (box L(1 +- g/2) x L/(1 +- g/2)).
+    Shear,
 }
 
 impl Stage {
     /// Every stage's name.
-    pub const NAMES: &'static [&'static str] = &["inflate", "compress"];
+    pub const NAMES: &'static [&'static str] = &["inflate", "compress", "shear"];
 }
 
 impl fmt::Display for Stage {
@@ -40,6 +42,7 @@ impl fmt::Display for Stage {
         f.write_str(match self {
             Stage::Inflate => "inflate",
             Stage::Compress => "compress",
+            Stage::Shear => "shear",
         })
     }
 }
@@ -55,6 +58,8 @@ pub struct StepRecord {
     pub p_l0: Real,
     /// Box side at this record.
     pub box_size: Real,
+    /// Pure-shear factor s of the box at this record (sides L s and L / s; 1: square).
+    pub box_shear: Real,
     /// Why the relaxation (or ramp segment) stopped.
     pub stop: StopReason,
     /// Integration steps spent reaching this record.
@@ -87,6 +92,14 @@ pub struct ReplicaSummary {
     pub bulk_contact_changes: Option<u32>,
     /// Whether K can be trusted.
     pub bulk_flag: Option<BulkFlag>,
+    /// Shear modulus G from the pure-shear protocol, at the strain g.
+    pub shear_modulus: Option<Real>,
+    /// The same at half the strain.
+    pub shear_modulus_half: Option<Real>,
+    /// Membrane pairs in contact at one end of the shear step and not at the other.
+    pub shear_contact_changes: Option<u32>,
+    /// Whether G can be trusted.
+    pub shear_flag: Option<BulkFlag>,
 }
 
 /// Whether a bulk modulus measures the linear response of one packing.
@@ -110,9 +123,21 @@ impl BulkFlag {
     /// The flag of K measured at a strain (`k`) and at half of it (`k_half`), with `changes`
     /// contact changes across the step.
     pub fn judge(k: Real, k_half: Real, changes: u32) -> BulkFlag {
+        BulkFlag::judge_with_floor(k, k_half, changes, 0.0)
+    }
+
+    /// Largest difference of G at the strain and at half of it, as a fraction of the bulk scale
+    /// E / (2 r0), that still counts as linear when G itself is that small: G near zero (the
+    /// free energy's prediction) is measured to that resolution, not to 10% of itself.
+    pub const SHEAR_FLOOR: Real = 0.01;
+
+    /// [`BulkFlag::judge`] with an absolute `floor`: linear when the two moduli differ by at
+    /// most 10% of the smaller strain's, or by at most `floor`.
+    pub fn judge_with_floor(k: Real, k_half: Real, changes: u32, floor: Real) -> BulkFlag {
+        let d = (k - k_half).abs();
         if changes > 0 {
             BulkFlag::Rearranged
-        } else if !((k - k_half).abs() <= BulkFlag::LINEAR_TOLERANCE * k_half.abs()) {
+        } else if !(d <= BulkFlag::LINEAR_TOLERANCE * k_half.abs() || d <= floor) {
             BulkFlag::Nonlinear
         } else {
             BulkFlag::Ok
@@ -243,7 +268,13 @@ pub fn relax_from(
         scene,
         rp,
         pack: pack.clone(),
-        ff: ForceField::new(ForceParams::new(scene, p_l0), rp.skin * scene.dc()),
+        ff: ForceField::new(
+            ForceParams {
+                box_shear: pack.box_shear,
+                ..ForceParams::new(scene, p_l0)
+            },
+            rp.skin * scene.dc(),
+        ),
         dt_md: md_step(rp.dt_frac, scene.mass, scene.k_max()),
         gamma: damping_rate(rp, scene.mass, scene.k_max()),
         total_steps: 0,
@@ -256,6 +287,7 @@ pub fn relax_from(
         stage: Stage::Inflate,
         p_l0,
         box_size: pack.box_size,
+        box_shear: pack.box_shear,
         stop,
         relax_steps: steps,
         obs,
@@ -298,6 +330,10 @@ pub fn run_replica(
         bulk_modulus_half: None,
         bulk_contact_changes: None,
         bulk_flag: None,
+        shear_modulus: None,
+        shear_modulus_half: None,
+        shear_contact_changes: None,
+        shear_flag: None,
     };
     let mut emit = |r: &mut Runner,
                     stage: Stage,
@@ -314,6 +350,7 @@ pub fn run_replica(
             stage,
             p_l0,
             box_size: r.pack.box_size,
+            box_shear: r.pack.box_shear,
             stop,
             relax_steps: steps,
             obs,
@@ -322,7 +359,11 @@ pub fn run_replica(
         on_record(&rec, &r.pack);
         let pairs: std::collections::BTreeSet<(u32, u32)> =
             rec.obs.contacts.iter().map(|c| (c.i, c.j)).collect();
-        (rec.obs.p_wall, pairs)
+        (
+            rec.obs.p_wall,
+            deviatoric_pressure(&rec.obs, r.pack.sides()),
+            pairs,
+        )
     };
     let finish = |r: &Runner, mut s: ReplicaSummary| {
         s.total_steps = r.total_steps;
@@ -387,7 +428,7 @@ pub fn run_replica(
                     summary.failed_at_p_l0 = Some(p_l0);
                     return Ok(finish(&r, summary));
                 }
-                let (p, pairs) = emit(&mut r, Stage::Compress, p_l0, stop, steps, &mut summary);
+                let (p, _, pairs) = emit(&mut r, Stage::Compress, p_l0, stop, steps, &mut summary);
                 pw[i] = p;
                 if e == 0 {
                     ends.push(pairs);
@@ -404,5 +445,73 @@ pub fn run_replica(
         r.pack = base;
         r.ff.params.box_size = l;
     }
+    if let Some(g) = protocol.shear {
+        let p_l0 = *protocol.schedule.last().expect("validated non-empty");
+        r.set_pressure(p_l0);
+        if protocol.mode == Mode::Ramped && protocol.compress.is_none() {
+            let (stop, _) = r.relax_here(p_l0);
+            if stop.is_fatal() {
+                summary.stop = stop;
+                summary.failed_at_p_l0 = Some(p_l0);
+                return Ok(finish(&r, summary));
+            }
+        }
+        let base = r.pack.clone();
+        // G at the strain g and at half of it, each a central difference of the deviatoric
+        // wall pressure over boxes L(1 -+ g/2) x L/(1 -+ g/2); contacts at the ends of the
+        // larger step
+        let mut modulus = [0.0; 2];
+        let mut ends = Vec::new();
+        for (e, strain) in [g, 0.5 * g].into_iter().enumerate() {
+            let mut dev = [0.0; 2];
+            let mut gamma = [0.0; 2];
+            for (i, sign) in [-1.0, 1.0].into_iter().enumerate() {
+                let s = 1.0 + sign * 0.5 * strain;
+                r.pack = base.clone();
+                r.pack.shear_box(s);
+                r.ff.params.box_shear = s;
+                let (stop, steps) = r.relax_here(p_l0);
+                if stop.is_fatal() {
+                    summary.stop = stop;
+                    summary.failed_at_p_l0 = Some(p_l0);
+                    return Ok(finish(&r, summary));
+                }
+                let (_, d, pairs) = emit(&mut r, Stage::Shear, p_l0, stop, steps, &mut summary);
+                dev[i] = d;
+                gamma[i] = shear_strain(s);
+                if e == 0 {
+                    ends.push(pairs);
+                }
+            }
+            modulus[e] = (dev[1] - dev[0]) / (2.0 * (gamma[1] - gamma[0]));
+        }
+        let changes = ends[0].symmetric_difference(&ends[1]).count() as u32;
+        summary.shear_modulus = Some(modulus[0]);
+        summary.shear_modulus_half = Some(modulus[1]);
+        summary.shear_contact_changes = Some(changes);
+        summary.shear_flag = Some(BulkFlag::judge_with_floor(
+            modulus[0],
+            modulus[1],
+            changes,
+            BulkFlag::SHEAR_FLOOR * scene.eps_l0 / (2.0 * scene.r0),
+        ));
+        r.pack = base;
+        r.ff.params.box_shear = 1.0;
+    }
     Ok(finish(&r, summary))
+}
+
+/// The engineering shear strain `gamma = eps_xx - eps_yy = 2 ln s` of a box under pure shear
+/// `s` (sides `L s`, `L / s`), about `g` for `s = 1 + g/2`.
+pub fn shear_strain(s: Real) -> Real {
+    2.0 * s.ln()
+}
+
+/// The deviatoric wall pressure `p_y - p_x` of a record in a box of sides `(L_x, L_y)`:
+/// `p_x = (F_left + F_right) / (2 L_y)`, the normal force per length on the walls x = 0 and
+/// x = L_x, and `p_y` the same on the other pair. In a linear solid `p_y - p_x = 2 G gamma`.
+pub fn deviatoric_pressure(obs: &Observation, (lx, ly): (Real, Real)) -> Real {
+    let px = (obs.f_wall_left + obs.f_wall_right) / (2.0 * ly);
+    let py = (obs.f_wall_bottom + obs.f_wall_top) / (2.0 * lx);
+    py - px
 }

@@ -108,7 +108,8 @@ pub fn max_force(force: &[Vec2]) -> Real {
 }
 
 fn escaped(pack: &Packing) -> Option<String> {
-    let l = pack.box_size;
+    let (lx, ly) = pack.sides();
+    let l = lx.max(ly);
     for (i, p) in pack.pos.iter().enumerate() {
         if !p.is_finite() {
             return Some(format!("point {i} has a non-finite position"));

@@ -171,6 +171,13 @@ pub fn bulk_modulus(scene: &SceneParams) -> Real {
     scene.eps_l0 / (2.0 * scene.r0)
 }
 
+/// The free energy's shear modulus (MODEL.md section 7): zero. The free energy depends on the
+/// membranes' areas alone, and an area-preserving (pure) shear of a packing whose membranes
+/// follow the box changes none of them.
+pub fn shear_modulus(_scene: &SceneParams) -> Real {
+    0.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -766,7 +766,7 @@ fn bulk_modulus_flags_rearrangements_within_the_strain_step() {
         r#"
 name = "bulk"
 seed = 1
-seeds = 6
+seeds = 8
 [scene]
 n_membranes = 15
 n_points = 32
@@ -774,7 +774,7 @@ eps_l0 = 300.0
 box = 11.0
 [protocol]
 p_l0 = { start = 0, stop = 30, step = 5 }
-compress = 0.002
+compress = 0.004
 "#,
         std::path::Path::new("bulk.toml"),
     )
@@ -797,4 +797,88 @@ compress = 0.002
     }
     assert!(flags.contains(&BulkFlag::Ok), "{flags:?}");
     assert!(flags.iter().any(|f| *f != BulkFlag::Ok), "{flags:?}");
+}
+
+/// Pure shear of a single inflated membrane that fills the box (law area, frictionless walls):
+/// a fluid cell, whose only shear stiffness comes from its tension. Cutting it along
+/// x = L_x / 2, the wall x = 0 carries `P (L_y - 2 y0) - 2 T` (the pressure over the inner
+/// height, the tension at the two cut points), so `p_y - p_x = 2 (T + P y0) (1/L_y - 1/L_x)` and
+/// `G = (T + P y0) / L` to first order, with T the membrane tension and y0 the points' distance
+/// from their wall. The free energy's G = 0 is the limit of no tension. Measured G approaches
+/// that as n grows (the corners' discreteness), both strains agree, the area is kept, and
+/// there are no contacts to change.
+#[test]
+fn shear_modulus_of_a_box_filling_membrane_is_its_tension() {
+    use softgrain::protocol::{BulkFlag, Stage};
+    let mut errors = Vec::new();
+    for n in [64usize, 128, 256] {
+        let scene = SceneParams {
+            n_membranes: 1,
+            n_points: n,
+            box_size: 2.4,
+            eps_l0: 300.0,
+            pressure_law: PressureLaw::Area,
+            ..Default::default()
+        };
+        // the same pressure P = 150 at both n, half law area's burst 2 eps tan(pi/n)
+        let p_l0 = 150.0 * scene.l0();
+        let proto = ProtocolParams {
+            schedule: vec![0.0, 0.5 * p_l0, p_l0].into(),
+            shear: Some(0.004),
+            ..Default::default()
+        };
+        let rp = RelaxParams {
+            tol: 1e-9,
+            ..Default::default()
+        };
+        let mut last: Option<Packing> = None;
+        let mut sheared = Vec::new();
+        let s = run_replica(&scene, &proto, &rp, |rec, pack| {
+            if rec.stage == Stage::Inflate {
+                last = Some(pack.clone());
+            } else {
+                sheared.push((rec.box_shear, rec.obs.area_mean));
+            }
+        })
+        .unwrap();
+        assert_eq!(s.stop, StopReason::Converged);
+        let pack = last.unwrap();
+        let (l, l0, eps) = (scene.box_size, scene.l0(), scene.eps());
+        let tension: Vec<Real> = (0..n)
+            .map(|i| eps * ((pack.pos[(i + 1) % n] - pack.pos[i]).norm() - l0))
+            .collect();
+        let t = tension.iter().sum::<Real>() / n as Real;
+        // uniform: no tangential force acts on a frictionless, pressurised membrane
+        assert!(tension.iter().all(|x| (x - t).abs() < 0.01 * t), "n={n}");
+        let bottom: Vec<Real> = pack
+            .pos
+            .iter()
+            .map(|p| p.y)
+            .filter(|&y| y < 0.5 * scene.dc())
+            .collect();
+        assert!(
+            bottom.len() > n / 8,
+            "n={n}: the membrane presses on the walls"
+        );
+        let y0 = bottom.iter().sum::<Real>() / bottom.len() as Real;
+        let want = (t + p_l0 / l0 * y0) / l;
+        let g = s.shear_modulus.unwrap();
+        errors.push((g - want).abs() / want);
+        assert!(
+            (g - s.shear_modulus_half.unwrap()).abs() < 0.01 * g,
+            "n={n}"
+        );
+        assert_eq!(s.shear_contact_changes, Some(0));
+        assert_eq!(s.shear_flag, Some(BulkFlag::Ok));
+        // four sheared records, s = 1 -+ g/2 and 1 -+ g/4, the area kept to the tolerance
+        let ss: Vec<Real> = sheared.iter().map(|x| x.0).collect();
+        assert_eq!(ss, vec![0.998, 1.002, 0.999, 1.001]);
+        let a0 = softgrain::math::polygon_area(&pack.pos);
+        for (_, a) in &sheared {
+            assert!(((a - a0) / a0).abs() < 1e-3, "n={n}: {a} {a0}");
+        }
+    }
+    // first order in 1/n: about halved at each doubling
+    assert!(errors[0] < 0.1, "{errors:?}");
+    assert!(errors.windows(2).all(|e| e[1] < 0.65 * e[0]), "{errors:?}");
 }

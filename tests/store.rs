@@ -248,7 +248,10 @@ fn one_edited_value_damages_exactly_its_replica() {
             v[0] *= 1.0 + 1e-12;
             cols[k] = std::sync::Arc::new(arrow_array::Float64Array::from(v));
             let b = RecordBatch::try_new(b.schema(), cols).unwrap();
-            let bytes = softgrain::io::tables::encode(&b, "{}", p).unwrap();
+            // the same provenance and schema: only the value differs
+            let schema = read::read_schema(p).unwrap();
+            let prov = schema.metadata().get("softgrain.provenance").unwrap();
+            let bytes = softgrain::io::tables::encode(&b, prov, p).unwrap();
             std::fs::write(p, bytes).unwrap();
             // keep the recorded size, so that only the content hash can tell
             let c =

@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "f4559969ab93e17a");
+    assert_eq!(p.hash, "96aeb60ab1191ef9");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))
@@ -137,11 +137,11 @@ fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     assert_eq!(
         first,
         [
-            ("a285d91b9a4e4d81", 3412731949086705752),
-            ("8a350e807a7d685d", 8136529310794586548),
-            ("269ada67695e7634", 497012748332941611),
-            ("789eedce632f4603", 5116287104092818038),
-            ("8ab9984d27092299", 7524191050855232754),
+            ("6457cfa04f69899a", 4967289136054245816),
+            ("7a4b303e29206db6", 6043112184901466872),
+            ("12e7d3fb1463d308", 3072585040563245664),
+            ("dd09a5126fdd6711", 6059086419876836499),
+            ("47c02ecd79ae5ca7", 2729853073083699978),
         ]
     );
 }

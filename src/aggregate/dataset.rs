@@ -44,7 +44,8 @@ pub struct AggregateOptions {
     pub hist_per_decade: usize,
     /// Leave damaged replicas out (counted) instead of refusing to aggregate.
     pub skip_damaged: bool,
-    /// Use bulk moduli flagged `rearranged` or `nonlinear` too (left out and counted by default).
+    /// Use bulk and shear moduli flagged `rearranged` or `nonlinear` too (left out and counted by
+    /// default).
     pub include_flagged_k: bool,
     /// Progress display.
     pub progress: Progress,
@@ -124,6 +125,10 @@ struct PointAcc {
     bulk: Vec<f64>,
     /// Bulk moduli left out for their flag.
     bulk_flagged: usize,
+    /// Shear moduli, as `bulk`.
+    shear: Vec<f64>,
+    /// Shear moduli left out for their flag.
+    shear_flagged: usize,
 }
 
 /// How the contacts of a grid point are binned for P(f).
@@ -242,6 +247,9 @@ struct Contribution {
     bulk: Option<f64>,
     /// Its bulk modulus flag is `ok`.
     bulk_trusted: bool,
+    shear: Option<f64>,
+    /// Its shear modulus flag is `ok`.
+    shear_trusted: bool,
     unconverged: u64,
     contacts: u64,
     zero_contacts: u64,
@@ -283,6 +291,14 @@ fn point_tables(
             }
             if c.bulk_trusted || opts.include_flagged_k {
                 acc.bulk.push(k);
+            }
+        }
+        if let Some(g) = c.shear {
+            if !c.shear_trusted {
+                acc.shear_flagged += 1;
+            }
+            if c.shear_trusted || opts.include_flagged_k {
+                acc.shear.push(g);
             }
         }
     }
@@ -532,6 +548,18 @@ fn contribution(
         .filter(|k| k.is_finite());
     out.bulk_trusted = reps
         .bulk_flag
+        .first()
+        .cloned()
+        .flatten()
+        .is_some_and(|f| f == "ok");
+    out.shear = reps
+        .shear_modulus
+        .first()
+        .copied()
+        .flatten()
+        .filter(|g| g.is_finite());
+    out.shear_trusted = reps
+        .shear_flag
         .first()
         .cloned()
         .flatten()
@@ -855,13 +883,13 @@ fn bulk_table(
     jobs: &BTreeMap<usize, &ReplicaJob>,
 ) -> arrow_array::RecordBatch {
     let (mut t, mut js) = (BulkModulus::default(), Vec::new());
-    for (pt, acc) in points
-        .iter()
-        .filter(|(_, a)| !a.bulk.is_empty() || a.bulk_flagged > 0)
-    {
+    for (pt, acc) in points.iter().filter(|(_, a)| {
+        !a.bulk.is_empty() || a.bulk_flagged > 0 || !a.shear.is_empty() || a.shear_flagged > 0
+    }) {
         let j = jobs[pt];
         let e = j.scene.eps_l0;
         let (k, se) = mean_se(&acc.bulk);
+        let (g, g_se) = mean_se(&acc.shear);
         t.push(BulkModulusRow {
             n_replicas: acc.bulk.len() as i32,
             n_flagged: acc.bulk_flagged as i32,
@@ -871,6 +899,12 @@ fn bulk_table(
             k_over_e: k / e,
             k_over_e_se: se.map(|s| s / e),
             k_theory: theory::bulk_modulus(&j.scene),
+            g_n_replicas: acc.shear.len() as i32,
+            g_n_flagged: acc.shear_flagged as i32,
+            g_mean: g,
+            g_se,
+            g_over_k: g / k,
+            g_theory: theory::shear_modulus(&j.scene),
         });
         js.push(j);
     }

@@ -290,7 +290,7 @@ pub struct AggregateArgs {
     /// Leave damaged replicas out (and count them) instead of refusing.
     #[arg(long)]
     pub skip_damaged: bool,
-    /// Average bulk moduli flagged rearranged or nonlinear too (left out by default).
+    /// Average bulk and shear moduli flagged rearranged or nonlinear too (left out by default).
     #[arg(long)]
     pub include_flagged_k: bool,
     /// Progress display.

@@ -45,7 +45,10 @@ fn consts<const AREA: bool>(fp: &ForceParams) -> Consts {
         one: _mm256_set1_pd(1.0),
         q: _mm256_set1_pd(q),
         h: _mm256_set1_pd(h),
-        hi: _mm256_set1_pd(fp.box_size - h),
+        hi: {
+            let (lx, ly) = fp.sides();
+            _mm256_setr_pd(lx - h, ly - h, lx - h, ly - h)
+        },
         kw: _mm256_set1_pd(fp.kw),
         zero: _mm256_setzero_pd(),
         neg_y: _mm256_set_pd(-0.0, 0.0, -0.0, 0.0),

@@ -70,8 +70,10 @@ pub struct ForceParams {
     pub kc: Real,
     /// Wall stiffness k_w.
     pub kw: Real,
-    /// Box side L.
+    /// Box side L (the box is `[0, L]^2`, or `[0, L s] x [0, L / s]` under pure shear).
     pub box_size: Real,
+    /// Pure-shear factor s of the box (1: square).
+    pub box_shear: Real,
     /// Points per membrane.
     pub n_points: usize,
 }
@@ -89,9 +91,20 @@ impl ForceParams {
             kc: scene.kc(),
             kw: scene.kw(),
             box_size: scene.box_size,
+            box_shear: 1.0,
             n_points: scene.n_points,
         }
     }
+
+    /// The box's sides `(L_x, L_y)` = `(L s, L / s)`, exactly `(L, L)` for a square box.
+    pub fn sides(&self) -> (Real, Real) {
+        box_sides(self.box_size, self.box_shear)
+    }
+}
+
+/// Sides `(L s, L / s)` of a box of side `L` under pure shear `s` (area `L^2`).
+pub fn box_sides(l: Real, s: Real) -> (Real, Real) {
+    (l * s, l / s)
 }
 
 /// Normal force on each wall (positive: the points push the wall outward).
@@ -190,7 +203,8 @@ impl ForceField {
     /// given: half an ulp of each coordinate, for points within a few box sides of the origin
     /// (the walls keep them there). Added to every step of the Verlet-list bound.
     fn round_step(&self) -> Real {
-        4.0 * Real::EPSILON * self.params.box_size
+        let (lx, ly) = self.params.sides();
+        4.0 * Real::EPSILON * lx.max(ly)
     }
 
     /// The distance beyond which no pair can interact, given the longest spring `lmax`.
@@ -359,13 +373,9 @@ impl ForceField {
             }
         }
         let h = 0.5 * fp.dc;
+        let (lx, ly) = fp.sides();
         for p in pos {
-            for g in [
-                h - p.x,
-                h - p.y,
-                p.x - (fp.box_size - h),
-                p.y - (fp.box_size - h),
-            ] {
+            for g in [h - p.x, h - p.y, p.x - (lx - h), p.y - (ly - h)] {
                 if g > 0.0 {
                     e.walls += 0.5 * fp.kw * g * g;
                 }
@@ -492,6 +502,7 @@ mod tests {
             kc: 10.0,
             kw: 10.0,
             box_size: 3.0,
+            box_shear: 1.0,
             n_points: n,
         };
         let bits = |f: &[Vec2]| -> Vec<(u64, u64)> {

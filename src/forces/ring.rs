@@ -106,27 +106,30 @@ pub(super) fn spring<const AREA: bool>(
     ([ax + wx, ay + wy], [wx - ax, wy - ay], d2)
 }
 
-/// The walls of one stay a distance `h` inside the box `[0, L]`, with stiffness `kw`.
+/// The walls of one stay a distance `h` inside the box `[0, L_x] x [0, L_y]`, with stiffness
+/// `kw`: `hi` holds `L_x - h` and `L_y - h` (x components are the even lanes, y the odd ones).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct WallConsts {
     h: Real,
-    hi: Real,
+    hi: [Real; 2],
     kw: Real,
 }
 
 impl WallConsts {
     pub(super) fn new(fp: &ForceParams) -> Self {
         let h = 0.5 * fp.dc;
+        let (lx, ly) = fp.sides();
         WallConsts {
             h,
-            hi: fp.box_size - h,
+            hi: [lx - h, ly - h],
             kw: fp.kw,
         }
     }
 }
 
 /// One force component: the spring forces `gh` plus the walls' push on coordinate `c`, whose
-/// lower and upper wall forces are added to lane `k` of `lo` and `up`.
+/// lower and upper wall forces are added to lane `k` of `lo` and `up` (`k` even: an x
+/// component).
 #[inline(always)]
 pub(super) fn wall_component(
     w: &WallConsts,
@@ -140,7 +143,7 @@ pub(super) fn wall_component(
     fn pos0(g: Real) -> Real {
         if g > 0.0 { g } else { 0.0 }
     }
-    let (a, b) = (w.kw * pos0(w.h - c), w.kw * pos0(c - w.hi));
+    let (a, b) = (w.kw * pos0(w.h - c), w.kw * pos0(c - w.hi[k & 1]));
     lo[k] += a;
     up[k] += b;
     gh + (a - b)

@@ -263,8 +263,9 @@ crate::table! {
 }
 
 crate::table! {
-    /// `bulk_modulus`: K from the compression protocol, per grid point.
-    pub struct BulkModulus / BulkModulusRow ("bulk_modulus", "one row per grid point with a compression") {
+    /// `bulk_modulus`: K from the compression protocol and G from the shear protocol, per grid
+    /// point.
+    pub struct BulkModulus / BulkModulusRow ("bulk_modulus", "one row per grid point with a compression or a shear") {
         /// Replicas whose bulk modulus is averaged (flag ok, or every one with --include-flagged-k).
         n_replicas: i32 = "count",
         /// Replicas whose bulk modulus is flagged rearranged or nonlinear (left out of the mean
@@ -282,5 +283,17 @@ crate::table! {
         k_over_e_se: Option<f64> = "1/r0",
         /// The free-energy prediction E / (2 r0).
         k_theory: f64 = "F/r0",
+        /// Replicas whose shear modulus is averaged (flag ok, or every one with --include-flagged-k).
+        g_n_replicas: i32 = "count",
+        /// Replicas whose shear modulus is flagged rearranged or nonlinear.
+        g_n_flagged: i32 = "count",
+        /// Mean shear modulus G (NaN without shear).
+        g_mean: f64 = "F/r0",
+        /// Its standard error.
+        g_se: Option<f64> = "F/r0",
+        /// G / K (NaN without both protocols).
+        g_over_k: f64 = "1",
+        /// The free-energy prediction: 0 (pure shear changes no membrane's area).
+        g_theory: f64 = "F/r0",
     }
 }

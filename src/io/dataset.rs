@@ -386,18 +386,17 @@ impl Dataset {
             for t in tables {
                 if let Some(cf) = c.files.get(t.name()) {
                     let p = self.dir.join("data").join(t.name()).join(&cf.file);
-                    match super::read::read_table(&p) {
+                    let read = super::read::read_table(&p)
+                        .map_err(|e| format!("its file does not decode ({e})"))
+                        .and_then(|b| store::check_schema(&p, cf).map(|()| b));
+                    match read {
                         Ok(b) => {
                             files.insert(*t, (p, b));
                         }
                         Err(e) => {
                             // a file that does not decode: every replica with rows in it
                             for r in c.replicas.iter().filter(live) {
-                                damaged(
-                                    p.clone(),
-                                    &r.replica_id,
-                                    &format!("its file does not decode ({e})"),
-                                )?;
+                                damaged(p.clone(), &r.replica_id, &e)?;
                             }
                             continue 'commits;
                         }

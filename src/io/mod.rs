@@ -49,7 +49,7 @@ pub enum IoError {
     },
     /// A dataset written at another physics version (never read as this one's, never mixed).
     #[error(
-        "{}: this dataset was written at physics version {}; this softgrain is version {}, whose replicas start and compress differently and have other ids: read it with the softgrain that wrote it (its commit is in _schema.json), or run the sweep into a new directory",
+        "{}: this dataset was written at physics version {}; this softgrain is version {}, whose replicas have other ids and other results or columns: read it with the softgrain that wrote it (its commit is in _schema.json), or run the sweep into a new directory",
         path.display(),
         if *found == 0 { "5 or earlier".to_string() } else { found.to_string() },
         crate::PHYSICS_VERSION

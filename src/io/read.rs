@@ -56,6 +56,11 @@ fn open(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, IoError> {
     })
 }
 
+/// The Arrow schema of a Parquet file as a reader decodes it (footer only).
+pub fn read_schema(path: &Path) -> Result<arrow_schema::SchemaRef, IoError> {
+    guarded(path, || Ok(open(path)?.schema().clone()))
+}
+
 /// Runs a Parquet read, turning a panic of the reader (which a damaged file can cause: the
 /// parquet crate asserts on impossible offsets) into an error that names the file.
 fn guarded<T>(path: &Path, f: impl FnOnce() -> Result<T, IoError>) -> Result<T, IoError> {

@@ -523,6 +523,14 @@ crate::table! {
         bulk_contact_changes: Option<i32> = "count",
         /// `ok`, `rearranged` (contacts changed across the step) or `nonlinear` (the two strains differ by more than 10%); null without compression.
         bulk_flag: Option<Cat> = "category" in crate::protocol::BulkFlag::NAMES,
+        /// Shear modulus G = (d(p_y - p_x)/d gamma) / 2 of the pure-shear protocol, at the strain g.
+        shear_modulus: Option<f64> = "F/r0",
+        /// The same at half the strain (linearity check).
+        shear_modulus_half: Option<f64> = "F/r0",
+        /// Membrane pairs in contact at one end of the shear step and not at the other.
+        shear_contact_changes: Option<i32> = "count",
+        /// `ok`, `rearranged` or `nonlinear` (the two strains differ by more than 10% of G and by more than 0.01 E/(2 r0)); null without shear.
+        shear_flag: Option<Cat> = "category" in crate::protocol::BulkFlag::NAMES,
         /// The engine's physics version.
         physics_version: i32 = "version",
         /// Wall-clock seconds of the simulation (timing: differs between reruns).
@@ -537,12 +545,14 @@ crate::table! {
     pub struct Steps / StepsRow ("steps", "one row per record") {
         /// Position in the record sequence (0, 1, ...).
         step: i32 = "index",
-        /// `inflate` or `compress`.
+        /// `inflate`, `compress` or `shear`.
         stage: Cat = "category" in crate::protocol::Stage::NAMES,
         /// Pressure force P*l0.
         p_l0: f64 = "F",
         /// Box side at this record (L, or L(1 -+ dL/L) while compressing).
         box_current: f64 = "r0",
+        /// Pure-shear factor s of the box (sides box_current s and box_current / s; 1 but while shearing).
+        box_shear: f64 = "1",
         /// Total normal wall force F_w (sum of the four walls).
         f_wall: f64 = "F",
         /// Normal force on the wall x = 0.
@@ -553,7 +563,7 @@ crate::table! {
         f_wall_bottom: f64 = "F",
         /// Normal force on the wall y = L.
         f_wall_top: f64 = "F",
-        /// Wall pressure p_w = F_w / (4 L).
+        /// Wall pressure p_w = F_w / (2 (L_x + L_y)), F_w / (4 L) in a square box.
         p_wall: f64 = "F/r0",
         /// Net inflation force over all membranes, x (zero under law area).
         f_inflation_net_x: f64 = "F",
@@ -1016,6 +1026,7 @@ mod tests {
             stage: Cat::from("inflate"),
             p_l0: 1.5,
             box_current: 9.0,
+            box_shear: 1.0,
             f_wall: 2.0,
             f_wall_left: 0.5,
             f_wall_right: 0.5,

@@ -439,6 +439,51 @@ pub struct CommitFile {
     pub rows: u64,
     /// Bytes.
     pub bytes: u64,
+    /// [`schema_hash`] of the file's schema as a reader decodes it (column names, types,
+    /// units, docs, provenance), which the rows' content hashes do not cover.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub schema: Option<String>,
+}
+
+/// Checks the schema of commit file `f` at `p` against its record (files recorded without one
+/// pass); the error says what differs.
+pub fn check_schema(p: &Path, f: &CommitFile) -> Result<(), String> {
+    let Some(want) = &f.schema else {
+        return Ok(());
+    };
+    let schema = read::read_schema(p).map_err(|e| format!("unreadable: {e}"))?;
+    if schema_hash(&schema) != *want {
+        return Err(
+            "its column names, types, units or provenance differ from what was written".into(),
+        );
+    }
+    Ok(())
+}
+
+/// SHA-256 of everything a reader gets from a file besides its values: every field's name,
+/// type, nullability and metadata, and the schema's metadata (keys sorted).
+pub fn schema_hash(s: &arrow_schema::Schema) -> String {
+    let mut h = Sha256::new();
+    // (metadata iterates in key order)
+    let sorted = |m: &arrow_schema::Metadata| {
+        m.iter()
+            .map(|(k, v)| format!("{k:?}={v:?};"))
+            .collect::<String>()
+    };
+    for f in s.fields() {
+        h.update(
+            format!(
+                "{:?}|{:?}|{}|{}\n",
+                f.name(),
+                f.data_type(),
+                f.is_nullable(),
+                sorted(f.metadata())
+            )
+            .as_bytes(),
+        );
+    }
+    h.update(sorted(s.metadata()).as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// One replica of a commit: where its rows are and what they hash to.
@@ -663,7 +708,11 @@ fn compact_one(
             let bytes = file.metadata().map_err(rerr(&tmp))?.len();
             Ok(bytes)
         })();
-        let bytes = match res {
+        let res = res.and_then(|bytes| {
+            let schema = read::read_schema(&tmp)?;
+            Ok((bytes, schema_hash(&schema)))
+        });
+        let (bytes, schema) = match res {
             Ok(b) => b,
             Err(e) => {
                 let _ = fs::remove_file(&tmp);
@@ -673,7 +722,15 @@ fn compact_one(
                 return Err(e);
             }
         };
-        files.insert(t.clone(), CommitFile { file, rows, bytes });
+        files.insert(
+            t.clone(),
+            CommitFile {
+                file,
+                rows,
+                bytes,
+                schema: Some(schema),
+            },
+        );
         tmps.push((tmp, dest));
     }
     let commit = Commit {
@@ -1030,6 +1087,9 @@ fn verify_staged(out: &Path, id: &str, verify: Verify) -> Option<ReplicaState> {
 /// the replica id of every row, the content hash.
 fn verify_commit_file(p: &Path, c: &Commit, table: &str) -> Result<(), String> {
     let b = read::read_table(p).map_err(|e| format!("unreadable: {e}"))?;
+    if let Some(f) = c.files.get(table) {
+        check_schema(p, f)?;
+    }
     let total: u64 = c
         .replicas
         .iter()

@@ -30,8 +30,10 @@ pub struct Packing {
     pub n_membranes: usize,
     /// Points per membrane n.
     pub n_points: usize,
-    /// Side L of the box [0, L]^2.
+    /// Side L of the box [0, L]^2 (`[0, L s] x [0, L / s]` under pure shear s).
     pub box_size: Real,
+    /// Pure-shear factor s of the box (1: square; see [`Packing::shear_box`]).
+    pub box_shear: Real,
     /// Positions; membrane k owns `k*n .. (k+1)*n`, counter-clockwise.
     pub pos: Vec<Vec2>,
     /// Velocities.
@@ -52,6 +54,7 @@ impl Packing {
             n_membranes: np / n_points,
             n_points,
             box_size,
+            box_shear: 1.0,
             pos,
             vel: vec![Vec2::ZERO; np],
             force: vec![Vec2::ZERO; np],
@@ -74,6 +77,27 @@ impl Packing {
     #[inline]
     pub fn is_empty(&self) -> bool {
         self.pos.is_empty()
+    }
+
+    /// The box's sides `(L_x, L_y)`.
+    pub fn sides(&self) -> (Real, Real) {
+        crate::forces::box_sides(self.box_size, self.box_shear)
+    }
+
+    /// Deforms the box and all positions affinely about the origin to pure shear `s` (sides
+    /// `L s` and `L / s`, the area unchanged) from the shear it has (shear protocol); velocities
+    /// are zeroed.
+    pub fn shear_box(&mut self, s: Real) {
+        let (lx, ly) = self.sides();
+        let (nx, ny) = crate::forces::box_sides(self.box_size, s);
+        let (fx, fy) = (nx / lx, ny / ly);
+        for p in &mut self.pos {
+            *p = Vec2::new(p.x * fx, p.y * fy);
+        }
+        self.box_shear = s;
+        for v in &mut self.vel {
+            *v = Vec2::ZERO;
+        }
     }
 
     /// Rescales the box and all positions affinely about the origin (compression protocol).

@@ -259,6 +259,8 @@ pub struct ProtocolParams {
     pub rate: Real,
     /// Relative box change dL/L of the compression protocol, or `None` (`protocol.compress`).
     pub compress: Option<Real>,
+    /// Pure-shear strain g of the shear protocol, or `None` (`protocol.shear`).
+    pub shear: Option<Real>,
 }
 
 impl Default for ProtocolParams {
@@ -268,6 +270,7 @@ impl Default for ProtocolParams {
             mode: Mode::Quasistatic,
             rate: 1.0,
             compress: None,
+            shear: None,
         }
     }
 }

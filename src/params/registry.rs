@@ -531,6 +531,20 @@ pub static PROTOCOL: &[Key<ProtocolParams>] = &[
         true,
         "dL/L of the compression protocol at the last pressure (K from L(1 -+ dL/L)); none: no compression."
     ),
+    key!(
+        Protocol,
+        "shear",
+        shear,
+        Kind::OptReal {
+            lo: 0.0,
+            hi: 0.2,
+            open: true
+        },
+        "1",
+        Axis::Yes,
+        true,
+        "Strain g of the pure-shear protocol at the last pressure (box L(1 -+ g/2) x L/(1 -+ g/2), area kept; G from the deviatoric wall pressure); none: no shear."
+    ),
 ];
 
 /// The keys of `[relax]` (numerics: results must not depend on them beyond `tol`).

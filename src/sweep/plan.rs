@@ -485,12 +485,9 @@ pub fn estimated_point_steps(j: &ReplicaJob) -> f64 {
             1.0 + (sch[sch.len() - 1] - sch[0]) / (j.protocol.rate * dt) / STEPS_PER_RELAXATION
         }
     };
-    let compress = if j.protocol.compress.is_some() {
-        4.0
-    } else {
-        0.0
-    };
-    pts * STEPS_PER_RELAXATION * (relaxations + compress)
+    let moduli = 4.0
+        * (u8::from(j.protocol.compress.is_some()) + u8::from(j.protocol.shear.is_some())) as f64;
+    pts * STEPS_PER_RELAXATION * (relaxations + moduli)
 }
 
 /// Largest record buffer of one replica (bytes); see [`buffered_bytes`].
@@ -499,9 +496,10 @@ pub const MAX_REPLICA_BUFFER: f64 = 2.0 * GIB;
 pub const MAX_PLAN_RECORDS: u64 = 100_000_000;
 const GIB: f64 = (1u64 << 30) as f64;
 
-/// Records one replica of this protocol emits (the schedule, and four for the compression).
+/// Records one replica of this protocol emits (the schedule, four for the compression and four
+/// for the shear).
 pub fn records_of(p: &ProtocolParams) -> usize {
-    p.schedule.len() + if p.compress.is_some() { 4 } else { 0 }
+    p.schedule.len() + 4 * (usize::from(p.compress.is_some()) + usize::from(p.shear.is_some()))
 }
 
 /// Upper bound of the memory a replica's records take before it is staged: every record with
