@@ -200,6 +200,53 @@ fn force_is_minus_gradient_for_every_conservative_part() {
         wobbly_ring(Vec2::new(1.0, 1.02), 1.0, n, 0.02, &mut g),
         "walls",
     );
+    // Walls of a box under pure shear (sides 5.5 and 5 / 1.1): a ring in the upper-right corner.
+    let fp = ForceParams {
+        box_shear: 1.1,
+        ..params(Friction::High, PressureLaw::Area, 0.0, n, 5.0)
+    };
+    let (lx, ly) = fp.sides();
+    check_gradient(
+        fp,
+        wobbly_ring(Vec2::new(lx - 1.0, ly - 1.02), 1.0, n, 0.02, &mut g),
+        "walls of a sheared box",
+    );
+}
+
+/// Under pure shear the walls stand at x = L s and y = L / s: a ring set the same distance from
+/// the upper-right corner of a sheared box as from the lower-left one feels the same wall
+/// forces on both pairs of walls, and none when it sits clear of them.
+#[test]
+fn sheared_walls_stand_at_their_sides() {
+    let n = 32;
+    let ring = |c: Vec2| {
+        (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as Real / n as Real;
+                c + Vec2::new(a.cos(), a.sin())
+            })
+            .collect::<Vec<_>>()
+    };
+    let fp = ForceParams {
+        box_shear: 1.1,
+        ..params(Friction::High, PressureLaw::Area, 0.0, n, 5.0)
+    };
+    let (lx, ly) = fp.sides();
+    assert_eq!((lx, ly), (5.0 * 1.1, 5.0 / 1.1));
+    let mut ff = ForceField::new(fp, 0.5 * fp.dc);
+    let mut f = vec![Vec2::ZERO; n];
+    // clear of every wall by 0.1 at the upper right: no wall force
+    ff.compute(&ring(Vec2::new(lx - 1.1 - fp.dc, ly - 1.1 - fp.dc)), &mut f);
+    assert_eq!(ff.walls.total(), 0.0);
+    // 0.05 into both walls at the upper right, then at the lower left
+    ff.compute(&ring(Vec2::new(lx - 0.95, ly - 0.95)), &mut f);
+    let up = ff.walls;
+    ff.compute(&ring(Vec2::new(0.95, 0.95)), &mut f);
+    let lo = ff.walls;
+    assert!(up.right > 0.0 && up.top > 0.0 && up.left == 0.0 && up.bottom == 0.0);
+    for (a, b) in [(up.right, lo.left), (up.top, lo.bottom)] {
+        assert!((a - b).abs() < 1e-9 * b, "{a} {b}");
+    }
 }
 
 #[test]

@@ -378,6 +378,47 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             }
             .save(&out.join("bulk_modulus"), size)?,
         );
+        // shear modulus relative to K, against E (where the sweep sheared)
+        let (bg, bgse) = (f64s(&b, "g_mean", &bp)?, f64s(&b, "g_se", &bp)?);
+        if bg.iter().any(|g| g.is_finite()) {
+            let mut series = Vec::new();
+            for (k, f) in fs.iter().enumerate() {
+                let rows: Vec<usize> = (0..be.len())
+                    .filter(|&i| &fr[i] == f && bg[i].is_finite() && bk[i].is_finite())
+                    .collect();
+                series.push(Series {
+                    label: format!("G / K, friction {f}"),
+                    xy: rows.iter().map(|&i| (be[i], bg[i] / bk[i])).collect(),
+                    err: Some(
+                        rows.iter()
+                            .map(|&i| if bgse[i].is_finite() { bgse[i] / bk[i] } else { 0.0 })
+                            .collect(),
+                    ),
+                    mark: Mark::Points,
+                    color: k,
+                });
+            }
+            let mut es: Vec<f64> = be.clone();
+            es.sort_by(f64::total_cmp);
+            es.dedup_by(|a, b| a.to_bits() == b.to_bits());
+            series.push(Series {
+                label: "free energy: G = 0".into(),
+                xy: es.iter().map(|&e| (e, 0.0)).collect(),
+                err: None,
+                mark: Mark::Line,
+                color: 7,
+            });
+            files.extend(
+                Figure {
+                    title: "Shear modulus against stiffness".into(),
+                    x_label: "E = eps*l0 (force)".into(),
+                    y_label: "G / K".into(),
+                    log_y: false,
+                    series,
+                }
+                .save(&out.join("shear_modulus"), size)?,
+            );
+        }
     }
     Ok(files)
 }
