@@ -80,9 +80,9 @@ def main(out):
     n_rep = manifest["n_replicas"]
     check(manifest["pending"] == 0 and manifest["damaged"] == 0, f"manifest: {manifest['pending']} pending, {manifest['damaged']} damaged")
     frames = {}
-    for t in ["replicas", "steps", "membranes", "contacts", "snapshots"]:
+    for t in ["replicas", "steps", "membranes", "contacts", "channels", "snapshots"]:
         d = data / t
-        if not d.exists():
+        if not d.exists() or not any(d.glob("*.parquet")):
             continue
         frames[t] = read_everywhere(t, d, str(d / "*.parquet"), schema["tables"][f"data/{t}"])
     agg = out / "agg"
@@ -110,8 +110,10 @@ def main(out):
     check((con_rows.reindex(nc.index).fillna(0) == nc).all(), "contacts rows != n_contacts per step")
 
     # physical invariants
+    # (the columns the schema declares nullable read as NaN where null)
+    nullable = [c["name"] for c in schema["tables"]["data/steps"]["columns"] if c["nullable"]]
     num = steps.select_dtypes("number")
-    check(all(math.isfinite(x) for x in num.drop(columns=["energy", "compress"], errors="ignore").to_numpy().ravel()), "non-finite step values")
+    check(all(math.isfinite(x) for x in num.drop(columns=nullable, errors="ignore").to_numpy().ravel()), "non-finite step values")
     check(((steps["porosity"] > 0) & (steps["porosity"] < 1)).all(), "porosity outside (0, 1)")
     check((steps["z"] >= 0).all(), "negative z")
     check((mems["area"] > 0).all(), "non-positive membrane area")
