@@ -33,6 +33,7 @@
 
 pub mod accuracy;
 pub mod aggregate;
+pub mod channels;
 pub mod cli;
 pub mod forces;
 pub mod io;

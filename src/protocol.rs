@@ -66,6 +66,8 @@ pub struct StepRecord {
     pub relax_steps: u64,
     /// Measurements.
     pub obs: Observation,
+    /// The open channels of the state, when a sweep asks for them (filled in by the runner).
+    pub channels: Option<crate::channels::Channels>,
 }
 
 /// How a replica ended.
@@ -291,6 +293,7 @@ pub fn relax_from(
         stop,
         relax_steps: steps,
         obs,
+        channels: None,
     })
 }
 
@@ -354,6 +357,7 @@ pub fn run_replica(
             stop,
             relax_steps: steps,
             obs,
+            channels: None,
         };
         summary.n_records += 1;
         on_record(&rec, &r.pack);

@@ -183,6 +183,13 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
         if !record.membranes {
             rec.obs.membranes.clear();
         }
+        if record.channels {
+            rec.channels = Some(crate::channels::analyse(
+                pack,
+                job.scene.dc(),
+                record.channel_probe * job.scene.r0,
+            ));
+        }
         if job.snapshots {
             if rec.step % every == 0 {
                 snapshots.push((rec.step, rec.p_l0, pack.pos.clone()));

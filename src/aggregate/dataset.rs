@@ -110,6 +110,8 @@ struct CurveSample {
     f_contact_mean: f64,
     area_mean: f64,
     p_wall: f64,
+    /// Open-channel analysis, where the sweep recorded it: open fraction, a spanning path.
+    pore: Option<(f64, bool)>,
 }
 
 /// Everything collected for one grid point.
@@ -535,6 +537,14 @@ fn contribution(
                 f_contact_mean: st.f_contact_mean[i],
                 area_mean: st.area_mean[i],
                 p_wall: st.p_wall[i],
+                pore: st.pore_open_fraction[i].map(|o| {
+                    (
+                        o,
+                        st.pore_spans[i]
+                            .as_ref()
+                            .is_some_and(|s| s.0.as_str() != "none"),
+                    )
+                }),
             },
         ));
     }
@@ -643,7 +653,15 @@ fn curves_table(
                 theory::tau_dilute_exact(s, p),
                 theory::tau_dilute_paper(s, p),
             );
+            let pores: Vec<(f64, bool)> = v.iter().filter_map(|c| c.pore).collect();
+            let pore_open = (!pores.is_empty())
+                .then(|| mean_se(&pores.iter().map(|x| x.0).collect::<Vec<_>>()));
             t.push(CurvesRow {
+                pore_n_replicas: pores.len() as i32,
+                pore_open_mean: pore_open.map(|m| m.0),
+                pore_open_se: pore_open.and_then(|m| m.1),
+                pore_spanning_replicas: (!pores.is_empty())
+                    .then(|| pores.iter().filter(|x| x.1).count() as f64 / pores.len() as f64),
                 p_l0: p,
                 n_replicas: v.len() as i32,
                 f_wall_mean: f_wall.0,

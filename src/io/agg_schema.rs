@@ -85,6 +85,14 @@ crate::table! {
         p_wall_mean: f64 = "F/r0",
         /// Its standard error.
         p_wall_se: Option<f64> = "F/r0",
+        /// Replicas with the open-channel analysis (record.channels) at this pressure.
+        pore_n_replicas: i32 = "count",
+        /// Mean open pore fraction (pore_open_fraction of steps; null without the analysis).
+        pore_open_mean: Option<f64> = "1",
+        /// Its standard error.
+        pore_open_se: Option<f64> = "1",
+        /// Fraction of those replicas with an open path between two opposite walls.
+        pore_spanning_replicas: Option<f64> = "1",
         /// Dilute space filling, exact: N (n/2) r_e^2 sin(2 pi/n) / L^2 for regular n-gons at the exact r_e (null at burst).
         tau_d_exact: Option<f64> = "1",
         /// Dilute space filling, the paper's circle form N pi r_e^2 / L^2 (exact r_e; null at burst).

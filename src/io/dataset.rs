@@ -18,6 +18,7 @@ pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
             DataTable::Snapshots => job.snapshots,
             DataTable::Contacts => record.contacts,
             DataTable::Membranes => record.membranes,
+            DataTable::Channels => record.channels,
             DataTable::Steps | DataTable::Replicas => true,
         })
         .collect()

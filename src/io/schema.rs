@@ -440,6 +440,8 @@ pub enum DataTable {
     Contacts,
     /// One row per record and membrane.
     Membranes,
+    /// One row per record and open component of the pore space (where the sweep asks for it).
+    Channels,
     /// One row per record.
     Steps,
     /// One row per replica.
@@ -448,10 +450,11 @@ pub enum DataTable {
 
 impl DataTable {
     /// Every table, in write order.
-    pub const ALL: [DataTable; 5] = [
+    pub const ALL: [DataTable; 6] = [
         DataTable::Snapshots,
         DataTable::Contacts,
         DataTable::Membranes,
+        DataTable::Channels,
         DataTable::Steps,
         DataTable::Replicas,
     ];
@@ -462,6 +465,7 @@ impl DataTable {
             DataTable::Snapshots => Snapshots::NAME,
             DataTable::Contacts => Contacts::NAME,
             DataTable::Membranes => Membranes::NAME,
+            DataTable::Channels => Channels::NAME,
             DataTable::Steps => Steps::NAME,
             DataTable::Replicas => Replicas::NAME,
         }
@@ -473,6 +477,7 @@ impl DataTable {
             DataTable::Snapshots => Snapshots::ROW,
             DataTable::Contacts => Contacts::ROW,
             DataTable::Membranes => Membranes::ROW,
+            DataTable::Channels => Channels::ROW,
             DataTable::Steps => Steps::ROW,
             DataTable::Replicas => Replicas::ROW,
         }
@@ -484,6 +489,7 @@ impl DataTable {
             DataTable::Snapshots => Snapshots::columns(),
             DataTable::Contacts => Contacts::columns(),
             DataTable::Membranes => Membranes::columns(),
+            DataTable::Channels => Channels::columns(),
             DataTable::Steps => Steps::columns(),
             DataTable::Replicas => Replicas::columns(),
         }
@@ -553,6 +559,16 @@ crate::table! {
         box_current: f64 = "r0",
         /// Pure-shear factor s of the box (sides box_current s and box_current / s; 1 but while shearing).
         box_shear: f64 = "1",
+        /// Probe diameter w of the open-channel analysis (null when record.channels is off).
+        pore_probe: Option<f64> = "r0",
+        /// Area where a probe's centre fits (clear of every membrane by (d_c + w)/2), over the box area.
+        pore_open_fraction: Option<f64> = "1",
+        /// The part of it in components that touch two opposite walls, over the box area.
+        pore_spanning_fraction: Option<f64> = "1",
+        /// Open components of the pore space.
+        pore_components: Option<i32> = "count",
+        /// Which pairs of opposite walls an open component joins: none, x, y or xy.
+        pore_spans: Option<Cat> = "category" in crate::channels::SPANS,
         /// Total normal wall force F_w (sum of the four walls).
         f_wall: f64 = "F",
         /// Normal force on the wall x = 0.
@@ -597,6 +613,21 @@ crate::table! {
         stretch_max: f64 = "l0",
         /// The replica ended with a fatal stop after this record.
         replica_failed: bool = "1",
+    }
+}
+
+crate::table! {
+    /// The `channels` table: one row per record and open component of the pore space
+    /// (`record.channels`; see `crate::channels`).
+    pub struct Channels / ChannelsRow ("channels", "one row per record and open component of the pore space") {
+        /// Record index (as in steps).
+        step: i32 = "index",
+        /// Component index, largest first.
+        component: i32 = "index",
+        /// Area where a probe's centre fits in this component.
+        area: f64 = "r0^2",
+        /// Which pairs of opposite walls it joins: none, x, y or xy.
+        spans: Cat = "category" in crate::channels::SPANS,
     }
 }
 
@@ -1027,6 +1058,11 @@ mod tests {
             p_l0: 1.5,
             box_current: 9.0,
             box_shear: 1.0,
+            pore_probe: None,
+            pore_open_fraction: None,
+            pore_spanning_fraction: None,
+            pore_components: None,
+            pore_spans: None,
             f_wall: 2.0,
             f_wall_left: 0.5,
             f_wall_right: 0.5,

@@ -7,8 +7,8 @@
 
 use super::IoError;
 use super::schema::{
-    Cat, Contacts, ContactsRow, DataTable, Membranes, MembranesRow, Replicas, ReplicasRow,
-    Snapshots, SnapshotsRow, Steps, StepsRow, Utc, replica_batch,
+    Cat, Channels, ChannelsRow, Contacts, ContactsRow, DataTable, Membranes, MembranesRow,
+    Replicas, ReplicasRow, Snapshots, SnapshotsRow, Steps, StepsRow, Utc, replica_batch,
 };
 use crate::Vec2;
 use crate::protocol::{ReplicaSummary, StepRecord};
@@ -74,6 +74,18 @@ impl StepsRow {
             p_l0: r.p_l0,
             box_current: r.box_size,
             box_shear: r.box_shear,
+            pore_probe: r.channels.as_ref().map(|c| c.probe),
+            pore_open_fraction: r.channels.as_ref().map(|c| c.open_fraction),
+            pore_spanning_fraction: r.channels.as_ref().map(|c| c.spanning_fraction),
+            pore_components: r.channels.as_ref().map(|c| c.components.len() as i32),
+            pore_spans: r.channels.as_ref().map(|c| {
+                Cat::from(match (c.spans_x, c.spans_y) {
+                    (false, false) => "none",
+                    (true, false) => "x",
+                    (false, true) => "y",
+                    (true, true) => "xy",
+                })
+            }),
             f_wall: o.f_wall,
             f_wall_left: o.f_wall_left,
             f_wall_right: o.f_wall_right,
@@ -172,6 +184,26 @@ pub fn membranes_table(o: &ReplicaOutput) -> Membranes {
     t
 }
 
+/// The `channels` table: one row per record and open component of the pore space.
+pub fn channels_table(o: &ReplicaOutput) -> Channels {
+    let mut t = Channels::default();
+    for r in &o.records {
+        for (k, c) in r
+            .channels
+            .iter()
+            .flat_map(|c| c.components.iter().enumerate())
+        {
+            t.push(ChannelsRow {
+                step: r.step as i32,
+                component: k as i32,
+                area: c.area,
+                spans: Cat::from(c.spans()),
+            });
+        }
+    }
+    t
+}
+
 /// The `contacts` table: one row per record and contacting pair (the force j exerts on i).
 pub fn contacts_table(o: &ReplicaOutput) -> Contacts {
     let mut t = Contacts::default();
@@ -255,6 +287,7 @@ pub fn batch(table: DataTable, o: &ReplicaOutput) -> RecordBatch {
         DataTable::Replicas => replica_batch(j, s, &replicas_table(o)),
         DataTable::Steps => replica_batch(j, s, &steps_table(o)),
         DataTable::Membranes => replica_batch(j, s, &membranes_table(o)),
+        DataTable::Channels => replica_batch(j, s, &channels_table(o)),
         DataTable::Contacts => replica_batch(j, s, &contacts_table(o)),
         DataTable::Snapshots => replica_batch(j, s, &snapshots_table(o)),
     }

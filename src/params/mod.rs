@@ -324,7 +324,7 @@ impl RelaxParams {
 }
 
 /// What each replica of a sweep writes besides the `replicas` and `steps` tables.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RecordParams {
     /// Per-membrane table (`record.membranes`).
     pub membranes: bool,
@@ -336,6 +336,10 @@ pub struct RecordParams {
     /// Snapshots only for the first K seeds of each grid point, `None` for all
     /// (`record.snapshot_seeds`).
     pub snapshot_seeds: Option<u32>,
+    /// The open-channel analysis of every record (`record.channels`).
+    pub channels: bool,
+    /// Probe diameter w of that analysis, in r0 (`record.channel_probe`).
+    pub channel_probe: Real,
 }
 
 impl Default for RecordParams {
@@ -345,6 +349,8 @@ impl Default for RecordParams {
             contacts: true,
             snapshots_every: 0,
             snapshot_seeds: None,
+            channels: false,
+            channel_probe: 0.05,
         }
     }
 }

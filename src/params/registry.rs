@@ -674,6 +674,26 @@ pub static RECORD: &[Key<RecordParams>] = &[
         false,
         "Snapshots only for the first K seeds of each grid point (none: all)."
     ),
+    key!(
+        Record,
+        "channels",
+        channels,
+        Kind::Bool,
+        "1",
+        NOT_AN_AXIS,
+        false,
+        "Analyse the pore space for open channels at every record (steps columns pore_*, the channels table)."
+    ),
+    key!(
+        Record,
+        "channel_probe",
+        channel_probe,
+        positive(10.0),
+        "r0",
+        NOT_AN_AXIS,
+        false,
+        "Probe diameter w of the channel analysis (a solute's size): open where w fits between membranes thickened by d_c/2."
+    ),
 ];
 
 impl<T: 'static> Key<T> {

@@ -123,6 +123,39 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         };
         files.extend(fig.save(&out.join(format!("curves_{name}")), size)?);
     }
+    // open channels against P*l0 (where the sweep recorded the analysis)
+    let pn = col("pore_n_replicas")?;
+    if pn.iter().any(|&n| n > 0.0) {
+        let (span, open) = (col("pore_spanning_replicas")?, col("pore_open_mean")?);
+        let mut series = Vec::new();
+        for (k, (id, lab)) in labels.iter().enumerate() {
+            let rows: Vec<usize> = (0..pt.len())
+                .filter(|&i| pt[i] as u32 == *id && pn[i] > 0.0)
+                .collect();
+            series.push(Series {
+                label: format!("replicas with a spanning open path, {lab}"),
+                xy: rows.iter().map(|&i| (p[i], span[i])).collect(),
+                err: None,
+                mark: Mark::Points,
+                color: k,
+            });
+            series.push(Series {
+                label: format!("open pore fraction, {lab}"),
+                xy: rows.iter().map(|&i| (p[i], open[i])).collect(),
+                err: None,
+                mark: Mark::Line,
+                color: k,
+            });
+        }
+        let fig = Figure {
+            title: "Open channels against P*l0".into(),
+            x_label: "P*l0 (force, units of E)".into(),
+            y_label: "fraction".into(),
+            log_y: false,
+            series,
+        };
+        files.extend(fig.save(&out.join("open_channels"), size)?);
+    }
     // P(f) and CCDF with the fitted tails, normalisation f/<f>, pressure bins
     let (h, hp) = table(dir, "force_hist")?;
     let (t, tp) = table(dir, "tail_fits")?;
@@ -391,7 +424,13 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     xy: rows.iter().map(|&i| (be[i], bg[i] / bk[i])).collect(),
                     err: Some(
                         rows.iter()
-                            .map(|&i| if bgse[i].is_finite() { bgse[i] / bk[i] } else { 0.0 })
+                            .map(|&i| {
+                                if bgse[i].is_finite() {
+                                    bgse[i] / bk[i]
+                                } else {
+                                    0.0
+                                }
+                            })
                             .collect(),
                     ),
                     mark: Mark::Points,

@@ -1,0 +1,317 @@
+//! Open channels through the pore space (MODEL.md section 6): whether a solute of diameter `w`
+//! can pass between the membranes from one wall to the opposite one.
+//!
+//! The pore space is the box minus the membranes, each membrane thickened by half the contact
+//! range `d_c` (two membranes in contact keep their polygons up to `d_c` apart, so the gap of a
+//! contact is not pore space). A probe of diameter `w` can stand where the distance to every
+//! membrane polygon, and to the inside of every membrane, is at least `R = (d_c + w) / 2`. On a
+//! square grid of spacing `h` (at most `R / 4`): the membranes' interiors are rasterised by
+//! scanlines, the exact Euclidean distance transform of that mask (P. F. Felzenszwalb and
+//! D. P. Huttenlocher, *Distance transforms of sampled functions*, Theory of Computing 8, 415
+//! (2012)) gives every cell's distance to the nearest membrane cell, the cells at distance
+//! `>= R + h/2` are open (a boundary lies half a cell beyond its outermost cell centres on
+//! average; the open region is right to about a cell), and their 4-connected components are
+//! labelled. A component spans x when it
+//! touches both walls x = 0 and x = L_x (y likewise). Cost O(cells + points) per record; the
+//! analysis runs only for records of sweeps that ask for it (`record.channels`).
+
+use crate::math::{Real, Vec2};
+use crate::model::Packing;
+use std::cell::Cell;
+
+/// Largest number of grid cells of one analysis (the spacing grows beyond it).
+pub const MAX_CELLS: usize = 1 << 22;
+
+/// One open component of the pore space.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Component {
+    /// Area of its open cells (where a probe's centre can be).
+    pub area: Real,
+    /// Touches the walls x = 0, x = L_x, y = 0, y = L_y.
+    pub walls: [bool; 4],
+}
+
+impl Component {
+    /// Touches both x walls.
+    pub fn spans_x(&self) -> bool {
+        self.walls[0] && self.walls[1]
+    }
+    /// Touches both y walls.
+    pub fn spans_y(&self) -> bool {
+        self.walls[2] && self.walls[3]
+    }
+    /// `none`, `x`, `y` or `xy`.
+    pub fn spans(&self) -> &'static str {
+        match (self.spans_x(), self.spans_y()) {
+            (false, false) => "none",
+            (true, false) => "x",
+            (false, true) => "y",
+            (true, true) => "xy",
+        }
+    }
+}
+
+/// The open channels of one state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Channels {
+    /// Probe diameter w.
+    pub probe: Real,
+    /// Grid spacing h used.
+    pub cell: Real,
+    /// Open area (where a probe's centre can be) over the box area.
+    pub open_fraction: Real,
+    /// Open area of the components that span x or y, over the box area.
+    pub spanning_fraction: Real,
+    /// Some component touches both x walls.
+    pub spans_x: bool,
+    /// Some component touches both y walls.
+    pub spans_y: bool,
+    /// Every open component, largest first (ties in grid order).
+    pub components: Vec<Component>,
+}
+
+/// Every [`Component::spans`] value.
+pub const SPANS: &[&str] = &["none", "x", "y", "xy"];
+
+thread_local! {
+    static RUNS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// How many analyses this thread has run (tests check that a sweep that does not ask for the
+/// analysis runs none).
+pub fn analyses_on_this_thread() -> u64 {
+    RUNS.with(|c| c.get())
+}
+
+/// The open channels of `pack` for a probe of diameter `probe`, with contact range `dc`.
+pub fn analyse(pack: &Packing, dc: Real, probe: Real) -> Channels {
+    RUNS.with(|c| c.set(c.get() + 1));
+    let (lx, ly) = pack.sides();
+    let r = 0.5 * (dc + probe);
+    let mut h = 0.25 * r;
+    if (lx / h).ceil() * (ly / h).ceil() > MAX_CELLS as Real {
+        h = (lx * ly / MAX_CELLS as Real).sqrt() * 1.001;
+    }
+    let nx = ((lx / h).ceil() as usize).max(1);
+    let ny = ((ly / h).ceil() as usize).max(1);
+    let mut solid = vec![false; nx * ny];
+    for k in 0..pack.n_membranes {
+        fill_polygon(pack.membrane(k), h, nx, ny, &mut solid);
+    }
+    let d2 = distance2(&solid, nx, ny);
+    // a membrane's boundary lies between its outermost cell centres and the next ones, half a
+    // cell beyond on average: a cell is open when its centre is R from that boundary
+    let need = (r / h + 0.5) * (r / h + 0.5);
+    let open: Vec<bool> = d2.iter().map(|&d| d >= need).collect();
+    let mut label = vec![u32::MAX; nx * ny];
+    let mut components: Vec<(usize, Component)> = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..nx * ny {
+        if !open[start] || label[start] != u32::MAX {
+            continue;
+        }
+        let id = components.len() as u32;
+        let mut cells = 0usize;
+        let mut walls = [false; 4];
+        label[start] = id;
+        stack.push(start);
+        while let Some(c) = stack.pop() {
+            cells += 1;
+            let (i, j) = (c % nx, c / nx);
+            walls[0] |= i == 0;
+            walls[1] |= i + 1 == nx;
+            walls[2] |= j == 0;
+            walls[3] |= j + 1 == ny;
+            let mut visit = |n: usize| {
+                if open[n] && label[n] == u32::MAX {
+                    label[n] = id;
+                    stack.push(n);
+                }
+            };
+            if i > 0 {
+                visit(c - 1);
+            }
+            if i + 1 < nx {
+                visit(c + 1);
+            }
+            if j > 0 {
+                visit(c - nx);
+            }
+            if j + 1 < ny {
+                visit(c + nx);
+            }
+        }
+        components.push((
+            start,
+            Component {
+                area: cells as Real * h * h,
+                walls,
+            },
+        ));
+    }
+    components.sort_by(|a, b| b.1.area.total_cmp(&a.1.area).then(a.0.cmp(&b.0)));
+    let components: Vec<Component> = components.into_iter().map(|c| c.1).collect();
+    let box_area = lx * ly;
+    let open_area: Real = components.iter().map(|c| c.area).sum();
+    let spanning: Real = components
+        .iter()
+        .filter(|c| c.spans_x() || c.spans_y())
+        .map(|c| c.area)
+        .sum();
+    Channels {
+        probe,
+        cell: h,
+        open_fraction: open_area / box_area,
+        spanning_fraction: spanning / box_area,
+        spans_x: components.iter().any(Component::spans_x),
+        spans_y: components.iter().any(Component::spans_y),
+        components,
+    }
+}
+
+/// Marks the cells whose centres lie inside the closed polygon `ring` (even-odd rule along each
+/// row of cell centres).
+fn fill_polygon(ring: &[Vec2], h: Real, nx: usize, ny: usize, solid: &mut [bool]) {
+    let n = ring.len();
+    let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
+    for p in ring {
+        lo = lo.min(p.y);
+        hi = hi.max(p.y);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return;
+    }
+    // rows whose centre y = (j + 1/2) h lies in [lo, hi]
+    let j0 = ((lo / h - 0.5).ceil().max(0.0)) as usize;
+    let j1 = ((hi / h - 0.5).floor().min(ny as Real - 1.0)).max(-1.0);
+    if j1 < 0.0 {
+        return;
+    }
+    let mut xs = Vec::new();
+    for j in j0..=j1 as usize {
+        let y = (j as Real + 0.5) * h;
+        xs.clear();
+        for s in 0..n {
+            let (a, b) = (ring[s], ring[(s + 1) % n]);
+            // half-open in y, so that a vertex on the row counts once
+            if (a.y <= y) != (b.y <= y) {
+                xs.push(a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x));
+            }
+        }
+        xs.sort_by(Real::total_cmp);
+        for pair in xs.chunks_exact(2) {
+            // cells whose centre x = (i + 1/2) h lies in [pair[0], pair[1]]
+            let i0 = (pair[0] / h - 0.5).ceil().max(0.0) as usize;
+            let i1 = (pair[1] / h - 0.5).floor().min(nx as Real - 1.0);
+            if i1 < 0.0 {
+                continue;
+            }
+            for i in i0..=i1 as usize {
+                solid[j * nx + i] = true;
+            }
+        }
+    }
+}
+
+/// Squared distance, in cells, from every cell to the nearest solid cell (infinite when there is
+/// none): the exact transform, one 1D lower-envelope pass along rows, then along columns.
+fn distance2(solid: &[bool], nx: usize, ny: usize) -> Vec<Real> {
+    const FAR: Real = 1e20;
+    let mut g: Vec<Real> = solid.iter().map(|&s| if s { 0.0 } else { FAR }).collect();
+    let mut f = Vec::new();
+    let mut out = Vec::new();
+    // rows
+    for j in 0..ny {
+        f.clear();
+        f.extend_from_slice(&g[j * nx..(j + 1) * nx]);
+        lower_envelope(&f, &mut out);
+        g[j * nx..(j + 1) * nx].copy_from_slice(&out);
+    }
+    // columns
+    for i in 0..nx {
+        f.clear();
+        f.extend((0..ny).map(|j| g[j * nx + i]));
+        lower_envelope(&f, &mut out);
+        for (j, v) in out.iter().enumerate() {
+            g[j * nx + i] = *v;
+        }
+    }
+    g.iter()
+        .map(|&d| if d >= FAR { Real::INFINITY } else { d })
+        .collect()
+}
+
+/// `out[q] = min_p (q - p)^2 + f[p]` (Felzenszwalb-Huttenlocher), with `f` large where there
+/// is nothing.
+fn lower_envelope(f: &[Real], out: &mut Vec<Real>) {
+    let n = f.len();
+    out.clear();
+    out.resize(n, 0.0);
+    let mut v = vec![0usize; n];
+    let mut z = vec![0.0 as Real; n + 1];
+    let mut k = 0usize;
+    z[0] = Real::NEG_INFINITY;
+    z[1] = Real::INFINITY;
+    let sq = |x: usize| (x * x) as Real;
+    for q in 1..n {
+        loop {
+            let p = v[k];
+            let s = ((f[q] + sq(q)) - (f[p] + sq(p))) / (2.0 * (q as Real - p as Real));
+            if s <= z[k] && k > 0 {
+                k -= 1;
+            } else {
+                k += 1;
+                v[k] = q;
+                z[k] = s;
+                z[k + 1] = Real::INFINITY;
+                break;
+            }
+        }
+    }
+    let mut k = 0usize;
+    for (q, o) in out.iter_mut().enumerate() {
+        while z[k + 1] < q as Real {
+            k += 1;
+        }
+        let p = v[k];
+        let d = q as Real - p as Real;
+        *o = d * d + f[p];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The transform equals brute force on random masks.
+    #[test]
+    fn distance_transform_is_exact() {
+        use rand::{RngExt, SeedableRng};
+        let mut g = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+        for (nx, ny, p) in [
+            (17usize, 9usize, 0.1),
+            (30, 31, 0.02),
+            (5, 40, 0.3),
+            (8, 8, 0.0),
+        ] {
+            let solid: Vec<bool> = (0..nx * ny).map(|_| g.random::<f64>() < p).collect();
+            let d = distance2(&solid, nx, ny);
+            for (c, &got) in d.iter().enumerate() {
+                let (i, j) = ((c % nx) as i64, (c / nx) as i64);
+                let want = (0..nx * ny)
+                    .filter(|&s| solid[s])
+                    .map(|s| {
+                        let (a, b) = ((s % nx) as i64 - i, (s / nx) as i64 - j);
+                        (a * a + b * b) as Real
+                    })
+                    .fold(Real::INFINITY, Real::min);
+                // integers in floating point: exact
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "{nx}x{ny} cell {c}: {got} against {want}"
+                );
+            }
+        }
+    }
+}

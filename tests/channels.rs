@@ -1,0 +1,143 @@
+//! The open-channel analysis on constructed geometries with known answers: a straight channel
+//! open or closed by its width against the probe, a lattice of blocks with one wide gap, and a
+//! sweep that does not ask for the analysis running none.
+
+use softgrain::channels::analyse;
+use softgrain::{Packing, Real, Vec2};
+
+/// A rectangle `[x0, x1] x [y0, y1]` as a counter-clockwise ring of `4 m` points.
+fn rect(x0: Real, y0: Real, x1: Real, y1: Real, m: usize) -> Vec<Vec2> {
+    let mut v = Vec::new();
+    let t = |k: usize| k as Real / m as Real;
+    for k in 0..m {
+        v.push(Vec2::new(x0 + (x1 - x0) * t(k), y0));
+    }
+    for k in 0..m {
+        v.push(Vec2::new(x1, y0 + (y1 - y0) * t(k)));
+    }
+    for k in 0..m {
+        v.push(Vec2::new(x1 - (x1 - x0) * t(k), y1));
+    }
+    for k in 0..m {
+        v.push(Vec2::new(x0, y1 - (y1 - y0) * t(k)));
+    }
+    v
+}
+
+/// Two blocks that fill the box but for a horizontal channel of width `c` from wall to wall:
+/// a probe passes exactly when `c >= d_c + w` (clear of both blocks' thickened surfaces).
+#[test]
+fn a_straight_channel_is_open_exactly_when_the_probe_fits() {
+    let (l, dc, w) = (4.0, 0.1, 0.06);
+    let need = dc + w;
+    for (c, open) in [
+        (need * 1.15, true),
+        (need * 0.85, false),
+        (0.5, true),
+        (0.01, false),
+    ] {
+        let y0 = 0.5 * (l - c);
+        let mut pos = rect(0.0, 0.0, l, y0, 40);
+        pos.extend(rect(0.0, y0 + c, l, l, 40));
+        let pack = Packing::from_positions(160, l, pos);
+        let ch = analyse(&pack, dc, w);
+        assert!(ch.cell <= 0.25 * 0.5 * need + 1e-12);
+        assert_eq!(ch.spans_x, open, "channel {c}: {ch:?}");
+        assert!(!ch.spans_y, "channel {c}");
+        if open {
+            assert_eq!(ch.components.len(), 1, "channel {c}");
+            // the open band is c - (d_c + w) wide, to a cell
+            let want = (c - need) * l / (l * l);
+            assert!(
+                (ch.open_fraction - want).abs() <= 2.0 * ch.cell / l,
+                "{c}: {} {want}",
+                ch.open_fraction
+            );
+            assert_eq!(ch.spanning_fraction, ch.open_fraction);
+            assert_eq!(ch.components[0].spans(), "x");
+        } else {
+            assert_eq!(ch.open_fraction, 0.0, "channel {c}");
+            assert!(ch.components.is_empty());
+        }
+    }
+}
+
+/// A 3 x 3 lattice of blocks with narrow gaps (closed to the probe) but one wide vertical gap:
+/// the only open path joins the bottom and top walls.
+#[test]
+fn a_lattice_with_one_wide_gap_spans_only_along_it() {
+    let (l, dc, w) = (6.0, 0.1, 0.05);
+    let narrow = 0.5 * (dc + w);
+    let wide = 3.0 * (dc + w);
+    // column edges: blocks 0 | narrow | 1 | wide | 2
+    let side = (l - narrow - wide) / 3.0;
+    let xs = [
+        (0.0, side),
+        (side + narrow, 2.0 * side + narrow),
+        (2.0 * side + narrow + wide, l),
+    ];
+    let hs = (l - 2.0 * narrow) / 3.0;
+    let ys = [
+        (0.0, hs),
+        (hs + narrow, 2.0 * hs + narrow),
+        (2.0 * hs + 2.0 * narrow, l),
+    ];
+    let mut pos = Vec::new();
+    for &(x0, x1) in &xs {
+        for &(y0, y1) in &ys {
+            pos.extend(rect(x0, y0, x1, y1, 24));
+        }
+    }
+    let pack = Packing::from_positions(96, l, pos);
+    let ch = analyse(&pack, dc, w);
+    assert!(ch.spans_y && !ch.spans_x, "{ch:?}");
+    assert_eq!(ch.components.len(), 1);
+    let want = (wide - (dc + w)) * l / (l * l);
+    assert!(
+        (ch.open_fraction - want).abs() <= 2.0 * ch.cell / l,
+        "{} {want}",
+        ch.open_fraction
+    );
+    // a probe wider than the wide gap finds nothing
+    let ch = analyse(&pack, dc, wide);
+    assert!(ch.components.is_empty() && !ch.spans_y);
+}
+
+/// The analysis runs once per record where `record.channels` asks for it and never otherwise;
+/// its columns are null when it did not run.
+#[test]
+fn the_analysis_runs_only_when_asked() {
+    use softgrain::channels::analyses_on_this_thread;
+    use softgrain::io::tables::steps_table;
+    let plan = softgrain::sweep::Plan::from_str(
+        r#"
+name = "ch"
+seed = 2
+[scene]
+n_membranes = 6
+n_points = 24
+box = 8.0
+[protocol]
+p_l0 = [0, 10, 20]
+"#,
+        std::path::Path::new("ch.toml"),
+    )
+    .unwrap();
+    let job = &plan.replicas[0];
+    let mut record = softgrain::params::RecordParams::default();
+    let before = analyses_on_this_thread();
+    let off = softgrain::runner::simulate(job, "ch", &record);
+    assert_eq!(analyses_on_this_thread(), before);
+    assert!(steps_table(&off).pore_probe.iter().all(|p| p.is_none()));
+    record.channels = true;
+    let on = softgrain::runner::simulate(job, "ch", &record);
+    assert_eq!(analyses_on_this_thread(), before + on.records.len() as u64);
+    let st = steps_table(&on);
+    assert!(st.pore_probe.iter().all(|p| *p == Some(0.05)));
+    // dilute at P*l0 = 0: the pore space spans both ways
+    assert_eq!(st.pore_spans[0].as_ref().map(|c| c.0.as_str()), Some("xy"));
+    // the analysis changes no other column
+    let (a, b) = (steps_table(&off), steps_table(&on));
+    assert_eq!(a.f_wall, b.f_wall);
+    assert_eq!(a.porosity, b.porosity);
+}
