@@ -56,6 +56,9 @@ impl Component {
 pub struct Channels {
     /// Probe diameter w.
     pub probe: Real,
+    /// Fraction of the contacts that count as open (see [`open_contact_fraction`]; `None`
+    /// without contacts or before it is set).
+    pub open_contacts: Option<Real>,
     /// Grid spacing h used.
     pub cell: Real,
     /// Open area (where a probe's centre can be) over the box area.
@@ -68,6 +71,17 @@ pub struct Channels {
     pub spans_y: bool,
     /// Every open component, largest first (ties in grid order).
     pub components: Vec<Component>,
+}
+
+/// The fraction of `forces` (contact force magnitudes) below `threshold` times their mean: the
+/// open contacts of the force-based view (`None` without contacts).
+pub fn open_contact_fraction(forces: &[Real], threshold: Real) -> Option<Real> {
+    if forces.is_empty() {
+        return None;
+    }
+    let mean = forces.iter().sum::<Real>() / forces.len() as Real;
+    let open = forces.iter().filter(|&&f| f < threshold * mean).count();
+    Some(open as Real / forces.len() as Real)
 }
 
 /// Every [`Component::spans`] value.
@@ -160,6 +174,7 @@ pub fn analyse(pack: &Packing, dc: Real, probe: Real) -> Channels {
         .sum();
     Channels {
         probe,
+        open_contacts: None,
         cell: h,
         open_fraction: open_area / box_area,
         spanning_fraction: spanning / box_area,

@@ -177,18 +177,18 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
     let mut last: Option<(u32, f64, Vec<crate::Vec2>)> = None;
     let summary = run_replica(&job.scene, &job.protocol, &job.relax, |rec, pack| {
         let mut rec = rec.clone();
+        if record.channels {
+            let mut ch =
+                crate::channels::analyse(pack, job.scene.dc(), record.channel_probe * job.scene.r0);
+            let forces: Vec<f64> = rec.obs.contacts.iter().map(|c| c.f).collect();
+            ch.open_contacts = crate::channels::open_contact_fraction(&forces, record.open_force);
+            rec.channels = Some(ch);
+        }
         if !record.contacts {
             rec.obs.contacts.clear();
         }
         if !record.membranes {
             rec.obs.membranes.clear();
-        }
-        if record.channels {
-            rec.channels = Some(crate::channels::analyse(
-                pack,
-                job.scene.dc(),
-                record.channel_probe * job.scene.r0,
-            ));
         }
         if job.snapshots {
             if rec.step % every == 0 {

@@ -136,8 +136,25 @@ p_l0 = [0, 10, 20]
     assert!(st.pore_probe.iter().all(|p| *p == Some(0.05)));
     // dilute at P*l0 = 0: the pore space spans both ways
     assert_eq!(st.pore_spans[0].as_ref().map(|c| c.0.as_str()), Some("xy"));
+    // open contacts: at P*l0 = 0 there are none to count; later a fraction in [0, 1)
+    assert_eq!(st.open_contact_fraction[0], None);
+    for (n, f) in st.n_contacts.iter().zip(&st.open_contact_fraction) {
+        assert_eq!(f.is_some(), *n > 0);
+        assert!(f.is_none_or(|f| (0.0..1.0).contains(&f)));
+    }
     // the analysis changes no other column
     let (a, b) = (steps_table(&off), steps_table(&on));
     assert_eq!(a.f_wall, b.f_wall);
     assert_eq!(a.porosity, b.porosity);
+}
+
+/// The force-based view's fraction: contacts below the threshold times the mean force.
+#[test]
+fn open_contacts_are_those_below_the_threshold() {
+    use softgrain::channels::open_contact_fraction;
+    assert_eq!(open_contact_fraction(&[], 0.1), None);
+    // mean 5/6: below 1/12 are 0.0 and 0.05, below 5/6 also 0.1
+    let f = [0.0, 0.05, 0.1, 1.0, 1.85, 2.0];
+    assert_eq!(open_contact_fraction(&f, 0.1), Some(2.0 / 6.0));
+    assert_eq!(open_contact_fraction(&f, 1.0), Some(3.0 / 6.0));
 }

@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "2ebd341f94c29580");
+    assert_eq!(p.hash, "728bb9f5a5d30f95");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))

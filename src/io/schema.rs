@@ -569,6 +569,8 @@ crate::table! {
         pore_components: Option<i32> = "count",
         /// Which pairs of opposite walls an open component joins: none, x, y or xy.
         pore_spans: Option<Cat> = "category" in crate::channels::SPANS,
+        /// Fraction of the contacts carrying less than record.open_force times the mean contact force (null without contacts or without the analysis).
+        open_contact_fraction: Option<f64> = "1",
         /// Total normal wall force F_w (sum of the four walls).
         f_wall: f64 = "F",
         /// Normal force on the wall x = 0.
@@ -1063,6 +1065,7 @@ mod tests {
             pore_spanning_fraction: None,
             pore_components: None,
             pore_spans: None,
+            open_contact_fraction: None,
             f_wall: 2.0,
             f_wall_left: 0.5,
             f_wall_right: 0.5,

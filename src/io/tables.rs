@@ -78,6 +78,7 @@ impl StepsRow {
             pore_open_fraction: r.channels.as_ref().map(|c| c.open_fraction),
             pore_spanning_fraction: r.channels.as_ref().map(|c| c.spanning_fraction),
             pore_components: r.channels.as_ref().map(|c| c.components.len() as i32),
+            open_contact_fraction: r.channels.as_ref().and_then(|c| c.open_contacts),
             pore_spans: r.channels.as_ref().map(|c| {
                 Cat::from(match (c.spans_x, c.spans_y) {
                     (false, false) => "none",

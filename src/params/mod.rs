@@ -340,6 +340,9 @@ pub struct RecordParams {
     pub channels: bool,
     /// Probe diameter w of that analysis, in r0 (`record.channel_probe`).
     pub channel_probe: Real,
+    /// Contacts below this fraction of the record's mean contact force count as open
+    /// (`record.open_force`).
+    pub open_force: Real,
 }
 
 impl Default for RecordParams {
@@ -351,6 +354,7 @@ impl Default for RecordParams {
             snapshot_seeds: None,
             channels: false,
             channel_probe: 0.05,
+            open_force: 0.05,
         }
     }
 }

@@ -694,6 +694,16 @@ pub static RECORD: &[Key<RecordParams>] = &[
         false,
         "Probe diameter w of the channel analysis (a solute's size): open where w fits between membranes thickened by d_c/2."
     ),
+    key!(
+        Record,
+        "open_force",
+        open_force,
+        positive(1.0),
+        "1",
+        NOT_AN_AXIS,
+        false,
+        "Channel analysis: a contact carrying less than this fraction of the record's mean contact force counts as open (steps open_contact_fraction)."
+    ),
 ];
 
 impl<T: 'static> Key<T> {
