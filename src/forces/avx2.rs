@@ -374,6 +374,41 @@ fn checked_positions(len: usize, top: u32, pos: &[Vec2], scratch: usize) -> *con
     flat(pos).as_ptr()
 }
 
+/// The common end of both selection passes: of 4 pairs or terms in the lanes `[p0, p2, p1, p3]`
+/// (`v = [dx, dy, r2, t]`), those in range (`0 < r2 < dc2`) stored at `m..` of `cs` in pair
+/// order, with their block indices `k + p`, by one table permutation; returns how many.
+///
+/// # Safety
+/// AVX2 is present, and `m + 4` is within the scratch (`m <= k`, `k + 4 <=` the block length).
+#[inline(always)]
+unsafe fn keep_in_range(
+    cs: &mut ContactScratch,
+    m: usize,
+    k: usize,
+    dc2v: __m256d,
+    v: [__m256d; 4],
+) -> usize {
+    // SAFETY: as the function's contract says
+    unsafe {
+        let r2 = v[2];
+        let ok = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_LT_OQ>(r2, dc2v),
+            _mm256_cmp_pd::<_CMP_GT_OQ>(r2, _mm256_setzero_pd()),
+        );
+        let lanes = _mm256_movemask_pd(ok) as usize;
+        let perm = _mm256_loadu_si256(PERM[lanes].as_ptr() as *const __m256i);
+        let mv = |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm));
+        _mm256_storeu_pd(cs.dx.as_mut_ptr().add(m), mv(v[0]));
+        _mm256_storeu_pd(cs.dy.as_mut_ptr().add(m), mv(v[1]));
+        _mm256_storeu_pd(cs.r2.as_mut_ptr().add(m), mv(r2));
+        _mm256_storeu_pd(cs.t.as_mut_ptr().add(m), mv(v[3]));
+        let sel = _mm_loadu_si128(SEL[PAIR_MASK[lanes]].as_ptr() as *const __m128i);
+        let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), sel);
+        _mm_storeu_si128(cs.idx.as_mut_ptr().add(m) as *mut __m128i, idx);
+        lanes.count_ones() as usize
+    }
+}
+
 /// Friction `zero`'s contacts of `terms` with the selection in AVX2 intrinsics
 /// ([`select_zero`]: the same values in the same order as the portable selection, so the same
 /// bits); the force factors and the accumulation are the portable code, compiled for AVX2.
@@ -445,22 +480,7 @@ pub(super) fn select_zero(
             let dx = _mm256_sub_pd(ax, _mm256_add_pd(px, _mm256_mul_pd(ex, t)));
             let dy = _mm256_sub_pd(ay, _mm256_add_pd(py, _mm256_mul_pd(ey, t)));
             let r2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
-            let ok = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_LT_OQ>(r2, dc2v),
-                _mm256_cmp_pd::<_CMP_GT_OQ>(r2, zero),
-            );
-            let lanes = _mm256_movemask_pd(ok) as usize;
-            let perm = _mm256_loadu_si256(PERM[lanes].as_ptr() as *const __m256i);
-            let mv =
-                |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm));
-            _mm256_storeu_pd(cs.dx.as_mut_ptr().add(m), mv(dx));
-            _mm256_storeu_pd(cs.dy.as_mut_ptr().add(m), mv(dy));
-            _mm256_storeu_pd(cs.r2.as_mut_ptr().add(m), mv(r2));
-            _mm256_storeu_pd(cs.t.as_mut_ptr().add(m), mv(t));
-            let sel = _mm_loadu_si128(SEL[PAIR_MASK[lanes]].as_ptr() as *const __m128i);
-            let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), sel);
-            _mm_storeu_si128(cs.idx.as_mut_ptr().add(m) as *mut __m128i, idx);
-            m += lanes.count_ones() as usize;
+            m += keep_in_range(cs, m, k, dc2v, [dx, dy, r2, t]);
         }
         k += 4;
     }
@@ -523,21 +543,8 @@ pub(super) fn select_high(
             let r2 = _mm256_hadd_pd(_mm256_mul_pd(d01, d01), _mm256_mul_pd(d23, d23));
             let dx = _mm256_unpacklo_pd(d01, d23);
             let dy = _mm256_unpackhi_pd(d01, d23);
-            let ok = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_LT_OQ>(r2, dc2v),
-                _mm256_cmp_pd::<_CMP_GT_OQ>(r2, zero),
-            );
-            let lanes = _mm256_movemask_pd(ok) as usize;
-            let perm = _mm256_loadu_si256(PERM[lanes].as_ptr() as *const __m256i);
-            let mv =
-                |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), perm));
-            _mm256_storeu_pd(cs.r2.as_mut_ptr().add(m), mv(r2));
-            _mm256_storeu_pd(cs.dx.as_mut_ptr().add(m), mv(dx));
-            _mm256_storeu_pd(cs.dy.as_mut_ptr().add(m), mv(dy));
-            let sel = _mm_loadu_si128(SEL[PAIR_MASK[lanes]].as_ptr() as *const __m128i);
-            let idx = _mm_add_epi32(_mm_set1_epi32(k as i32), sel);
-            _mm_storeu_si128(cs.idx.as_mut_ptr().add(m) as *mut __m128i, idx);
-            m += lanes.count_ones() as usize;
+            // (t is not used by friction high: its scratch is overwritten unread)
+            m += keep_in_range(cs, m, k, dc2v, [dx, dy, r2, zero]);
         }
         k += 4;
     }
