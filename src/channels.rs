@@ -42,12 +42,7 @@ impl Component {
     }
     /// `none`, `x`, `y` or `xy`.
     pub fn spans(&self) -> &'static str {
-        match (self.spans_x(), self.spans_y()) {
-            (false, false) => "none",
-            (true, false) => "x",
-            (false, true) => "y",
-            (true, true) => "xy",
-        }
+        spans_name(self.spans_x(), self.spans_y())
     }
 }
 
@@ -69,8 +64,35 @@ pub struct Channels {
     pub spans_x: bool,
     /// Some component touches both y walls.
     pub spans_y: bool,
+    /// Open area of the components that span x or y once the gaps of the open contacts are
+    /// passable (the joint view of pores and open contacts), over the box area.
+    pub joint_spanning_fraction: Real,
+    /// In the joint view, some component touches both x walls.
+    pub joint_spans_x: bool,
+    /// In the joint view, some component touches both y walls.
+    pub joint_spans_y: bool,
     /// Every open component, largest first (ties in grid order).
     pub components: Vec<Component>,
+}
+
+impl Channels {
+    /// `none`, `x`, `y` or `xy`: the directions the pore space spans.
+    pub fn spans(&self) -> &'static str {
+        spans_name(self.spans_x, self.spans_y)
+    }
+    /// `none`, `x`, `y` or `xy`: the directions the joint view spans.
+    pub fn joint_spans(&self) -> &'static str {
+        spans_name(self.joint_spans_x, self.joint_spans_y)
+    }
+}
+
+fn spans_name(x: bool, y: bool) -> &'static str {
+    match (x, y) {
+        (false, false) => "none",
+        (true, false) => "x",
+        (false, true) => "y",
+        (true, true) => "xy",
+    }
 }
 
 /// The fraction of `forces` (contact force magnitudes) below `threshold` times their mean: the
@@ -82,6 +104,20 @@ pub fn open_contact_fraction(forces: &[Real], threshold: Real) -> Option<Real> {
     let mean = forces.iter().sum::<Real>() / forces.len() as Real;
     let open = forces.iter().filter(|&&f| f < threshold * mean).count();
     Some(open as Real / forces.len() as Real)
+}
+
+/// The pairs `(i, j)` of `contacts` (pair and force magnitude) whose force is below
+/// `threshold` times the mean: the open contacts of [`open_contact_fraction`].
+pub fn open_pairs(contacts: &[(u32, u32, Real)], threshold: Real) -> Vec<(u32, u32)> {
+    if contacts.is_empty() {
+        return Vec::new();
+    }
+    let mean = contacts.iter().map(|c| c.2).sum::<Real>() / contacts.len() as Real;
+    contacts
+        .iter()
+        .filter(|c| c.2 < threshold * mean)
+        .map(|c| (c.0, c.1))
+        .collect()
 }
 
 /// Every [`Component::spans`] value.
@@ -97,8 +133,10 @@ pub fn analyses_on_this_thread() -> u64 {
     RUNS.with(|c| c.get())
 }
 
-/// The open channels of `pack` for a probe of diameter `probe`, with contact range `dc`.
-pub fn analyse(pack: &Packing, dc: Real, probe: Real) -> Channels {
+/// The open channels of `pack` for a probe of diameter `probe`, with contact range `dc`;
+/// `open_pairs` are the membrane pairs whose contacts count as open (force below the
+/// threshold), which the joint view ([`Channels::joint_spans_x`]) lets the probe pass.
+pub fn analyse(pack: &Packing, dc: Real, probe: Real, open_pairs: &[(u32, u32)]) -> Channels {
     RUNS.with(|c| c.set(c.get() + 1));
     let (lx, ly) = pack.sides();
     let r = 0.5 * (dc + probe);
@@ -108,15 +146,84 @@ pub fn analyse(pack: &Packing, dc: Real, probe: Real) -> Channels {
     }
     let nx = ((lx / h).ceil() as usize).max(1);
     let ny = ((ly / h).ceil() as usize).max(1);
+    let grid = Grid { h, nx, ny };
     let mut solid = vec![false; nx * ny];
     for k in 0..pack.n_membranes {
-        fill_polygon(pack.membrane(k), h, nx, ny, &mut solid);
+        fill_polygon(pack.membrane(k), &grid, Window::all(&grid), &mut solid);
     }
     let d2 = distance2(&solid, nx, ny);
     // a membrane's boundary lies between its outermost cell centres and the next ones, half a
     // cell beyond on average: a cell is open when its centre is R from that boundary
     let need = (r / h + 0.5) * (r / h + 0.5);
-    let open: Vec<bool> = d2.iter().map(|&d| d >= need).collect();
+    let mut open: Vec<bool> = d2.iter().map(|&d| d >= need).collect();
+    let components = label(&open, &grid);
+    let box_area = lx * ly;
+    let open_area: Real = components.iter().map(|c| c.area).sum();
+    let spanning = spanning_area(&components);
+    // the joint view: the gaps of open contacts are passable
+    let mut gates = 0usize;
+    for &(a, b) in open_pairs {
+        gates += open_gate(pack, a as usize, b as usize, r, &grid, &solid, &mut open);
+    }
+    let joint = if gates == 0 {
+        components.clone()
+    } else {
+        label(&open, &grid)
+    };
+    Channels {
+        probe,
+        open_contacts: None,
+        cell: h,
+        open_fraction: open_area / box_area,
+        spanning_fraction: spanning / box_area,
+        spans_x: components.iter().any(Component::spans_x),
+        spans_y: components.iter().any(Component::spans_y),
+        joint_spanning_fraction: spanning_area(&joint) / box_area,
+        joint_spans_x: joint.iter().any(Component::spans_x),
+        joint_spans_y: joint.iter().any(Component::spans_y),
+        components,
+    }
+}
+
+/// The cell grid of one analysis: cell (i, j) has its centre at ((i + 1/2) h, (j + 1/2) h).
+struct Grid {
+    h: Real,
+    nx: usize,
+    ny: usize,
+}
+
+/// A rectangle of cells `[i0, i0 + nx) x [j0, j0 + ny)` of a [`Grid`], with masks of its own.
+#[derive(Clone, Copy)]
+struct Window {
+    i0: usize,
+    j0: usize,
+    nx: usize,
+    ny: usize,
+}
+
+impl Window {
+    fn all(g: &Grid) -> Window {
+        Window {
+            i0: 0,
+            j0: 0,
+            nx: g.nx,
+            ny: g.ny,
+        }
+    }
+}
+
+/// Area of the components that span x or y.
+fn spanning_area(components: &[Component]) -> Real {
+    components
+        .iter()
+        .filter(|c| c.spans_x() || c.spans_y())
+        .map(|c| c.area)
+        .sum()
+}
+
+/// The 4-connected components of `open`, largest first (ties in grid order).
+fn label(open: &[bool], g: &Grid) -> Vec<Component> {
+    let (nx, ny, h) = (g.nx, g.ny, g.h);
     let mut label = vec![u32::MAX; nx * ny];
     let mut components: Vec<(usize, Component)> = Vec::new();
     let mut stack = Vec::new();
@@ -164,29 +271,75 @@ pub fn analyse(pack: &Packing, dc: Real, probe: Real) -> Channels {
         ));
     }
     components.sort_by(|a, b| b.1.area.total_cmp(&a.1.area).then(a.0.cmp(&b.0)));
-    let components: Vec<Component> = components.into_iter().map(|c| c.1).collect();
-    let box_area = lx * ly;
-    let open_area: Real = components.iter().map(|c| c.area).sum();
-    let spanning: Real = components
-        .iter()
-        .filter(|c| c.spans_x() || c.spans_y())
-        .map(|c| c.area)
-        .sum();
-    Channels {
-        probe,
-        open_contacts: None,
-        cell: h,
-        open_fraction: open_area / box_area,
-        spanning_fraction: spanning / box_area,
-        spans_x: components.iter().any(Component::spans_x),
-        spans_y: components.iter().any(Component::spans_y),
-        components,
+    components.into_iter().map(|c| c.1).collect()
+}
+
+/// Opens the gap of the contact between membranes `a` and `b`: every cell outside all
+/// membranes that is closer than `R` plus a cell to both of them (the thin gap of the contact
+/// and its mouths, up to where the pore space proper begins, so that the two overlap). Each
+/// membrane's distance is an exact transform of its own mask in the window of the pair's
+/// bounding box widened by `R` and two cells. Returns the cells it opened.
+fn open_gate(
+    pack: &Packing,
+    a: usize,
+    b: usize,
+    r: Real,
+    g: &Grid,
+    solid: &[bool],
+    open: &mut [bool],
+) -> usize {
+    if a >= pack.n_membranes || b >= pack.n_membranes || a == b {
+        return 0;
     }
+    let (ra, rb) = (pack.membrane(a), pack.membrane(b));
+    let (mut lo, mut hi) = (Vec2::new(Real::INFINITY, Real::INFINITY), Vec2::new(Real::NEG_INFINITY, Real::NEG_INFINITY));
+    for p in ra.iter().chain(rb) {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    if !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite()) {
+        return 0;
+    }
+    let pad = r + 2.0 * g.h;
+    let cell = |v: Real, n: usize| ((v / g.h).floor().max(0.0) as usize).min(n);
+    let (i0, i1) = (cell(lo.x - pad, g.nx), cell(hi.x + pad, g.nx - 1) + 1);
+    let (j0, j1) = (cell(lo.y - pad, g.ny), cell(hi.y + pad, g.ny - 1) + 1);
+    if i0 >= i1 || j0 >= j1 {
+        return 0;
+    }
+    let w = Window {
+        i0,
+        j0,
+        nx: i1 - i0,
+        ny: j1 - j0,
+    };
+    let dist = |ring: &[Vec2]| {
+        let mut m = vec![false; w.nx * w.ny];
+        fill_polygon(ring, g, w, &mut m);
+        distance2(&m, w.nx, w.ny)
+    };
+    let (da, db) = (dist(ra), dist(rb));
+    let near = (r / g.h + 1.5) * (r / g.h + 1.5);
+    let mut opened = 0;
+    for j in 0..w.ny {
+        for i in 0..w.nx {
+            let c = (j + w.j0) * g.nx + i + w.i0;
+            let k = j * w.nx + i;
+            if !solid[c] && !open[c] && da[k] < near && db[k] < near {
+                open[c] = true;
+                opened += 1;
+            }
+        }
+    }
+    opened
 }
 
 /// Marks the cells whose centres lie inside the closed polygon `ring` (even-odd rule along each
 /// row of cell centres).
-fn fill_polygon(ring: &[Vec2], h: Real, nx: usize, ny: usize, solid: &mut [bool]) {
+/// `solid` is the mask of window `w` of grid `g`.
+fn fill_polygon(ring: &[Vec2], g: &Grid, w: Window, solid: &mut [bool]) {
+    let h = g.h;
+    let (nx, ny) = (w.i0 + w.nx, w.j0 + w.ny);
     let n = ring.len();
     let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
     for p in ring {
@@ -197,9 +350,9 @@ fn fill_polygon(ring: &[Vec2], h: Real, nx: usize, ny: usize, solid: &mut [bool]
         return;
     }
     // rows whose centre y = (j + 1/2) h lies in [lo, hi]
-    let j0 = ((lo / h - 0.5).ceil().max(0.0)) as usize;
+    let j0 = ((lo / h - 0.5).ceil().max(w.j0 as Real)) as usize;
     let j1 = ((hi / h - 0.5).floor().min(ny as Real - 1.0)).max(-1.0);
-    if j1 < 0.0 {
+    if j1 < w.j0 as Real {
         return;
     }
     let mut xs = Vec::new();
@@ -216,13 +369,13 @@ fn fill_polygon(ring: &[Vec2], h: Real, nx: usize, ny: usize, solid: &mut [bool]
         xs.sort_by(Real::total_cmp);
         for pair in xs.chunks_exact(2) {
             // cells whose centre x = (i + 1/2) h lies in [pair[0], pair[1]]
-            let i0 = (pair[0] / h - 0.5).ceil().max(0.0) as usize;
+            let i0 = (pair[0] / h - 0.5).ceil().max(w.i0 as Real) as usize;
             let i1 = (pair[1] / h - 0.5).floor().min(nx as Real - 1.0);
-            if i1 < 0.0 {
+            if i1 < w.i0 as Real {
                 continue;
             }
             for i in i0..=i1 as usize {
-                solid[j * nx + i] = true;
+                solid[(j - w.j0) * w.nx + i - w.i0] = true;
             }
         }
     }

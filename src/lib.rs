@@ -62,4 +62,4 @@ pub use relax::{Method, RelaxParams, StopReason};
 pub use spec::SpecError;
 
 /// Version of the physics: bump by hand whenever results of a replica would change.
-pub const PHYSICS_VERSION: u32 = 7;
+pub const PHYSICS_VERSION: u32 = 8;

@@ -7,7 +7,7 @@
 
 use crate::forces::{ForceField, inflation_net_force};
 use crate::math::{Real, Vec2, polygon_area, polygon_centroid, polygon_perimeter};
-use crate::model::{Packing, PressureLaw, SceneParams};
+use crate::model::{Friction, Packing, PressureLaw, SceneParams};
 use crate::theory;
 use serde::Serialize;
 
@@ -30,6 +30,9 @@ pub struct MembraneObs {
     pub n_contacts: u32,
     /// Walls it touches (0-4).
     pub n_wall_contacts: u32,
+    /// Its surface is frictional (friction `high`: all; `zero`: none; `mixed`: the seeded
+    /// fraction).
+    pub frictional: bool,
     /// Predicted mean contact force F_a = |f(P, r_i)| / Z, r_i = sqrt(a_i / pi) (None when Z = 0).
     pub f_a: Option<Real>,
 }
@@ -53,6 +56,8 @@ pub struct ContactObs {
     pub f_tangential: Real,
     /// Active contact terms (point pairs for `high`, point-polygon terms for `zero`).
     pub terms: u32,
+    /// The contact used law `high` (both membranes frictional), else law `zero`.
+    pub high: bool,
 }
 
 /// Everything measured on one state.
@@ -138,8 +143,12 @@ pub fn observe(
             cy: c.y,
             n_contacts: 0,
             n_wall_contacts: touch.iter().filter(|&&t| t).count() as u32,
+            frictional: false,
             f_a: None,
         });
+    }
+    for (m, f) in membranes.iter_mut().zip(frictional_flags(scene, ff, nm)) {
+        m.frictional = f;
     }
     let mut contacts = Vec::new();
     for ((i, j), pf) in ff.pair_forces(&pack.pos) {
@@ -161,6 +170,7 @@ pub fn observe(
             f_normal: -pf.force.dot(nhat),
             f_tangential: nhat.cross(pf.force),
             terms: pf.terms,
+            high: ff.pair_is_high(i as usize, j as usize),
         });
     }
     let z = 2.0 * contacts.len() as Real / nm as Real;
@@ -206,6 +216,19 @@ pub fn observe(
         stretch_max,
         membranes,
         contacts,
+    }
+}
+
+/// The contact laws, as named in the contacts table: index 0 for law `high`, 1 for `zero`.
+pub const LAWS: &[&str] = &["high", "zero"];
+
+/// Per-membrane friction flags of the force field's scene.
+fn frictional_flags(scene: &SceneParams, ff: &ForceField, nm: usize) -> Vec<bool> {
+    match scene.friction {
+        Friction::Mixed => (0..nm)
+            .map(|k| ff.frictional().get(k).copied().unwrap_or(false))
+            .collect(),
+        f => vec![f == Friction::High; nm],
     }
 }
 

@@ -254,6 +254,15 @@ impl Runner<'_> {
     }
 }
 
+/// The force field of `scene` (with its frictional membranes under friction `mixed`).
+pub fn scene_force_field(scene: &SceneParams, fp: ForceParams, skin: Real) -> ForceField {
+    let mut ff = ForceField::new(fp, skin);
+    if scene.friction == crate::params::Friction::Mixed {
+        ff.set_frictional(scene.frictional_membranes());
+    }
+    ff
+}
+
 /// One quasi-static step from a given state: relaxes `pack` at `p_l0` exactly as a replica's
 /// step does (force field, tolerance scale, topology check) and measures it. For studies that
 /// restart several relaxers from one shared state (`softgrain accuracy`); `pack` is left
@@ -270,7 +279,8 @@ pub fn relax_from(
         scene,
         rp,
         pack: pack.clone(),
-        ff: ForceField::new(
+        ff: scene_force_field(
+            scene,
             ForceParams {
                 box_shear: pack.box_shear,
                 ..ForceParams::new(scene, p_l0)
@@ -317,7 +327,7 @@ pub fn run_replica(
         scene,
         rp,
         pack,
-        ff: ForceField::new(fp, rp.skin * scene.dc()),
+        ff: scene_force_field(scene, fp, rp.skin * scene.dc()),
         dt_md,
         gamma: damping_rate(rp, scene.mass, scene.k_max()),
         total_steps: 0,

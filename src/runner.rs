@@ -178,9 +178,16 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
     let summary = run_replica(&job.scene, &job.protocol, &job.relax, |rec, pack| {
         let mut rec = rec.clone();
         if record.channels {
-            let mut ch =
-                crate::channels::analyse(pack, job.scene.dc(), record.channel_probe * job.scene.r0);
             let forces: Vec<f64> = rec.obs.contacts.iter().map(|c| c.f).collect();
+            let pairs: Vec<(u32, u32, f64)> =
+                rec.obs.contacts.iter().map(|c| (c.i, c.j, c.f)).collect();
+            let open = crate::channels::open_pairs(&pairs, record.open_force);
+            let mut ch = crate::channels::analyse(
+                pack,
+                job.scene.dc(),
+                record.channel_probe * job.scene.r0,
+                &open,
+            );
             ch.open_contacts = crate::channels::open_contact_fraction(&forces, record.open_force);
             rec.channels = Some(ch);
         }
@@ -249,7 +256,7 @@ const ZERO_FRICTION_COST: f64 = 2.0;
 /// their measured wall times do.
 pub fn expected_cost(j: &ReplicaJob) -> f64 {
     let friction = match j.scene.friction {
-        crate::Friction::Zero => ZERO_FRICTION_COST,
+        crate::Friction::Zero | crate::Friction::Mixed => ZERO_FRICTION_COST,
         crate::Friction::High => 1.0,
     };
     j.scene.n_total() as f64

@@ -38,7 +38,7 @@ pub enum SpecError {
         message: String,
     },
     /// A value outside its allowed range.
-    #[error("{}:{line}:{col}: '{key}': {message}", path.display())]
+    #[error("{}: '{key}': {message}", at(path, *line, *col))]
     Invalid {
         /// File.
         path: PathBuf,
@@ -187,7 +187,9 @@ pub fn apply_scenario(
         registry::SCENE,
         &raw.scene,
         &mut s.scene,
-        SceneParams::validate,
+        // each key's range here; the limits that combine keys once a sweep point's scene is
+        // complete (its axes may set the keys they combine)
+        |sc: &SceneParams| registry::validate(registry::SCENE, sc),
     )?;
     apply_section(
         pos,
@@ -206,6 +208,15 @@ pub fn apply_scenario(
         crate::params::RelaxParams::validate,
     )?;
     Ok(s)
+}
+
+/// `path:line:col`, or `path` alone for a key the file does not set (line 0).
+fn at(path: &Path, line: usize, col: usize) -> String {
+    if line == 0 {
+        path.display().to_string()
+    } else {
+        format!("{}:{line}:{col}", path.display())
+    }
 }
 
 /// Parses TOML text into `T`, mapping errors to [`SpecError::Parse`].

@@ -40,7 +40,7 @@ fn a_straight_channel_is_open_exactly_when_the_probe_fits() {
         let mut pos = rect(0.0, 0.0, l, y0, 40);
         pos.extend(rect(0.0, y0 + c, l, l, 40));
         let pack = Packing::from_positions(160, l, pos);
-        let ch = analyse(&pack, dc, w);
+        let ch = analyse(&pack, dc, w, &[]);
         assert!(ch.cell <= 0.25 * 0.5 * need + 1e-12);
         assert_eq!(ch.spans_x, open, "channel {c}: {ch:?}");
         assert!(!ch.spans_y, "channel {c}");
@@ -89,7 +89,7 @@ fn a_lattice_with_one_wide_gap_spans_only_along_it() {
         }
     }
     let pack = Packing::from_positions(96, l, pos);
-    let ch = analyse(&pack, dc, w);
+    let ch = analyse(&pack, dc, w, &[]);
     assert!(ch.spans_y && !ch.spans_x, "{ch:?}");
     assert_eq!(ch.components.len(), 1);
     let want = (wide - (dc + w)) * l / (l * l);
@@ -99,7 +99,7 @@ fn a_lattice_with_one_wide_gap_spans_only_along_it() {
         ch.open_fraction
     );
     // a probe wider than the wide gap finds nothing
-    let ch = analyse(&pack, dc, wide);
+    let ch = analyse(&pack, dc, wide, &[]);
     assert!(ch.components.is_empty() && !ch.spans_y);
 }
 
@@ -157,4 +157,55 @@ fn open_contacts_are_those_below_the_threshold() {
     let f = [0.0, 0.05, 0.1, 1.0, 1.85, 2.0];
     assert_eq!(open_contact_fraction(&f, 0.1), Some(2.0 / 6.0));
     assert_eq!(open_contact_fraction(&f, 1.0), Some(3.0 / 6.0));
+}
+
+/// The joint view on a wall of membranes across the box: a column of two blocks in contact
+/// (their gap narrower than d_c) and a third block in contact with the upper one stands
+/// between the left and right pore spaces. Geometrically nothing spans x. With the contact of
+/// blocks 0 and 1 open, the probe passes through its gap and the joint view spans x; with only
+/// the contact of 1 and 2 open (a gap that leads nowhere new) it does not; no contact of the
+/// list changes the geometric view.
+#[test]
+fn an_open_contact_lets_the_joint_view_through_its_gap() {
+    let (l, dc, w) = (4.0, 0.1, 0.05);
+    let gap = 0.5 * dc;
+    let y = 1.6;
+    // block 0 from below the floor up to y, block 1 from y + gap up past the ceiling; block 2
+    // to the right of block 1's upper part, in contact with it
+    let mut pos = rect(1.5, -0.5, 2.5, y, 30);
+    pos.extend(rect(1.5, y + gap, 2.5, l + 0.5, 30));
+    pos.extend(rect(2.5 + gap, 3.0, 3.5, l + 0.5, 30));
+    let pack = Packing::from_positions(120, l, pos);
+    let geometric = analyse(&pack, dc, w, &[]);
+    assert!(!geometric.spans_x && geometric.spans_y, "{geometric:?}");
+    assert_eq!(geometric.joint_spans(), geometric.spans());
+    assert_eq!(
+        geometric.joint_spanning_fraction,
+        geometric.spanning_fraction
+    );
+    let open01 = analyse(&pack, dc, w, &[(0, 1)]);
+    assert!(open01.joint_spans_x, "{open01:?}");
+    assert_eq!(open01.joint_spans(), "xy");
+    // the gap itself is thin: the joint spanning area exceeds the pores' by little
+    assert!(open01.joint_spanning_fraction > open01.spanning_fraction);
+    assert!(open01.joint_spanning_fraction < open01.open_fraction + 0.02);
+    let open12 = analyse(&pack, dc, w, &[(1, 2)]);
+    assert!(!open12.joint_spans_x, "{open12:?}");
+    // the geometric view is the same whatever the open contacts
+    for ch in [&open01, &open12] {
+        assert_eq!(ch.components, geometric.components);
+        assert_eq!(ch.spans(), geometric.spans());
+    }
+    // a pair not in contact, or an index out of range, opens nothing
+    let far = analyse(&pack, dc, w, &[(0, 2), (7, 9)]);
+    assert_eq!(far.joint_spans(), geometric.spans());
+}
+
+/// The pairs the joint view opens are those below the threshold.
+#[test]
+fn open_pairs_are_the_contacts_below_the_threshold() {
+    use softgrain::channels::open_pairs;
+    assert!(open_pairs(&[], 0.1).is_empty());
+    let c = [(0, 1, 0.0), (0, 2, 0.05), (1, 2, 0.1), (1, 3, 1.0), (2, 3, 1.85), (3, 4, 2.0)];
+    assert_eq!(open_pairs(&c, 0.1), vec![(0, 1), (0, 2)]);
 }

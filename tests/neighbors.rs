@@ -87,9 +87,10 @@ proptest! {
     /// Friction `zero`'s terms: built from the pairs within `d_c + l_max + skin`, they hold
     /// every point-segment and point-point term within `d_c` after any moves that leave the
     /// skin criterion unmet, however much the moves stretch the springs (no rebuild for
-    /// stretching).
+    /// stretching). With friction `mixed`'s flags (`mixed`), the pairs of two frictional
+    /// membranes within `d_c` are in the law-high pairs instead, and give no terms.
     #[test]
-    fn zero_friction_terms_keep_every_term_in_range_while_the_skin_holds(seed in 0u64..1_000_000, n_mem in 2usize..9, n in 3usize..18, frac in 0.0f64..1.2, stretch in 1.0f64..1.6) {
+    fn zero_friction_terms_keep_every_term_in_range_while_the_skin_holds(seed in 0u64..1_000_000, n_mem in 2usize..9, n in 3usize..18, frac in 0.0f64..1.2, stretch in 1.0f64..1.6, mixed: bool) {
         use softgrain::forces::terms::{RingIndex, point_term, segment_term};
         let pos = config(seed, n_mem, n, 5.0, false);
         let (dc, skin) = (0.3, 0.15);
@@ -97,7 +98,9 @@ proptest! {
         let lmax = (0..pos.len()).map(|i| (pos[ri.next(i)] - pos[i]).norm()).fold(0.0, Real::max);
         let mut nl = NeighborList::new();
         nl.build(&pos, n, dc + lmax, skin, lmax);
-        nl.build_terms(&pos, n, dc + skin);
+        let flags: Vec<bool> = (0..n_mem).map(|k| mixed && (seed >> k) & 1 == 1).collect();
+        nl.build_terms(&pos, n, dc + skin, mixed.then_some(&flags[..]));
+        let high = |p: usize, s: usize| flags[p / n] && flags[s / n];
         // stretch every membrane about its first point, then shift membranes 2k and 2k + 1
         // towards each other, the two moves together by frac * skin / 2 per point
         let centroid = |k: usize| {
@@ -131,9 +134,18 @@ proptest! {
         if !nl.needs_rebuild(&moved, 0.0, false) {
             let mut have = nl.terms.clone();
             have.sort_unstable();
+            prop_assert!(have.iter().all(|t| !high(t[0] as usize, t[1] as usize)));
+            prop_assert!(mixed || nl.hpairs.is_empty());
             for p in 0..moved.len() {
                 for s in 0..moved.len() {
                     if p / n == s / n {
+                        continue;
+                    }
+                    if high(p, s) {
+                        if p < s && point_term(moved[p], moved[s], dc, 1.0).is_some() {
+                            let t = (p as u32, s as u32);
+                            prop_assert!(nl.hpairs.contains(&t), "law-high pair {:?} in range but not in the list", t);
+                        }
                         continue;
                     }
                     let q = ri.next(s);

@@ -110,8 +110,21 @@ struct CurveSample {
     f_contact_mean: f64,
     area_mean: f64,
     p_wall: f64,
-    /// Open-channel analysis, where the sweep recorded it: open fraction, a spanning path.
-    pore: Option<(f64, bool)>,
+    /// Open-channel analysis, where the sweep recorded it.
+    pore: Option<PoreSample>,
+}
+
+/// The open-channel analysis of one replica at one pressure.
+#[derive(Clone, Copy, Debug)]
+struct PoreSample {
+    /// Open pore fraction.
+    open: f64,
+    /// The pore space joins two opposite walls.
+    spans: bool,
+    /// The joint view (pores and open contacts) joins two opposite walls.
+    joint_spans: bool,
+    /// Fraction of open contacts (none without contacts).
+    open_contacts: Option<f64>,
 }
 
 /// Everything collected for one grid point.
@@ -537,13 +550,16 @@ fn contribution(
                 f_contact_mean: st.f_contact_mean[i],
                 area_mean: st.area_mean[i],
                 p_wall: st.p_wall[i],
-                pore: st.pore_open_fraction[i].map(|o| {
-                    (
-                        o,
-                        st.pore_spans[i]
-                            .as_ref()
-                            .is_some_and(|s| s.0.as_str() != "none"),
-                    )
+                pore: st.pore_open_fraction[i].map(|open| {
+                    let spans = |c: &Option<crate::io::schema::Cat>| {
+                        c.as_ref().is_some_and(|s| s.0.as_str() != "none")
+                    };
+                    PoreSample {
+                        open,
+                        spans: spans(&st.pore_spans[i]),
+                        joint_spans: spans(&st.joint_spans[i]),
+                        open_contacts: st.open_contact_fraction[i],
+                    }
                 }),
             },
         ));
@@ -653,15 +669,23 @@ fn curves_table(
                 theory::tau_dilute_exact(s, p),
                 theory::tau_dilute_paper(s, p),
             );
-            let pores: Vec<(f64, bool)> = v.iter().filter_map(|c| c.pore).collect();
+            let pores: Vec<PoreSample> = v.iter().filter_map(|c| c.pore).collect();
             let pore_open = (!pores.is_empty())
-                .then(|| mean_se(&pores.iter().map(|x| x.0).collect::<Vec<_>>()));
+                .then(|| mean_se(&pores.iter().map(|x| x.open).collect::<Vec<_>>()));
+            let share = |f: fn(&PoreSample) -> bool| {
+                (!pores.is_empty())
+                    .then(|| pores.iter().filter(|x| f(x)).count() as f64 / pores.len() as f64)
+            };
+            let oc: Vec<f64> = pores.iter().filter_map(|x| x.open_contacts).collect();
+            let open_contacts = (!oc.is_empty()).then(|| mean_se(&oc));
             t.push(CurvesRow {
                 pore_n_replicas: pores.len() as i32,
                 pore_open_mean: pore_open.map(|m| m.0),
                 pore_open_se: pore_open.and_then(|m| m.1),
-                pore_spanning_replicas: (!pores.is_empty())
-                    .then(|| pores.iter().filter(|x| x.1).count() as f64 / pores.len() as f64),
+                pore_spanning_replicas: share(|x| x.spans),
+                joint_spanning_replicas: share(|x| x.joint_spans),
+                open_contact_mean: open_contacts.map(|m| m.0),
+                open_contact_se: open_contacts.and_then(|m| m.1),
                 p_l0: p,
                 n_replicas: v.len() as i32,
                 f_wall_mean: f_wall.0,

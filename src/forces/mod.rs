@@ -177,6 +177,8 @@ pub struct ForceField {
     pub resumes: u64,
     /// Sweeps that stopped and redid the step with a new list (diagnostic).
     pub redos: u64,
+    /// Friction `mixed`: which membranes are frictional (see [`ForceField::set_frictional`]).
+    frictional: Vec<bool>,
     scratch: RingScratch,
     contact_scratch: ContactScratch,
 }
@@ -194,9 +196,40 @@ impl ForceField {
             fused: true,
             resumes: 0,
             redos: 0,
+            frictional: Vec::new(),
             scratch: RingScratch::default(),
             contact_scratch: ContactScratch::default(),
         }
+    }
+
+    /// Friction `mixed`: membrane k is frictional when `flags[k]` (missing flags: not
+    /// frictional). A contact uses law `high` when both membranes are frictional, law `zero`
+    /// otherwise. The list is rebuilt at the next evaluation; other frictions ignore the flags.
+    pub fn set_frictional(&mut self, flags: Vec<bool>) {
+        self.frictional = flags;
+        self.nl = NeighborList::new();
+    }
+
+    /// The flags of [`ForceField::set_frictional`].
+    pub fn frictional(&self) -> &[bool] {
+        &self.frictional
+    }
+
+    /// True when the contact between membranes `a` and `b` uses law `high`.
+    pub fn pair_is_high(&self, a: usize, b: usize) -> bool {
+        match self.params.friction {
+            Friction::High => true,
+            Friction::Zero => false,
+            Friction::Mixed => {
+                let f = |k: usize| self.frictional.get(k).copied().unwrap_or(false);
+                f(a) && f(b)
+            }
+        }
+    }
+
+    /// True when the list's reach grows with the longest spring (segment terms).
+    fn lmax_matters(&self) -> bool {
+        self.params.friction != Friction::High
     }
 
     /// What rounding can add to one point's displacement in one move beyond the step it was
@@ -211,14 +244,13 @@ impl ForceField {
     fn reach(&self, lmax: Real) -> Real {
         match self.params.friction {
             Friction::High => self.params.dc,
-            Friction::Zero => self.params.dc + lmax,
+            Friction::Zero | Friction::Mixed => self.params.dc + lmax,
         }
     }
 
     /// Rebuilds the Verlet list if the skin criterion asks for it.
     pub fn update_list(&mut self, pos: &[Vec2], lmax: Real) {
-        let zero = self.params.friction == Friction::Zero;
-        if self.nl.needs_rebuild(pos, lmax, zero) {
+        if self.nl.needs_rebuild(pos, lmax, self.lmax_matters()) {
             self.rebuild_list(pos, lmax);
         }
     }
@@ -227,10 +259,12 @@ impl ForceField {
     fn rebuild_list(&mut self, pos: &[Vec2], lmax: Real) {
         let (n, dc) = (self.params.n_points, self.params.dc);
         self.nl.build(pos, n, self.reach(lmax), self.skin, lmax);
-        if self.params.friction == Friction::Zero {
-            // a margin for the rounding of the separations computed here and in the passes
-            let range = dc + self.skin + 16.0 * self.round_step();
-            self.nl.build_terms(pos, n, range);
+        // a margin for the rounding of the separations computed here and in the passes
+        let range = dc + self.skin + 16.0 * self.round_step();
+        match self.params.friction {
+            Friction::High => {}
+            Friction::Zero => self.nl.build_terms(pos, n, range, None),
+            Friction::Mixed => self.nl.build_terms(pos, n, range, Some(&self.frictional)),
         }
     }
 
@@ -317,7 +351,7 @@ impl ForceField {
         let lmax = acc.l2max.sqrt();
         self.lmax = lmax;
         self.walls = acc.walls;
-        let zero = self.params.friction == Friction::Zero;
+        let zero = self.lmax_matters();
         let n_pos = pos.len();
         // Cheap path: the bound span + 2 (steps so far + this step) on |dx_i| + |dx_j|.
         let (span, steps) = self.nl.disp_bound();
@@ -382,16 +416,18 @@ impl ForceField {
             }
         }
         self.update_list(pos, lmax);
-        match fp.friction {
-            Friction::High => {
-                for &(a, b) in &self.nl.pairs {
-                    if let Some((_, u)) = point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc)
-                    {
-                        e.contacts += u;
-                    }
-                }
+        let high_pairs = match fp.friction {
+            Friction::High => &self.nl.pairs[..],
+            _ => &self.nl.hpairs[..],
+        };
+        for &(a, b) in high_pairs {
+            if let Some((_, u)) = point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc) {
+                e.contacts += u;
             }
-            Friction::Zero => {
+        }
+        match fp.friction {
+            Friction::High => {}
+            Friction::Zero | Friction::Mixed => {
                 for &[p, s, q] in &self.nl.terms {
                     let (x, y, z) = (pos[p as usize], pos[s as usize], pos[q as usize]);
                     if q == s {
@@ -421,17 +457,18 @@ impl ForceField {
                 e.terms += terms;
             }
         };
-        match fp.friction {
-            Friction::High => {
-                for &(a, b) in &self.nl.pairs {
-                    if let Some((fa, _)) =
-                        point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc)
-                    {
-                        add((a, b), fa, 1);
-                    }
-                }
+        let high_pairs = match fp.friction {
+            Friction::High => &self.nl.pairs[..],
+            _ => &self.nl.hpairs[..],
+        };
+        for &(a, b) in high_pairs {
+            if let Some((fa, _)) = point_term(pos[a as usize], pos[b as usize], fp.dc, fp.kc) {
+                add((a, b), fa, 1);
             }
-            Friction::Zero => {
+        }
+        match fp.friction {
+            Friction::High => {}
+            Friction::Zero | Friction::Mixed => {
                 // the terms of one point pair (a, b) are consecutive: sum them, then add the sum
                 let mut cur = None;
                 let (mut f, mut terms) = (Vec2::ZERO, 0);

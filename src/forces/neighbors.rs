@@ -14,7 +14,8 @@
 //! points, and a point-segment distance by at most the point's displacement plus the larger
 //! of its end points' (the nearest point of the segment moves no more than its ends), so that
 //! bound holds for both kinds of terms however far the springs stretch. Friction `zero` also
-//! rebuilds when the longest spring has grown by the rest of the skin, which keeps its pairs
+//! (and friction `mixed`, whose pairs of two frictional membranes are kept apart in
+//! [`NeighborList::hpairs`]) rebuilds when the longest spring has grown by the rest of the skin, which keeps its pairs
 //! (reach `d_c + l_max`) complete as well: the terms alone would not need it.
 //! [`NeighborList::needs_rebuild`] checks exactly that, so no interacting pair or term is ever
 //! missed (the property tests in `tests/` compare against brute force). Building costs
@@ -50,6 +51,11 @@ pub struct NeighborList {
     /// `terms[ring_terms[r]..ring_terms[r + 1]]` are the terms of the pairs whose `b` is on ring
     /// r (so they touch no later ring).
     pub ring_terms: Vec<u32>,
+    /// Friction `mixed`'s point pairs of two frictional membranes closer than `d_c + skin` at
+    /// the build (law `high`; empty for the other frictions), in the order of `pairs`.
+    pub hpairs: Vec<(u32, u32)>,
+    /// `hpairs[ring_hpairs[r]..ring_hpairs[r + 1]]` are those whose `b` is on ring r.
+    pub ring_hpairs: Vec<u32>,
     ref_pos: Vec<Vec2>,
     ref_lmax: Real,
     /// Exact `d_1 + d_2` at the last check (see [`NeighborList::disp_bound`]).
@@ -158,6 +164,8 @@ impl NeighborList {
         self.r_list = reach + skin;
         self.terms.clear();
         self.ring_terms.clear();
+        self.hpairs.clear();
+        self.ring_hpairs.clear();
         self.ref_pos.clear();
         self.ref_pos.extend_from_slice(pos);
         self.pairs.clear();
@@ -263,17 +271,44 @@ impl NeighborList {
     /// Friction `zero`'s terms ([`NeighborList::terms`]) from the pairs of the last build at the
     /// same positions: the terms closer than `range`, which is `d_c + skin` (plus a rounding
     /// margin) for a list built with `reach = d_c + l_max`.
-    pub fn build_terms(&mut self, pos: &[Vec2], n_points: usize, range: Real) {
+    ///
+    /// With `frictional` (friction `mixed`: one flag per membrane), the pairs of two frictional
+    /// membranes closer than `range` go to [`NeighborList::hpairs`] instead (law `high`), and
+    /// only the other pairs give terms.
+    pub fn build_terms(
+        &mut self,
+        pos: &[Vec2],
+        n_points: usize,
+        range: Real,
+        frictional: Option<&[bool]>,
+    ) {
         let ri = RingIndex::new(n_points);
         let r2 = range * range;
+        let high = |a: u32, b: u32| {
+            frictional.is_some_and(|f| {
+                let flag = |p: u32| f.get(p as usize / n_points).copied().unwrap_or(false);
+                flag(a) && flag(b)
+            })
+        };
         self.terms.clear();
         self.ring_terms.clear();
         self.ring_terms.push(0);
+        self.hpairs.clear();
+        self.ring_hpairs.clear();
+        if frictional.is_some() {
+            self.ring_hpairs.push(0);
+        }
         for r in 0..self.ring_pairs.len().saturating_sub(1) {
             let span = self.ring_pairs[r] as usize..self.ring_pairs[r + 1] as usize;
             for &(a, b) in &self.pairs[span] {
-                let (na, nb) = (ri.next(a as usize) as u32, ri.next(b as usize) as u32);
                 let (pa, pb) = (pos[a as usize], pos[b as usize]);
+                if high(a, b) {
+                    if (pa - pb).norm2() < r2 {
+                        self.hpairs.push((a, b));
+                    }
+                    continue;
+                }
+                let (na, nb) = (ri.next(a as usize) as u32, ri.next(b as usize) as u32);
                 if segment_separation(pa, pb, pos[nb as usize]).0.norm2() < r2 {
                     self.terms.push([a, b, nb]);
                 }
@@ -285,6 +320,9 @@ impl NeighborList {
                 }
             }
             self.ring_terms.push(self.terms.len() as u32);
+            if frictional.is_some() {
+                self.ring_hpairs.push(self.hpairs.len() as u32);
+            }
         }
     }
 }

@@ -126,7 +126,7 @@ impl ForceField {
         if !self.fused {
             return self.advance_passes::<K, KEEP, BACK>(k, pos, vel, force, kick);
         }
-        let zero = self.params.friction == Friction::Zero;
+        let zero = self.lmax_matters();
         let n_pos = pos.len();
         let (mut span, steps) = self.nl.disp_bound();
         let mut steps = steps;
@@ -266,9 +266,12 @@ impl Sweep<'_> {
     ) -> Option<(usize, usize)> {
         let (n, nl) = (self.fp.n_points, self.nl);
         let nr = pos.len() / n;
-        let zero = self.fp.friction == Friction::Zero;
-        let keyed = if zero { &nl.ring_terms } else { &nl.ring_pairs };
-        if keyed.len() != nr + 1 || nl.fin_start.len() != nr + 1 {
+        let keyed = match self.fp.friction {
+            Friction::High => nl.ring_pairs.len(),
+            Friction::Zero => nl.ring_terms.len(),
+            Friction::Mixed => nl.ring_terms.len().min(nl.ring_hpairs.len()),
+        };
+        if keyed != nr + 1 || nl.fin_start.len() != nr + 1 {
             // no list for these points
             return Some(from);
         }
@@ -328,6 +331,7 @@ impl Sweep<'_> {
 
 /// The contacts for the scene's friction of the pairs (friction `high`) or terms (friction
 /// `zero`) of `nl` keyed to the rings `rings` (all of them when `None`); adds to `force`.
+/// Friction `mixed`: the terms of its law-`zero` pairs, then its law-`high` pairs.
 #[inline(always)]
 pub(super) fn contacts<K: Kernels>(
     k: K,
@@ -357,6 +361,14 @@ pub(super) fn contacts<K: Kernels>(
                 None => &nl.terms[..],
             };
             k.contacts_zero(fp, terms, pos, force, cs)
+        }
+        Friction::Mixed => {
+            let (terms, pairs) = match (part(&nl.ring_terms), part(&nl.ring_hpairs)) {
+                (Some(t), Some(p)) => (&nl.terms[t], &nl.hpairs[p]),
+                _ => (&nl.terms[..], &nl.hpairs[..]),
+            };
+            k.contacts_zero(fp, terms, pos, force, cs);
+            k.contacts_high(fp, pairs, pos, force, cs)
         }
     }
 }

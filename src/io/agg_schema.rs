@@ -93,6 +93,12 @@ crate::table! {
         pore_open_se: Option<f64> = "1",
         /// Fraction of those replicas with an open path between two opposite walls.
         pore_spanning_replicas: Option<f64> = "1",
+        /// Fraction of those replicas whose joint view (pores plus the gaps of open contacts) joins two opposite walls.
+        joint_spanning_replicas: Option<f64> = "1",
+        /// Mean fraction of open contacts (open_contact_fraction of steps, over the replicas with contacts).
+        open_contact_mean: Option<f64> = "1",
+        /// Its standard error.
+        open_contact_se: Option<f64> = "1",
         /// Dilute space filling, exact: N (n/2) r_e^2 sin(2 pi/n) / L^2 for regular n-gons at the exact r_e (null at burst).
         tau_d_exact: Option<f64> = "1",
         /// Dilute space filling, the paper's circle form N pi r_e^2 / L^2 (exact r_e; null at burst).

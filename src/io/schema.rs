@@ -571,6 +571,10 @@ crate::table! {
         pore_spans: Option<Cat> = "category" in crate::channels::SPANS,
         /// Fraction of the contacts carrying less than record.open_force times the mean contact force (null without contacts or without the analysis).
         open_contact_fraction: Option<f64> = "1",
+        /// Joint view (pores plus the gaps of open contacts, which a solute can pass): which pairs of opposite walls an open component joins.
+        joint_spans: Option<Cat> = "category" in crate::channels::SPANS,
+        /// Joint view: open area of the components that join two opposite walls, over the box area.
+        joint_spanning_fraction: Option<f64> = "1",
         /// Total normal wall force F_w (sum of the four walls).
         f_wall: f64 = "F",
         /// Normal force on the wall x = 0.
@@ -656,6 +660,8 @@ crate::table! {
         n_contacts: i32 = "count",
         /// Walls it touches (0-4).
         n_wall_contacts: i32 = "count",
+        /// Its surface is frictional (all for friction high, none for zero, the seeded fraction high_fraction for mixed).
+        frictional: bool = "flag",
         /// Predicted mean contact force F_a = abs(f(P, r_i)) / Z with r_i = sqrt(a_i / pi); null when Z = 0.
         f_a: Option<f64> = "F",
     }
@@ -685,8 +691,10 @@ crate::table! {
         f_normal: f64 = "F",
         /// Component across the centroid line (signed).
         f_tangential: f64 = "F",
-        /// Active contact terms (point pairs for high, point-polygon terms for zero).
+        /// Active contact terms (point pairs for law high, point-polygon terms for law zero).
         terms: i32 = "count",
+        /// Contact law used: `high` (both membranes frictional) or `zero`.
+        law: Cat = "category" in crate::observables::LAWS,
     }
 }
 
@@ -1066,6 +1074,8 @@ mod tests {
             pore_components: None,
             pore_spans: None,
             open_contact_fraction: None,
+            joint_spans: None,
+            joint_spanning_fraction: None,
             f_wall: 2.0,
             f_wall_left: 0.5,
             f_wall_right: 0.5,

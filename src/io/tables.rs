@@ -79,14 +79,9 @@ impl StepsRow {
             pore_spanning_fraction: r.channels.as_ref().map(|c| c.spanning_fraction),
             pore_components: r.channels.as_ref().map(|c| c.components.len() as i32),
             open_contact_fraction: r.channels.as_ref().and_then(|c| c.open_contacts),
-            pore_spans: r.channels.as_ref().map(|c| {
-                Cat::from(match (c.spans_x, c.spans_y) {
-                    (false, false) => "none",
-                    (true, false) => "x",
-                    (false, true) => "y",
-                    (true, true) => "xy",
-                })
-            }),
+            pore_spans: r.channels.as_ref().map(|c| Cat::from(c.spans())),
+            joint_spans: r.channels.as_ref().map(|c| Cat::from(c.joint_spans())),
+            joint_spanning_fraction: r.channels.as_ref().map(|c| c.joint_spanning_fraction),
             f_wall: o.f_wall,
             f_wall_left: o.f_wall_left,
             f_wall_right: o.f_wall_right,
@@ -178,6 +173,7 @@ pub fn membranes_table(o: &ReplicaOutput) -> Membranes {
                 cy: m.cy,
                 n_contacts: m.n_contacts as i32,
                 n_wall_contacts: m.n_wall_contacts as i32,
+                frictional: m.frictional,
                 f_a: m.f_a,
             });
         }
@@ -222,6 +218,7 @@ pub fn contacts_table(o: &ReplicaOutput) -> Contacts {
                 f_normal: k.f_normal,
                 f_tangential: k.f_tangential,
                 terms: k.terms as i32,
+                law: crate::observables::LAWS[usize::from(!k.high)].into(),
             });
         }
     }

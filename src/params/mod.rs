@@ -61,6 +61,10 @@ choice! {
         High = "high",
         /// Paper's type II: point against the other membrane's polygon as a smooth surface.
         Zero = "zero",
+        /// Frustrated packings: a seeded fraction `high_fraction` of the membranes is frictional
+        /// (type I surfaces); a contact uses law `high` when both of its membranes are
+        /// frictional and law `zero` otherwise (MODEL.md section 3).
+        Mixed = "mixed",
     }
 }
 
@@ -152,6 +156,11 @@ pub struct SceneParams {
     pub seed: u64,
     /// How the initial placement is made (`scene.placement`).
     pub placement: Placement,
+    /// Friction `mixed`: the fraction of frictional membranes (`scene.high_fraction`); `None`
+    /// for the other frictions. Left out of the serialised scene when `None`, so that scenes
+    /// without it keep their identity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high_fraction: Option<Real>,
 }
 
 impl Default for SceneParams {
@@ -170,6 +179,7 @@ impl Default for SceneParams {
             mass: 1.0,
             seed: 1,
             placement: Placement::Random,
+            high_fraction: None,
         }
     }
 }
@@ -178,6 +188,24 @@ impl SceneParams {
     /// Checks every key's range and the combined limits; the error names the key.
     pub fn validate(&self) -> Result<(), ParamError> {
         registry::validate(registry::SCENE, self)?;
+        match (self.friction, self.high_fraction) {
+            (Friction::Mixed, None) => {
+                return Err(ParamError {
+                    key: "scene.high_fraction",
+                    message: "friction \"mixed\" needs the fraction of frictional membranes, a number in [0, 1]".into(),
+                });
+            }
+            (Friction::High | Friction::Zero, Some(f)) => {
+                return Err(ParamError {
+                    key: "scene.high_fraction",
+                    message: format!(
+                        "{f} given, but it is only for friction \"mixed\" (friction is \"{}\"): leave it out",
+                        self.friction
+                    ),
+                });
+            }
+            _ => {}
+        }
         let points = (self.n_membranes as u64) * (self.n_points as u64);
         if points > SceneParams::MAX_POINTS {
             return Err(ParamError {
@@ -224,6 +252,34 @@ impl SceneParams {
     /// k_w, the wall stiffness.
     pub fn kw(&self) -> Real {
         self.wall_stiffness * self.eps()
+    }
+    /// Which membranes are frictional: all for friction `high`, none for `zero`, and for
+    /// `mixed` exactly `round(high_fraction N)` of them, chosen uniformly by the scene's seed
+    /// (a stream of its own, so the placement is the same whatever the fraction; a membrane
+    /// frictional at fraction f is frictional at every larger fraction of the same seed).
+    pub fn frictional_membranes(&self) -> Vec<bool> {
+        let n = self.n_membranes;
+        match self.friction {
+            Friction::High => vec![true; n],
+            Friction::Zero => vec![false; n],
+            Friction::Mixed => {
+                use rand::{RngExt, SeedableRng};
+                let f = self.high_fraction.unwrap_or(0.0).clamp(0.0, 1.0);
+                let k = ((f * n as Real).round() as usize).min(n);
+                // a uniform random ranking of the membranes; the k first are frictional
+                let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(self.seed ^ 0xF1C7_10A1_0000_0003);
+                let mut order: Vec<usize> = (0..n).collect();
+                for i in (1..n).rev() {
+                    let j = rng.random_range(0..=i);
+                    order.swap(i, j);
+                }
+                let mut flags = vec![false; n];
+                for &m in &order[..k] {
+                    flags[m] = true;
+                }
+                flags
+            }
+        }
     }
     /// Total number of points.
     pub fn n_total(&self) -> usize {

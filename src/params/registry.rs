@@ -408,7 +408,7 @@ pub static SCENE: &[Key<SceneParams>] = &[
         "category",
         Axis::Yes,
         true,
-        "\"high\": points repel points, surfaces interlock (type I); \"zero\": points against the other polygon, surfaces slide (type II)."
+        "\"high\": points repel points, surfaces interlock (type I); \"zero\": points against the other polygon, surfaces slide (type II); \"mixed\": a fraction high_fraction of the membranes frictional."
     ),
     key!(
         Scene,
@@ -482,6 +482,20 @@ pub static SCENE: &[Key<SceneParams>] = &[
         Axis::Yes,
         true,
         "\"random\": random centres, then overlap removal (disordered at any density); \"lattice\": jittered lattice sites."
+    ),
+    key!(
+        Scene,
+        "high_fraction",
+        high_fraction,
+        Kind::OptReal {
+            lo: 0.0,
+            hi: 1.0,
+            open: false
+        },
+        "1",
+        Axis::Yes,
+        true,
+        "Friction \"mixed\" only (and needed there): fraction of frictional membranes, round(f N) chosen by the seed; a contact is frictional when both membranes are."
     ),
 ];
 

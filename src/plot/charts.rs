@@ -28,10 +28,17 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
     let fr = strings(b, "friction", p)?;
     let e = f64s(b, "eps_l0", p)?;
     let n = f64s(b, "n_membranes", p)?;
+    let hf = f64s(b, "high_fraction", p)?;
     let mut seen = BTreeMap::new();
     for i in 0..pt.len() {
-        seen.entry(pt[i] as u32)
-            .or_insert_with(|| format!("{} E={} N={}", fr[i], e[i], n[i]));
+        seen.entry(pt[i] as u32).or_insert_with(|| {
+            let f = if hf[i].is_finite() {
+                format!(" f={}", hf[i])
+            } else {
+                String::new()
+            };
+            format!("{}{f} E={} N={}", fr[i], e[i], n[i])
+        });
     }
     Ok(seen.into_iter().collect())
 }
@@ -127,6 +134,7 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
     let pn = col("pore_n_replicas")?;
     if pn.iter().any(|&n| n > 0.0) {
         let (span, open) = (col("pore_spanning_replicas")?, col("pore_open_mean")?);
+        let joint = col("joint_spanning_replicas")?;
         let mut series = Vec::new();
         for (k, (id, lab)) in labels.iter().enumerate() {
             let rows: Vec<usize> = (0..pt.len())
@@ -137,6 +145,13 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
                 xy: rows.iter().map(|&i| (p[i], span[i])).collect(),
                 err: None,
                 mark: Mark::Points,
+                color: k,
+            });
+            series.push(Series {
+                label: format!("... through pores and open contacts, {lab}"),
+                xy: rows.iter().map(|&i| (p[i], joint[i])).collect(),
+                err: None,
+                mark: Mark::Dashed,
                 color: k,
             });
             series.push(Series {
@@ -155,6 +170,59 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             series,
         };
         files.extend(fig.save(&out.join("open_channels"), size)?);
+        // frustration: the same at each point's highest pressure against the fraction of
+        // frictional membranes (where the sweep has friction mixed)
+        let hf = col("high_fraction")?;
+        let oc = col("open_contact_mean")?;
+        let mut last: BTreeMap<u32, usize> = BTreeMap::new();
+        for i in (0..pt.len()).filter(|&i| pn[i] > 0.0 && hf[i].is_finite()) {
+            let e = last.entry(pt[i] as u32).or_insert(i);
+            if p[i] > p[*e] {
+                *e = i;
+            }
+        }
+        if last.len() >= 2 {
+            let mut rows: Vec<usize> = last.into_values().collect();
+            rows.sort_by(|&a, &b| hf[a].total_cmp(&hf[b]).then(a.cmp(&b)));
+            let pmax = rows.iter().map(|&i| p[i]).fold(f64::NEG_INFINITY, f64::max);
+            let pick = |v: &[f64]| -> Vec<(f64, f64)> {
+                rows.iter()
+                    .filter(|&&i| v[i].is_finite())
+                    .map(|&i| (hf[i], v[i]))
+                    .collect()
+            };
+            let series = vec![
+                Series {
+                    label: "replicas with a spanning pore path".into(),
+                    xy: pick(&span),
+                    err: None,
+                    mark: Mark::Points,
+                    color: 0,
+                },
+                Series {
+                    label: "replicas with a spanning path through pores and open contacts".into(),
+                    xy: pick(&joint),
+                    err: None,
+                    mark: Mark::Points,
+                    color: 1,
+                },
+                Series {
+                    label: "fraction of open contacts (mean)".into(),
+                    xy: pick(&oc),
+                    err: None,
+                    mark: Mark::Line,
+                    color: 2,
+                },
+            ];
+            let fig = Figure {
+                title: format!("Open paths against frustration at P*l0 = {pmax}"),
+                x_label: "high_fraction (frictional membranes / N)".into(),
+                y_label: "fraction".into(),
+                log_y: false,
+                series,
+            };
+            files.extend(fig.save(&out.join("frustration"), size)?);
+        }
     }
     // P(f) and CCDF with the fitted tails, normalisation f/<f>, pressure bins
     let (h, hp) = table(dir, "force_hist")?;
