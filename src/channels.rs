@@ -64,8 +64,9 @@ pub struct Channels {
     pub spans_x: bool,
     /// Some component touches both y walls.
     pub spans_y: bool,
-    /// Open area of the components that span x or y once the gaps of the open contacts are
-    /// passable (the joint view of pores and open contacts), over the box area.
+    /// Open area of the components that span x or y once the gaps between neighbours that
+    /// carry no force (open contacts and near misses) are passable (the joint view of pores
+    /// and open contacts), over the box area.
     pub joint_spanning_fraction: Real,
     /// In the joint view, some component touches both x walls.
     pub joint_spans_x: bool,
@@ -106,16 +107,17 @@ pub fn open_contact_fraction(forces: &[Real], threshold: Real) -> Option<Real> {
     Some(open as Real / forces.len() as Real)
 }
 
-/// The pairs `(i, j)` of `contacts` (pair and force magnitude) whose force is below
-/// `threshold` times the mean: the open contacts of [`open_contact_fraction`].
-pub fn open_pairs(contacts: &[(u32, u32, Real)], threshold: Real) -> Vec<(u32, u32)> {
+/// The pairs `(i, j)` of `contacts` (pair and force magnitude) whose force is at least
+/// `threshold` times the mean: the closed contacts, the complement of the open ones of
+/// [`open_contact_fraction`].
+pub fn closed_pairs(contacts: &[(u32, u32, Real)], threshold: Real) -> Vec<(u32, u32)> {
     if contacts.is_empty() {
         return Vec::new();
     }
     let mean = contacts.iter().map(|c| c.2).sum::<Real>() / contacts.len() as Real;
     contacts
         .iter()
-        .filter(|c| c.2 < threshold * mean)
+        .filter(|c| !(c.2 < threshold * mean))
         .map(|c| (c.0, c.1))
         .collect()
 }
@@ -133,10 +135,13 @@ pub fn analyses_on_this_thread() -> u64 {
     RUNS.with(|c| c.get())
 }
 
-/// The open channels of `pack` for a probe of diameter `probe`, with contact range `dc`;
-/// `open_pairs` are the membrane pairs whose contacts count as open (force below the
-/// threshold), which the joint view ([`Channels::joint_spans_x`]) lets the probe pass.
-pub fn analyse(pack: &Packing, dc: Real, probe: Real, open_pairs: &[(u32, u32)]) -> Channels {
+/// The open channels of `pack` for a probe of diameter `probe`, with contact range `dc`.
+///
+/// `closed` are the membrane pairs whose contacts carry force (at least the threshold): the
+/// joint view ([`Channels::joint_spans_x`]) lets the probe through the gap of every other
+/// pair of neighbouring membranes, open contacts and near misses alike (neither carries
+/// force, so a solute can pass by pushing them apart).
+pub fn analyse(pack: &Packing, dc: Real, probe: Real, closed: &[(u32, u32)]) -> Channels {
     RUNS.with(|c| c.set(c.get() + 1));
     let (lx, ly) = pack.sides();
     let r = 0.5 * (dc + probe);
@@ -158,12 +163,16 @@ pub fn analyse(pack: &Packing, dc: Real, probe: Real, open_pairs: &[(u32, u32)])
     let mut open: Vec<bool> = d2.iter().map(|&d| d >= need).collect();
     let components = label(&open, &grid);
     let box_area = lx * ly;
-    let open_area: Real = components.iter().map(|c| c.area).sum();
+    let open_area: Real = components.iter().map(|c| c.area).fold(0.0, |a, b| a + b);
     let spanning = spanning_area(&components);
-    // the joint view: the gaps of open contacts are passable
+    // the joint view: the gaps of the neighbours that carry no force are passable
+    let mut closed: Vec<(u32, u32)> = closed.iter().map(|&(a, b)| (a.min(b), a.max(b))).collect();
+    closed.sort_unstable();
     let mut gates = 0usize;
-    for &(a, b) in open_pairs {
-        gates += open_gate(pack, a as usize, b as usize, r, &grid, &solid, &mut open);
+    for (a, b) in neighbours(pack, r + 2.0 * h) {
+        if closed.binary_search(&(a as u32, b as u32)).is_err() {
+            gates += open_gate(pack, a, b, r, &grid, &solid, &mut open);
+        }
     }
     let joint = if gates == 0 {
         components.clone()
@@ -218,7 +227,45 @@ fn spanning_area(components: &[Component]) -> Real {
         .iter()
         .filter(|c| c.spans_x() || c.spans_y())
         .map(|c| c.area)
-        .sum()
+        .fold(0.0, |a, b| a + b)
+}
+
+/// The pairs `(a, b)`, `a < b`, of membranes whose bounding boxes come within `2 pad` of each
+/// other (every pair with a gap a probe could be stopped by, and a few more), by sort and
+/// sweep over the boxes' x extents: O(N log N + pairs).
+fn neighbours(pack: &Packing, pad: Real) -> Vec<(usize, usize)> {
+    let mut boxes: Vec<(Real, Real, Real, Real, usize)> = (0..pack.n_membranes)
+        .filter_map(|k| {
+            let ring = pack.membrane(k);
+            let (mut x0, mut y0, mut x1, mut y1) = (
+                Real::INFINITY,
+                Real::INFINITY,
+                Real::NEG_INFINITY,
+                Real::NEG_INFINITY,
+            );
+            for p in ring {
+                (x0, y0, x1, y1) = (x0.min(p.x), y0.min(p.y), x1.max(p.x), y1.max(p.y));
+            }
+            [x0, y0, x1, y1]
+                .iter()
+                .all(|v| v.is_finite())
+                .then_some((x0 - pad, y0 - pad, x1 + pad, y1 + pad, k))
+        })
+        .collect();
+    boxes.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.4.cmp(&b.4)));
+    let mut out = Vec::new();
+    for (i, a) in boxes.iter().enumerate() {
+        for b in &boxes[i + 1..] {
+            if b.0 > a.2 {
+                break;
+            }
+            if b.1 <= a.3 && a.1 <= b.3 {
+                out.push((a.4.min(b.4), a.4.max(b.4)));
+            }
+        }
+    }
+    out.sort_unstable();
+    out
 }
 
 /// The 4-connected components of `open`, largest first (ties in grid order).
@@ -274,7 +321,7 @@ fn label(open: &[bool], g: &Grid) -> Vec<Component> {
     components.into_iter().map(|c| c.1).collect()
 }
 
-/// Opens the gap of the contact between membranes `a` and `b`: every cell outside all
+/// Opens the gap between membranes `a` and `b`: every cell outside all
 /// membranes that is closer than `R` plus a cell to both of them (the thin gap of the contact
 /// and its mouths, up to where the pore space proper begins, so that the two overlap). Each
 /// membrane's distance is an exact transform of its own mask in the window of the pair's

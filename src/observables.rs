@@ -7,7 +7,7 @@
 
 use crate::forces::{ForceField, inflation_net_force};
 use crate::math::{Real, Vec2, polygon_area, polygon_centroid, polygon_perimeter};
-use crate::model::{Friction, Packing, PressureLaw, SceneParams};
+use crate::model::{Packing, PressureLaw, SceneParams};
 use crate::theory;
 use serde::Serialize;
 
@@ -31,7 +31,7 @@ pub struct MembraneObs {
     /// Walls it touches (0-4).
     pub n_wall_contacts: u32,
     /// Its surface is frictional (friction `high`: all; `zero`: none; `mixed`: the seeded
-    /// fraction).
+    /// fraction, none under rule `pairs`).
     pub frictional: bool,
     /// Predicted mean contact force F_a = |f(P, r_i)| / Z, r_i = sqrt(a_i / pi) (None when Z = 0).
     pub f_a: Option<Real>,
@@ -56,7 +56,7 @@ pub struct ContactObs {
     pub f_tangential: Real,
     /// Active contact terms (point pairs for `high`, point-polygon terms for `zero`).
     pub terms: u32,
-    /// The contact used law `high` (both membranes frictional), else law `zero`.
+    /// The contact used law `high` (friction `high`, or `mixed` by its rule), else law `zero`.
     pub high: bool,
 }
 
@@ -147,8 +147,8 @@ pub fn observe(
             f_a: None,
         });
     }
-    for (m, f) in membranes.iter_mut().zip(frictional_flags(scene, ff, nm)) {
-        m.frictional = f;
+    for (k, m) in membranes.iter_mut().enumerate() {
+        m.frictional = ff.membrane_is_frictional(k);
     }
     let mut contacts = Vec::new();
     for ((i, j), pf) in ff.pair_forces(&pack.pos) {
@@ -221,16 +221,6 @@ pub fn observe(
 
 /// The contact laws, as named in the contacts table: index 0 for law `high`, 1 for `zero`.
 pub const LAWS: &[&str] = &["high", "zero"];
-
-/// Per-membrane friction flags of the force field's scene.
-fn frictional_flags(scene: &SceneParams, ff: &ForceField, nm: usize) -> Vec<bool> {
-    match scene.friction {
-        Friction::Mixed => (0..nm)
-            .map(|k| ff.frictional().get(k).copied().unwrap_or(false))
-            .collect(),
-        f => vec![f == Friction::High; nm],
-    }
-}
 
 fn max_spring(pack: &Packing) -> Real {
     let n = pack.n_points;

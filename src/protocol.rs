@@ -254,11 +254,11 @@ impl Runner<'_> {
     }
 }
 
-/// The force field of `scene` (with its frictional membranes under friction `mixed`).
+/// The force field of `scene` (with the law of each membrane pair under friction `mixed`).
 pub fn scene_force_field(scene: &SceneParams, fp: ForceParams, skin: Real) -> ForceField {
     let mut ff = ForceField::new(fp, skin);
     if scene.friction == crate::params::Friction::Mixed {
-        ff.set_frictional(scene.frictional_membranes());
+        ff.set_mixed_laws(scene.mixed_laws());
     }
     ff
 }

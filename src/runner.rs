@@ -181,12 +181,12 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
             let forces: Vec<f64> = rec.obs.contacts.iter().map(|c| c.f).collect();
             let pairs: Vec<(u32, u32, f64)> =
                 rec.obs.contacts.iter().map(|c| (c.i, c.j, c.f)).collect();
-            let open = crate::channels::open_pairs(&pairs, record.open_force);
+            let closed = crate::channels::closed_pairs(&pairs, record.open_force);
             let mut ch = crate::channels::analyse(
                 pack,
                 job.scene.dc(),
                 record.channel_probe * job.scene.r0,
-                &open,
+                &closed,
             );
             ch.open_contacts = crate::channels::open_contact_fraction(&forces, record.open_force);
             rec.channels = Some(ch);

@@ -306,7 +306,7 @@ mod tests {
         let e = parse("[scene]\nfriction = \"sticky\"\n").unwrap_err();
         assert_eq!(
             e.to_string(),
-            "x.toml:2:12: 'scene.friction': must be one of \"high\", \"zero\", got \"sticky\""
+            "x.toml:2:12: 'scene.friction': must be one of \"high\", \"zero\", \"mixed\", got \"sticky\""
         );
         let e = parse("[protocol]\np_l0 = [0, 5, 3]\n").unwrap_err();
         assert!(

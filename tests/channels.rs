@@ -161,10 +161,11 @@ fn open_contacts_are_those_below_the_threshold() {
 
 /// The joint view on a wall of membranes across the box: a column of two blocks in contact
 /// (their gap narrower than d_c) and a third block in contact with the upper one stands
-/// between the left and right pore spaces. Geometrically nothing spans x. With the contact of
-/// blocks 0 and 1 open, the probe passes through its gap and the joint view spans x; with only
-/// the contact of 1 and 2 open (a gap that leads nowhere new) it does not; no contact of the
-/// list changes the geometric view.
+/// between the left and right pore spaces. Geometrically nothing spans x. With both contacts
+/// closed (carrying force) the joint view is the geometric one; with the contact of blocks 0
+/// and 1 open the probe passes through its gap and the joint view spans x; with only the
+/// contact of 1 and 2 open (a gap that leads nowhere new) it does not. The closed list never
+/// changes the geometric view.
 #[test]
 fn an_open_contact_lets_the_joint_view_through_its_gap() {
     let (l, dc, w) = (4.0, 0.1, 0.05);
@@ -176,36 +177,94 @@ fn an_open_contact_lets_the_joint_view_through_its_gap() {
     pos.extend(rect(1.5, y + gap, 2.5, l + 0.5, 30));
     pos.extend(rect(2.5 + gap, 3.0, 3.5, l + 0.5, 30));
     let pack = Packing::from_positions(120, l, pos);
-    let geometric = analyse(&pack, dc, w, &[]);
+    let geometric = analyse(&pack, dc, w, &[(0, 1), (1, 2)]);
     assert!(!geometric.spans_x && geometric.spans_y, "{geometric:?}");
     assert_eq!(geometric.joint_spans(), geometric.spans());
     assert_eq!(
         geometric.joint_spanning_fraction,
         geometric.spanning_fraction
     );
-    let open01 = analyse(&pack, dc, w, &[(0, 1)]);
+    // (pairs in either order)
+    let open01 = analyse(&pack, dc, w, &[(2, 1)]);
     assert!(open01.joint_spans_x, "{open01:?}");
     assert_eq!(open01.joint_spans(), "xy");
     // the gap itself is thin: the joint spanning area exceeds the pores' by little
     assert!(open01.joint_spanning_fraction > open01.spanning_fraction);
     assert!(open01.joint_spanning_fraction < open01.open_fraction + 0.02);
-    let open12 = analyse(&pack, dc, w, &[(1, 2)]);
+    let open12 = analyse(&pack, dc, w, &[(0, 1)]);
     assert!(!open12.joint_spans_x, "{open12:?}");
-    // the geometric view is the same whatever the open contacts
-    for ch in [&open01, &open12] {
+    let all_open = analyse(&pack, dc, w, &[]);
+    assert_eq!(all_open.joint_spans(), "xy");
+    for ch in [&open01, &open12, &all_open] {
         assert_eq!(ch.components, geometric.components);
         assert_eq!(ch.spans(), geometric.spans());
     }
-    // a pair not in contact, or an index out of range, opens nothing
-    let far = analyse(&pack, dc, w, &[(0, 2), (7, 9)]);
-    assert_eq!(far.joint_spans(), geometric.spans());
+    // a closed pair that is not a neighbour, or out of range, changes nothing
+    let far = analyse(&pack, dc, w, &[(0, 1), (1, 2), (0, 2), (7, 9)]);
+    assert_eq!(far, geometric);
 }
 
-/// The pairs the joint view opens are those below the threshold.
+/// A near miss (a gap wider than d_c, so no contact and no force, but narrower than d_c + w)
+/// blocks the probe geometrically and is passable in the joint view.
 #[test]
-fn open_pairs_are_the_contacts_below_the_threshold() {
-    use softgrain::channels::open_pairs;
-    assert!(open_pairs(&[], 0.1).is_empty());
+fn a_near_miss_is_passable_in_the_joint_view() {
+    let (l, dc, w) = (4.0, 0.1, 0.05);
+    let gap = dc + 0.5 * w;
+    let mut pos = rect(1.5, -0.5, 2.5, 1.6, 30);
+    pos.extend(rect(1.5, 1.6 + gap, 2.5, l + 0.5, 30));
+    let pack = Packing::from_positions(60, l, pos);
+    let ch = analyse(&pack, dc, w, &[]);
+    assert!(!ch.spans_x && ch.joint_spans_x, "{ch:?}");
+    // wider than the probe needs: open in both views
+    let mut pos = rect(1.5, -0.5, 2.5, 1.6, 30);
+    pos.extend(rect(1.5, 1.6 + 1.3 * (dc + w), 2.5, l + 0.5, 30));
+    let ch = analyse(&Packing::from_positions(60, l, pos), dc, w, &[(0, 1)]);
+    assert!(ch.spans_x && ch.joint_spans_x, "{ch:?}");
+}
+
+/// The closed contacts are those at or above the threshold.
+#[test]
+fn closed_pairs_are_the_contacts_at_or_above_the_threshold() {
+    use softgrain::channels::closed_pairs;
+    assert!(closed_pairs(&[], 0.1).is_empty());
+    // mean 5/6: at or above 1/12 are the last four
     let c = [(0, 1, 0.0), (0, 2, 0.05), (1, 2, 0.1), (1, 3, 1.0), (2, 3, 1.85), (3, 4, 2.0)];
-    assert_eq!(open_pairs(&c, 0.1), vec![(0, 1), (0, 2)]);
+    assert_eq!(closed_pairs(&c, 0.1), vec![(1, 2), (1, 3), (2, 3), (3, 4)]);
+}
+
+/// On a relaxed packing whose pore space is closed, the joint view with every contact open
+/// spans both ways (each gap is passable, so the space between the membranes is one), and it
+/// grows as contacts open.
+#[test]
+fn a_packing_with_every_contact_open_is_passable_in_the_joint_view() {
+    use softgrain::protocol::{ProtocolParams, run_replica};
+    let scene = softgrain::SceneParams {
+        n_membranes: 16,
+        n_points: 32,
+        box_size: 10.5,
+        eps_l0: 300.0,
+        seed: 3,
+        ..Default::default()
+    };
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 10.0, 20.0, 30.0].into(),
+        ..Default::default()
+    };
+    let mut last = None;
+    run_replica(&scene, &proto, &Default::default(), |r, p| {
+        last = Some((r.obs.contacts.clone(), p.clone()))
+    })
+    .unwrap();
+    let (contacts, pack) = last.unwrap();
+    assert!(contacts.len() > 16, "a jammed packing: {} contacts", contacts.len());
+    let (dc, w) = (scene.dc(), 0.05 * scene.r0);
+    let all: Vec<(u32, u32)> = contacts.iter().map(|c| (c.i, c.j)).collect();
+    let closed = analyse(&pack, dc, w, &all);
+    assert_eq!(closed.spans(), "none", "{closed:?}");
+    let every = analyse(&pack, dc, w, &[]);
+    assert_eq!(every.joint_spans(), "xy", "{every:?}");
+    assert!(every.joint_spanning_fraction > closed.open_fraction);
+    let half = analyse(&pack, dc, w, &all[..all.len() / 2]);
+    assert!(closed.joint_spanning_fraction <= half.joint_spanning_fraction);
+    assert!(half.joint_spanning_fraction <= every.joint_spanning_fraction);
 }

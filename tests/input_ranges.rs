@@ -66,6 +66,18 @@ fn scenario(u: &[f64]) -> Scenario {
         let v = draw(k.kind(), [u[3 * i], u[3 * i + 1], u[3 * i + 2]]);
         k.set(&mut s, v);
     }
+    // the keys of friction mixed go with it in nine draws of ten (the tenth tests the
+    // rejection of a stray or missing one)
+    if u[0] < 0.9 {
+        use softgrain::params::MixedRule;
+        let sc = &mut s.scene;
+        if sc.friction == softgrain::Friction::Mixed {
+            sc.high_fraction.get_or_insert(u[1]);
+        } else {
+            sc.high_fraction = None;
+            sc.mixed_rule = MixedRule::Both;
+        }
+    }
     s
 }
 

@@ -247,6 +247,15 @@ fn high_fraction_belongs_to_friction_mixed_only() {
     .unwrap_err();
     assert_eq!(e.key, "scene.high_fraction");
     assert!(e.message.contains("leave it out"), "{e}");
+    let e = SceneParams {
+        friction: Friction::Zero,
+        high_fraction: None,
+        mixed_rule: softgrain::params::MixedRule::Either,
+        ..mixed_scene(0.5, 1)
+    }
+    .validate()
+    .unwrap_err();
+    assert_eq!(e.key, "scene.mixed_rule");
     let e = mixed_scene(1.5, 1).validate().unwrap_err();
     assert_eq!(e.key, "scene.high_fraction");
     assert!(mixed_scene(0.0, 1).validate().is_ok() && mixed_scene(1.0, 1).validate().is_ok());
@@ -280,5 +289,131 @@ fn recorded_laws_follow_the_membranes() {
     assert!(laws[0] > 0 && laws[1] > 0, "both laws must occur: {laws:?}");
     // the scene's force field carries the same flags
     let ff = scene_force_field(&scene, ForceParams::new(&scene, 15.0), 0.1);
-    assert_eq!(ff.frictional(), &flags[..]);
+    assert_eq!(ff.mixed_laws(), &scene.mixed_laws());
+}
+
+/// Rules `either` and `pairs` in a run: each contact's law is the rule's, and under `pairs`
+/// no membrane is frictional by itself.
+#[test]
+fn recorded_laws_follow_each_rule() {
+    use softgrain::params::MixedRule;
+    for rule in [MixedRule::Either, MixedRule::Pairs] {
+        let scene = SceneParams {
+            mixed_rule: rule,
+            ..mixed_scene(0.3, 4)
+        };
+        let laws = scene.mixed_laws();
+        let proto = ProtocolParams {
+            schedule: vec![15.0].into(),
+            ..Default::default()
+        };
+        let mut recs = Vec::new();
+        let s = run_replica(&scene, &proto, &RelaxParams::default(), |r, _| {
+            recs.push(r.clone())
+        })
+        .unwrap();
+        assert!(!s.stop.is_fatal(), "{}", s.stop);
+        let last = recs.last().unwrap();
+        let mut seen = [0, 0];
+        for c in &last.obs.contacts {
+            assert_eq!(c.high, laws.high(c.i as usize, c.j as usize), "{rule}");
+            seen[usize::from(!c.high)] += 1;
+        }
+        assert!(seen[0] > 0 && seen[1] > 0, "{rule}: both laws must occur: {seen:?}");
+        let own: Vec<bool> = last.obs.membranes.iter().map(|m| m.frictional).collect();
+        match rule {
+            MixedRule::Pairs => assert!(own.iter().all(|f| !f)),
+            _ => assert_eq!(own, scene.frictional_membranes()),
+        }
+    }
+}
+
+/// The three rules on one set of flags, and the pair rule's fraction: symmetric, nested in the
+/// fraction, and close to it over many pairs.
+#[test]
+fn the_rules_decide_as_documented() {
+    use softgrain::forces::MixedLaws;
+    use softgrain::forces::laws::pair_uniform;
+    let flags = vec![true, false, true, false];
+    let both = MixedLaws::Membranes {
+        flags: flags.clone(),
+        either: false,
+    };
+    let either = MixedLaws::Membranes {
+        flags,
+        either: true,
+    };
+    for (a, b, hb, he) in [
+        (0, 2, true, true),
+        (0, 1, false, true),
+        (1, 3, false, false),
+        (2, 9, false, true),
+    ] {
+        assert_eq!(both.high(a, b), hb, "both {a} {b}");
+        assert_eq!(either.high(a, b), he, "either {a} {b}");
+    }
+    let (mut n, mut hit) = (0, [0usize; 3]);
+    for a in 0..200 {
+        for b in a + 1..200 {
+            let u = pair_uniform(7, a, b);
+            assert_eq!(u, pair_uniform(7, b, a));
+            assert!((0.0..1.0).contains(&u));
+            for (k, f) in [0.1, 0.25, 0.5].iter().enumerate() {
+                let l = MixedLaws::Pairs {
+                    fraction: *f,
+                    seed: 7,
+                };
+                hit[k] += usize::from(l.high(a, b));
+            }
+            n += 1;
+        }
+    }
+    for (k, f) in [0.1, 0.25, 0.5].iter().enumerate() {
+        let got = hit[k] as f64 / n as f64;
+        // 19900 pairs: a binomial standard error below 0.004
+        assert!((got - f).abs() < 0.015, "fraction {f}: {got}");
+    }
+    assert!(hit[0] <= hit[1] && hit[1] <= hit[2]);
+}
+
+/// The forces are summed in an order fixed by the pairs in range alone, so a whole replica is
+/// bit for bit the same whatever the Verlet skin (another cell grid, other rebuilds), and
+/// friction mixed at fraction 1 (a list of reach d_c + l_max, rebuilt when springs grow) is
+/// friction high bit for bit, as fraction 0 is friction zero.
+#[test]
+fn replicas_are_bitwise_independent_of_the_list_and_mixed_reduces_exactly() {
+    let proto = ProtocolParams {
+        schedule: vec![0.0, 10.0, 25.0].into(),
+        ..Default::default()
+    };
+    let run = |scene: &SceneParams, skin: Real| {
+        let rp = RelaxParams {
+            skin,
+            ..Default::default()
+        };
+        let mut out = Vec::new();
+        let s = run_replica(scene, &proto, &rp, |r, p| {
+            out.push((r.relax_steps, bits(r.obs.f_wall), p.pos.iter().map(|q| (bits(q.x), bits(q.y))).collect::<Vec<_>>()))
+        })
+        .unwrap();
+        assert!(!s.stop.is_fatal(), "{}", s.stop);
+        out
+    };
+    let base = |friction: Friction, f: Option<Real>| SceneParams {
+        friction,
+        high_fraction: f,
+        ..mixed_scene(0.5, 6)
+    };
+    for friction in [Friction::High, Friction::Zero] {
+        let sc = base(friction, None);
+        let a = run(&sc, RelaxParams::default().skin);
+        assert!(a == run(&sc, 0.17), "{friction}: another skin, other bits");
+    }
+    let high = run(&base(Friction::High, None), RelaxParams::default().skin);
+    let all = run(&base(Friction::Mixed, Some(1.0)), RelaxParams::default().skin);
+    assert!(high == all, "mixed at fraction 1 differs from high");
+    let zero = run(&base(Friction::Zero, None), RelaxParams::default().skin);
+    let none = run(&base(Friction::Mixed, Some(0.0)), RelaxParams::default().skin);
+    assert!(zero == none, "mixed at fraction 0 differs from zero");
+    assert!(high != zero);
 }

@@ -99,7 +99,8 @@ proptest! {
         let mut nl = NeighborList::new();
         nl.build(&pos, n, dc + lmax, skin, lmax);
         let flags: Vec<bool> = (0..n_mem).map(|k| mixed && (seed >> k) & 1 == 1).collect();
-        nl.build_terms(&pos, n, dc + skin, mixed.then_some(&flags[..]));
+        let laws = softgrain::forces::MixedLaws::Membranes { flags: flags.clone(), either: false };
+        nl.build_terms(&pos, n, dc + skin, mixed.then_some(&laws));
         let high = |p: usize, s: usize| flags[p / n] && flags[s / n];
         // stretch every membrane about its first point, then shift membranes 2k and 2k + 1
         // towards each other, the two moves together by frac * skin / 2 per point

@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "728bb9f5a5d30f95");
+    assert_eq!(p.hash, "c30c29a5b6e64009");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))
@@ -137,11 +137,40 @@ fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     assert_eq!(
         first,
         [
-            ("6457cfa04f69899a", 4967289136054245816),
-            ("7a4b303e29206db6", 6043112184901466872),
-            ("12e7d3fb1463d308", 3072585040563245664),
-            ("dd09a5126fdd6711", 6059086419876836499),
-            ("47c02ecd79ae5ca7", 2729853073083699978),
+            ("c9a277b5d3f51fdc", 1923953205852614262),
+            ("5bc30ecb7371a6da", 4563740749229328113),
+            ("9d5c54a4b55cd0f5", 3776582601000560692),
+            ("2ae02f4c3e7fe233", 8286664762440427),
+            ("a738ae0e94714384", 8221623605275431329),
         ]
     );
+}
+
+/// Every sweep file users are pointed to plans as it is, without warnings (and the scene files
+/// among them parse).
+#[test]
+fn every_shipped_sweep_plans() {
+    let mut n = 0;
+    for e in std::fs::read_dir("sweeps").unwrap() {
+        let path = e.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        if !text.lines().any(|l| l.starts_with("name")) {
+            softgrain::Scenario::from_file(&path)
+                .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            continue;
+        }
+        if path.extension().is_some_and(|x| x == "toml") {
+            let p = Plan::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert!(!p.replicas.is_empty(), "{}", path.display());
+            assert!(p.warnings.is_empty(), "{}: {:?}", path.display(), p.warnings);
+            n += 1;
+        }
+    }
+    assert!(n >= 6, "{n} sweeps");
+    // the frustration sweep's common seeds: every grid point starts from the same placements
+    let p = Plan::from_file(Path::new("sweeps/frustration.toml")).unwrap();
+    let seeds = |pt: &softgrain::sweep::ReplicaJob| pt.scene.seed;
+    let first: Vec<u64> = p.replicas[..6].iter().map(seeds).collect();
+    assert_eq!(first, [1, 2, 3, 4, 5, 6]);
+    assert!(p.replicas.chunks(6).all(|c| c.iter().map(seeds).eq(first.iter().copied())));
 }

@@ -31,6 +31,7 @@
 mod avx2;
 mod contacts;
 pub mod kernels;
+pub mod laws;
 pub mod neighbors;
 mod reduce;
 mod ring;
@@ -43,6 +44,7 @@ use contacts::ContactScratch;
 #[cfg(target_arch = "x86_64")]
 pub use kernels::Avx2Token;
 pub use kernels::Isa;
+pub use laws::MixedLaws;
 use kernels::{Kernels, with_kernels};
 pub use neighbors::NeighborList;
 pub use reduce::PassStats;
@@ -177,8 +179,10 @@ pub struct ForceField {
     pub resumes: u64,
     /// Sweeps that stopped and redid the step with a new list (diagnostic).
     pub redos: u64,
-    /// Friction `mixed`: which membranes are frictional (see [`ForceField::set_frictional`]).
-    frictional: Vec<bool>,
+    /// Friction `mixed`: the law of each membrane pair (see [`ForceField::set_mixed_laws`]).
+    laws: MixedLaws,
+    /// Per-ring reductions of the fused sweep.
+    ring_stats: Vec<StatAcc>,
     scratch: RingScratch,
     contact_scratch: ContactScratch,
 }
@@ -196,23 +200,42 @@ impl ForceField {
             fused: true,
             resumes: 0,
             redos: 0,
-            frictional: Vec::new(),
+            laws: MixedLaws::default(),
+            ring_stats: Vec::new(),
             scratch: RingScratch::default(),
             contact_scratch: ContactScratch::default(),
         }
     }
 
-    /// Friction `mixed`: membrane k is frictional when `flags[k]` (missing flags: not
-    /// frictional). A contact uses law `high` when both membranes are frictional, law `zero`
-    /// otherwise. The list is rebuilt at the next evaluation; other frictions ignore the flags.
-    pub fn set_frictional(&mut self, flags: Vec<bool>) {
-        self.frictional = flags;
+    /// Friction `mixed`: the law of each membrane pair. The list is rebuilt at the next
+    /// evaluation; other frictions ignore it. Until it is set, no pair uses law `high`.
+    pub fn set_mixed_laws(&mut self, laws: MixedLaws) {
+        self.laws = laws;
         self.nl = NeighborList::new();
     }
 
-    /// The flags of [`ForceField::set_frictional`].
-    pub fn frictional(&self) -> &[bool] {
-        &self.frictional
+    /// Friction `mixed` with rule `both` and these per-membrane flags (see
+    /// [`ForceField::set_mixed_laws`]).
+    pub fn set_frictional(&mut self, flags: Vec<bool>) {
+        self.set_mixed_laws(MixedLaws::Membranes {
+            flags,
+            either: false,
+        });
+    }
+
+    /// The laws of [`ForceField::set_mixed_laws`].
+    pub fn mixed_laws(&self) -> &MixedLaws {
+        &self.laws
+    }
+
+    /// True when membrane `k`'s own surface is frictional: every membrane for friction `high`,
+    /// none for `zero`, its flag for `mixed` (none under rule `pairs`).
+    pub fn membrane_is_frictional(&self, k: usize) -> bool {
+        match self.params.friction {
+            Friction::High => true,
+            Friction::Zero => false,
+            Friction::Mixed => self.laws.membrane(k),
+        }
     }
 
     /// True when the contact between membranes `a` and `b` uses law `high`.
@@ -220,10 +243,7 @@ impl ForceField {
         match self.params.friction {
             Friction::High => true,
             Friction::Zero => false,
-            Friction::Mixed => {
-                let f = |k: usize| self.frictional.get(k).copied().unwrap_or(false);
-                f(a) && f(b)
-            }
+            Friction::Mixed => self.laws.high(a, b),
         }
     }
 
@@ -264,7 +284,7 @@ impl ForceField {
         match self.params.friction {
             Friction::High => {}
             Friction::Zero => self.nl.build_terms(pos, n, range, None),
-            Friction::Mixed => self.nl.build_terms(pos, n, range, Some(&self.frictional)),
+            Friction::Mixed => self.nl.build_terms(pos, n, range, Some(&self.laws)),
         }
     }
 
@@ -307,32 +327,19 @@ impl ForceField {
         }
     }
 
-    /// FIRE's reductions ([`PassStats`]) of `force` and `vel`, summed over the rings in the
-    /// order in which [`ForceField::advance_and_compute`] finalises them (so the same bits).
-    /// The list must be current ([`ForceField::compute`] keeps it so).
+    /// FIRE's reductions ([`PassStats`]) of `force` and `vel`: per ring, then summed over the
+    /// rings in ring order, as [`ForceField::advance_and_compute`] does (so the same bits).
     pub fn stats(&self, force: &[Vec2], vel: &[Vec2]) -> PassStats {
         with_kernels!(self.isa, k => self.stats_with(k, force, vel))
     }
 
     fn stats_with<K: Kernels>(&self, k: K, force: &[Vec2], vel: &[Vec2]) -> PassStats {
         let n = self.params.n_points;
-        let nr = force.len() / n;
         let mut st = StatAcc::default();
-        let mut one = |q: usize| {
-            k.stats_ring(
-                &mut st,
-                &force[q * n..(q + 1) * n],
-                &vel[q * n..(q + 1) * n],
-            );
-        };
-        if self.nl.fin_rings.len() == nr {
-            for &q in &self.nl.fin_rings {
-                one(q as usize);
-            }
-        } else {
-            for q in 0..nr {
-                one(q);
-            }
+        for (f, v) in force.chunks_exact(n).zip(vel.chunks_exact(n)) {
+            let mut ring = StatAcc::default();
+            k.stats_ring(&mut ring, f, v);
+            st.add(&ring);
         }
         st.finish()
     }

@@ -14,25 +14,26 @@
 //! points, and a point-segment distance by at most the point's displacement plus the larger
 //! of its end points' (the nearest point of the segment moves no more than its ends), so that
 //! bound holds for both kinds of terms however far the springs stretch. Friction `zero` also
-//! (and friction `mixed`, whose pairs of two frictional membranes are kept apart in
+//! (and friction `mixed`, whose law-high pairs are kept apart in
 //! [`NeighborList::hpairs`]) rebuilds when the longest spring has grown by the rest of the skin, which keeps its pairs
 //! (reach `d_c + l_max`) complete as well: the terms alone would not need it.
 //! [`NeighborList::needs_rebuild`] checks exactly that, so no interacting pair or term is ever
 //! missed (the property tests in `tests/` compare against brute force). Building costs
 //! O(points) with a counting-sort cell list; there is no all-pairs loop anywhere.
 
+use super::laws::MixedLaws;
 use super::terms::{RingIndex, segment_separation};
 use crate::math::{Real, Vec2};
 
 /// A Verlet list of point pairs `(a, b)`, `a < b`, from different membranes.
 ///
-/// Pairs are keyed by their higher point: sorted by `b`, then by cell order of `a`. So a pass
+/// Pairs are keyed by their higher point: sorted by `b`, then by `a`. So a pass
 /// that visits the rings in order can add the contacts of ring r's pairs as soon as ring r has
 /// moved (every `a` is in an earlier ring, which has moved already), and a point's force is
 /// final once the last ring it has a pair with is done: the finalisation schedule below.
 #[derive(Clone, Debug, Default)]
 pub struct NeighborList {
-    /// Candidate pairs, sorted by `b` then by cell order of `a`.
+    /// Candidate pairs, sorted by `b` then by `a`.
     pub pairs: Vec<(u32, u32)>,
     /// `pairs[ring_pairs[r]..ring_pairs[r + 1]]` are the pairs whose `b` is on ring r.
     pub ring_pairs: Vec<u32>,
@@ -51,7 +52,7 @@ pub struct NeighborList {
     /// `terms[ring_terms[r]..ring_terms[r + 1]]` are the terms of the pairs whose `b` is on ring
     /// r (so they touch no later ring).
     pub ring_terms: Vec<u32>,
-    /// Friction `mixed`'s point pairs of two frictional membranes closer than `d_c + skin` at
+    /// Friction `mixed`'s point pairs of membranes in law `high` closer than `d_c + skin` at
     /// the build (law `high`; empty for the other frictions), in the order of `pairs`.
     pub hpairs: Vec<(u32, u32)>,
     /// `hpairs[ring_hpairs[r]..ring_hpairs[r + 1]]` are those whose `b` is on ring r.
@@ -222,6 +223,7 @@ impl NeighborList {
                 ring_start = b;
                 self.ring_pairs.push(self.pairs.len() as u32);
             }
+            let first = self.pairs.len();
             let c = cell_of[b] as usize;
             let (cx, cy) = (c % nx, c / nx);
             for gy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
@@ -239,6 +241,11 @@ impl NeighborList {
                     }
                 }
             }
+            // b's pairs in the order of a: the order in which forces are summed is then a
+            // property of the pairs in range alone, not of the cell grid or of which other
+            // pairs the list holds (so the skin, the rebuild schedule and the list's reach
+            // leave every bit of the forces unchanged)
+            self.pairs[first..].sort_unstable();
         }
         self.ring_pairs.push(self.pairs.len() as u32);
         debug_assert_eq!(self.ring_pairs.len(), n_rings + 1);
@@ -272,30 +279,34 @@ impl NeighborList {
     /// same positions: the terms closer than `range`, which is `d_c + skin` (plus a rounding
     /// margin) for a list built with `reach = d_c + l_max`.
     ///
-    /// With `frictional` (friction `mixed`: one flag per membrane), the pairs of two frictional
-    /// membranes closer than `range` go to [`NeighborList::hpairs`] instead (law `high`), and
-    /// only the other pairs give terms.
+    /// With `laws` (friction `mixed`), the pairs of membranes whose contact uses law `high`
+    /// closer than `range` go to [`NeighborList::hpairs`] instead, and only the other pairs
+    /// give terms.
     pub fn build_terms(
         &mut self,
         pos: &[Vec2],
         n_points: usize,
         range: Real,
-        frictional: Option<&[bool]>,
+        laws: Option<&MixedLaws>,
     ) {
         let ri = RingIndex::new(n_points);
         let r2 = range * range;
-        let high = |a: u32, b: u32| {
-            frictional.is_some_and(|f| {
-                let flag = |p: u32| f.get(p as usize / n_points).copied().unwrap_or(false);
-                flag(a) && flag(b)
-            })
+        // the pairs of one ring pair are many: remember the last ring pair's law
+        let mut memo = (usize::MAX, usize::MAX, false);
+        let mut high = |a: u32, b: u32| {
+            let Some(l) = laws else { return false };
+            let (ra, rb) = (a as usize / n_points, b as usize / n_points);
+            if (ra, rb) != (memo.0, memo.1) {
+                memo = (ra, rb, l.high(ra, rb));
+            }
+            memo.2
         };
         self.terms.clear();
         self.ring_terms.clear();
         self.ring_terms.push(0);
         self.hpairs.clear();
         self.ring_hpairs.clear();
-        if frictional.is_some() {
+        if laws.is_some() {
             self.ring_hpairs.push(0);
         }
         for r in 0..self.ring_pairs.len().saturating_sub(1) {
@@ -320,7 +331,7 @@ impl NeighborList {
                 }
             }
             self.ring_terms.push(self.terms.len() as u32);
-            if frictional.is_some() {
+            if laws.is_some() {
                 self.ring_hpairs.push(self.hpairs.len() as u32);
             }
         }

@@ -1,5 +1,7 @@
 //! FIRE's reductions over the forces and velocities of a step ([`PassStats`]), in fixed lanes
-//! so that the sums are the same bits on every instruction set.
+//! so that the sums are the same bits on every instruction set, per ring and then over the
+//! rings in ring order, so that they are the same bits whatever order the sweep finalised the
+//! rings in (an order that depends on the Verlet list).
 
 use crate::math::{Real, Vec2, bigger, flat};
 
@@ -31,6 +33,29 @@ pub(super) struct StatAcc {
 }
 
 impl StatAcc {
+    /// Adds another accumulator lane by lane (the rings' accumulators are summed in ring order,
+    /// whatever order the rings were finalised in).
+    #[inline(always)]
+    pub(super) fn add(&mut self, o: &StatAcc) {
+        for k in 0..STAT_LANES {
+            self.fv[k] += o.fv[k];
+            self.ff[k] += o.ff[k];
+            self.vv[k] += o.vv[k];
+        }
+        for k in 0..STAT_LANES / 2 {
+            self.fm[k] = bigger(self.fm[k], o.fm[k]);
+        }
+    }
+
+    /// The sum of the rings' accumulators in ring order.
+    pub(super) fn total(rings: &[StatAcc]) -> StatAcc {
+        let mut t = StatAcc::default();
+        for r in rings {
+            t.add(r);
+        }
+        t
+    }
+
     pub(super) fn finish(&self) -> PassStats {
         let sum = |a: [Real; STAT_LANES]| {
             ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))

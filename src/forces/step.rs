@@ -121,13 +121,14 @@ impl ForceField {
     ) -> PassStats {
         let n = self.params.n_points;
         let mut acc = RingAcc::new();
-        let mut st = StatAcc::default();
         self.scratch.fit(n);
         if !self.fused {
             return self.advance_passes::<K, KEEP, BACK>(k, pos, vel, force, kick);
         }
         let zero = self.lmax_matters();
         let n_pos = pos.len();
+        self.ring_stats.clear();
+        self.ring_stats.resize(n_pos / n, StatAcc::default());
         let (mut span, steps) = self.nl.disp_bound();
         let mut steps = steps;
         let round = self.round_step();
@@ -147,7 +148,7 @@ impl ForceField {
                 sc: &mut self.scratch,
                 cs: &mut self.contact_scratch,
                 acc: &mut acc,
-                st: &mut st,
+                st: &mut self.ring_stats,
             };
             let stopped = sw.run::<K, KEEP, BACK>(k, from, pos, vel, force, kick, safe);
             let Some((done, moved)) = stopped else {
@@ -161,7 +162,7 @@ impl ForceField {
                 self.nl.set_disp_bound(span, t);
                 self.lmax = acc.l2max.sqrt();
                 self.walls = acc.walls;
-                return st.finish();
+                return StatAcc::total(&self.ring_stats).finish();
             };
             // Stopped with rings below `moved` moved and their ring forces done, contacts
             // pending from ring `done`. Check the list exactly on the state as it is (the
@@ -237,7 +238,8 @@ struct Sweep<'a> {
     sc: &'a mut RingScratch,
     cs: &'a mut ContactScratch,
     acc: &'a mut RingAcc,
-    st: &'a mut StatAcc,
+    /// Each ring's reductions, set when the ring is final.
+    st: &'a mut [StatAcc],
 }
 
 impl Sweep<'_> {
@@ -317,8 +319,10 @@ impl Sweep<'_> {
             );
             for &q in &nl.fin_rings[nl.fin_start[pending] as usize..nl.fin_start[end] as usize] {
                 let q = q as usize;
+                let st = &mut self.st[q];
+                *st = StatAcc::default();
                 k.stats_ring(
-                    self.st,
+                    st,
                     &force[q * n..(q + 1) * n],
                     &vel[q * n..(q + 1) * n],
                 );

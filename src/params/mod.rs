@@ -69,6 +69,19 @@ choice! {
 }
 
 choice! {
+    /// Friction `mixed`: which contacts use law `high` (MODEL.md section 3;
+    /// [`crate::forces::laws`] gives the physical reasons).
+    MixedRule {
+        /// Between two frictional membranes (interlocking and homophilic adhesion need both).
+        Both = "both",
+        /// When either membrane is frictional.
+        Either = "either",
+        /// A seeded fraction of membrane pairs, whatever the membranes.
+        Pairs = "pairs",
+    }
+}
+
+choice! {
     /// How inflation pressure acts on a spring's end points (MODEL.md section 2).
     PressureLaw {
         /// Paper's equation 1: a constant push `P*l0/2` per spring end (not conservative).
@@ -161,6 +174,8 @@ pub struct SceneParams {
     /// without it keep their identity.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub high_fraction: Option<Real>,
+    /// Friction `mixed`: which contacts use law `high` (`scene.mixed_rule`).
+    pub mixed_rule: MixedRule,
 }
 
 impl Default for SceneParams {
@@ -180,6 +195,7 @@ impl Default for SceneParams {
             seed: 1,
             placement: Placement::Random,
             high_fraction: None,
+            mixed_rule: MixedRule::Both,
         }
     }
 }
@@ -205,6 +221,15 @@ impl SceneParams {
                 });
             }
             _ => {}
+        }
+        if self.friction != Friction::Mixed && self.mixed_rule != MixedRule::Both {
+            return Err(ParamError {
+                key: "scene.mixed_rule",
+                message: format!(
+                    "\"{}\" given, but it is only for friction \"mixed\" (friction is \"{}\"): leave it out",
+                    self.mixed_rule, self.friction
+                ),
+            });
         }
         let points = (self.n_membranes as u64) * (self.n_points as u64);
         if points > SceneParams::MAX_POINTS {
@@ -253,8 +278,23 @@ impl SceneParams {
     pub fn kw(&self) -> Real {
         self.wall_stiffness * self.eps()
     }
+    /// The law of every membrane pair under friction `mixed` (by `mixed_rule`).
+    pub fn mixed_laws(&self) -> crate::forces::MixedLaws {
+        use crate::forces::MixedLaws;
+        match self.mixed_rule {
+            MixedRule::Both | MixedRule::Either => MixedLaws::Membranes {
+                flags: self.frictional_membranes(),
+                either: self.mixed_rule == MixedRule::Either,
+            },
+            MixedRule::Pairs => MixedLaws::Pairs {
+                fraction: self.high_fraction.unwrap_or(0.0),
+                seed: self.seed ^ 0xF1C7_10A1_0000_0005,
+            },
+        }
+    }
+
     /// Which membranes are frictional: all for friction `high`, none for `zero`, and for
-    /// `mixed` exactly `round(high_fraction N)` of them, chosen uniformly by the scene's seed
+    /// `mixed` (rules `both` and `either`; none under `pairs`) exactly `round(high_fraction N)` of them, chosen uniformly by the scene's seed
     /// (a stream of its own, so the placement is the same whatever the fraction; a membrane
     /// frictional at fraction f is frictional at every larger fraction of the same seed).
     pub fn frictional_membranes(&self) -> Vec<bool> {
@@ -262,6 +302,7 @@ impl SceneParams {
         match self.friction {
             Friction::High => vec![true; n],
             Friction::Zero => vec![false; n],
+            Friction::Mixed if self.mixed_rule == MixedRule::Pairs => vec![false; n],
             Friction::Mixed => {
                 use rand::{RngExt, SeedableRng};
                 let f = self.high_fraction.unwrap_or(0.0).clamp(0.0, 1.0);

@@ -16,7 +16,7 @@
 //! A key's default is read from the section struct's `Default`, never written here.
 
 use super::{
-    Friction, Method, Mode, ParamError, Placement, PressureLaw, ProtocolParams, RecordParams,
+    Friction, Method, MixedRule, Mode, ParamError, Placement, PressureLaw, ProtocolParams, RecordParams,
     RelaxParams, Scenario, SceneParams,
 };
 use crate::math::Real;
@@ -289,7 +289,7 @@ macro_rules! choice_field {
         }
     )*};
 }
-choice_field!(Friction, PressureLaw, Mode, Method, Placement);
+choice_field!(Friction, MixedRule, PressureLaw, Mode, Method, Placement);
 
 /// Declares one key of a section: `key!(Section, "name", field, kind, "unit", axis, column,
 /// "doc")`.
@@ -495,7 +495,17 @@ pub static SCENE: &[Key<SceneParams>] = &[
         "1",
         Axis::Yes,
         true,
-        "Friction \"mixed\" only (and needed there): fraction of frictional membranes, round(f N) chosen by the seed; a contact is frictional when both membranes are."
+        "Friction \"mixed\" only (and needed there): fraction f of frictional membranes, round(f N) chosen by the seed (rule \"pairs\": of frictional membrane pairs)."
+    ),
+    key!(
+        Scene,
+        "mixed_rule",
+        mixed_rule,
+        Kind::Choice(MixedRule::NAMES),
+        "category",
+        Axis::Yes,
+        true,
+        "Friction \"mixed\" only: a contact is frictional when \"both\" membranes are (default), \"either\" is, or its pair is one of the seeded fraction (\"pairs\")."
     ),
 ];
 
@@ -1124,7 +1134,7 @@ mod tests {
         let f = find("friction").unwrap();
         assert_eq!(
             f.parse(&toml::Value::String("sticky".into())).unwrap_err(),
-            "must be one of \"high\", \"zero\", got \"sticky\""
+            "must be one of \"high\", \"zero\", \"mixed\", got \"sticky\""
         );
         let n = find("n_points").unwrap();
         assert_eq!(
