@@ -34,6 +34,8 @@ fn bench_scene() -> SceneParams {
         mass: 1.0,
         seed: 1,
         placement: Placement::Random,
+        high_fraction: None,
+        mixed_rule: softgrain::params::MixedRule::Both,
     }
 }
 
@@ -121,7 +123,8 @@ fn throughput(
     let mut builds = 0;
     for _ in 0..reps {
         let mut pack = start.clone();
-        let mut ff = ForceField::new(
+        let mut ff = softgrain::protocol::scene_force_field(
+            scene,
             ForceParams {
                 box_size: pack.box_size,
                 ..ForceParams::new(scene, p_l0)
@@ -140,10 +143,11 @@ fn throughput(
         total += dt;
         assert_eq!(out.steps, steps, "{}", out.stop);
         builds = ff.nl.builds;
-        // candidates per point: pairs (friction high) or terms (friction zero)
+        // candidates per point: pairs (friction high), terms (friction zero), or both kinds
         let candidates = match scene.friction {
             Friction::High => ff.nl.pairs.len(),
             Friction::Zero => ff.nl.terms.len(),
+            Friction::Mixed => ff.nl.terms.len() + ff.nl.hpairs.len(),
         };
         PAIRS_PER_POINT.with(|c| c.set(candidates as Real / start.len() as Real));
         if std::env::var_os("BENCH_DIAG").is_some() {
@@ -287,13 +291,20 @@ fn friction_table(scene: &SceneParams, quick: bool) {
     let at50 = prepare(scene, (0..=10).map(|k| 5.0 * k as Real).collect());
     let n_steps = if quick { 1000 } else { 5000 };
     let rounds = if quick { 1 } else { 5 };
-    let frictions = [Friction::High, Friction::Zero];
-    let mut best = [0.0 as Real; 2];
-    let mut ppp = [0.0 as Real; 2];
+    // friction mixed: half the membranes frictional, rule both (about a quarter of the
+    // contacts in law high)
+    let frictions = [
+        (Friction::High, None),
+        (Friction::Zero, None),
+        (Friction::Mixed, Some(0.5)),
+    ];
+    let mut best = [0.0 as Real; 3];
+    let mut ppp = [0.0 as Real; 3];
     for _ in 0..rounds {
-        for (i, &friction) in frictions.iter().enumerate() {
+        for (i, &(friction, high_fraction)) in frictions.iter().enumerate() {
             let sc = SceneParams {
                 friction,
+                high_fraction,
                 ..scene.clone()
             };
             let (tp, _) = throughput(&sc, &at50, 60.0, n_steps, 1, true, Sample::BestRun);
@@ -302,10 +313,14 @@ fn friction_table(scene: &SceneParams, quick: bool) {
         }
     }
     println!(
-        "| friction | point-steps/s (best of {rounds} rounds) | candidates per point (high: pairs, zero: terms) | cost per point-step against high |"
+        "| friction | point-steps/s (best of {rounds} rounds) | candidates per point (high: pairs, zero: terms, mixed: both) | cost per point-step against high |"
     );
     println!("|---|---|---|---|");
-    for (i, f) in frictions.iter().enumerate() {
+    for (i, (f, hf)) in frictions.iter().enumerate() {
+        let f = match hf {
+            Some(x) => format!("{f} (high_fraction {x}, rule both)"),
+            None => f.to_string(),
+        };
         println!(
             "| {f} | {:.3e} | {:.1} | {:.2}x |",
             best[i],

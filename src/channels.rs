@@ -246,10 +246,13 @@ fn neighbours(pack: &Packing, pad: Real) -> Vec<(usize, usize)> {
             for p in ring {
                 (x0, y0, x1, y1) = (x0.min(p.x), y0.min(p.y), x1.max(p.x), y1.max(p.y));
             }
-            [x0, y0, x1, y1]
-                .iter()
-                .all(|v| v.is_finite())
-                .then_some((x0 - pad, y0 - pad, x1 + pad, y1 + pad, k))
+            [x0, y0, x1, y1].iter().all(|v| v.is_finite()).then_some((
+                x0 - pad,
+                y0 - pad,
+                x1 + pad,
+                y1 + pad,
+                k,
+            ))
         })
         .collect();
     boxes.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.4.cmp(&b.4)));
@@ -339,7 +342,10 @@ fn open_gate(
         return 0;
     }
     let (ra, rb) = (pack.membrane(a), pack.membrane(b));
-    let (mut lo, mut hi) = (Vec2::new(Real::INFINITY, Real::INFINITY), Vec2::new(Real::NEG_INFINITY, Real::NEG_INFINITY));
+    let (mut lo, mut hi) = (
+        Vec2::new(Real::INFINITY, Real::INFINITY),
+        Vec2::new(Real::NEG_INFINITY, Real::NEG_INFINITY),
+    );
     for p in ra.iter().chain(rb) {
         lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
         hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));

@@ -228,7 +228,14 @@ fn closed_pairs_are_the_contacts_at_or_above_the_threshold() {
     use softgrain::channels::closed_pairs;
     assert!(closed_pairs(&[], 0.1).is_empty());
     // mean 5/6: at or above 1/12 are the last four
-    let c = [(0, 1, 0.0), (0, 2, 0.05), (1, 2, 0.1), (1, 3, 1.0), (2, 3, 1.85), (3, 4, 2.0)];
+    let c = [
+        (0, 1, 0.0),
+        (0, 2, 0.05),
+        (1, 2, 0.1),
+        (1, 3, 1.0),
+        (2, 3, 1.85),
+        (3, 4, 2.0),
+    ];
     assert_eq!(closed_pairs(&c, 0.1), vec![(1, 2), (1, 3), (2, 3), (3, 4)]);
 }
 
@@ -256,7 +263,11 @@ fn a_packing_with_every_contact_open_is_passable_in_the_joint_view() {
     })
     .unwrap();
     let (contacts, pack) = last.unwrap();
-    assert!(contacts.len() > 16, "a jammed packing: {} contacts", contacts.len());
+    assert!(
+        contacts.len() > 16,
+        "a jammed packing: {} contacts",
+        contacts.len()
+    );
     let (dc, w) = (scene.dc(), 0.05 * scene.r0);
     let all: Vec<(u32, u32)> = contacts.iter().map(|c| (c.i, c.j)).collect();
     let closed = analyse(&pack, dc, w, &all);

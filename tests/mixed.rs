@@ -61,11 +61,7 @@ fn mixed_contact_force_is_minus_the_gradient_of_its_energy() {
         for axis in 0..2 {
             let mut p = pos.clone();
             let bump = |p: &mut Vec<Vec2>, d: Real| {
-                if axis == 0 {
-                    p[i].x += d
-                } else {
-                    p[i].y += d
-                }
+                if axis == 0 { p[i].x += d } else { p[i].y += d }
             };
             bump(&mut p, h);
             let ep = ff.energy(&p).total();
@@ -85,7 +81,11 @@ fn mixed_forces_balance_pair_by_pair() {
     for law in [PressureLaw::Area, PressureLaw::L0] {
         let fp = params(Friction::Mixed, law, 25.0, n);
         let pos = three_rings(n, 5);
-        for flags in [[true, true, false], [true, false, true], [false, true, true]] {
+        for flags in [
+            [true, true, false],
+            [true, false, true],
+            [false, true, true],
+        ] {
             let mut ff = field(fp, &flags);
             let mut f = vec![Vec2::ZERO; pos.len()];
             ff.compute(&pos, &mut f);
@@ -137,13 +137,20 @@ fn mixed_reduces_to_the_pure_frictions() {
     };
     let (fz, ez) = run(Friction::Zero, &[]);
     let (fm, em) = run(Friction::Mixed, &[false; 3]);
-    assert!(fz.iter().zip(&fm).all(|(a, b)| bits(a.x) == bits(b.x) && bits(a.y) == bits(b.y)));
+    assert!(
+        fz.iter()
+            .zip(&fm)
+            .all(|(a, b)| bits(a.x) == bits(b.x) && bits(a.y) == bits(b.y))
+    );
     assert_eq!(bits(ez), bits(em));
     let (fh, eh) = run(Friction::High, &[]);
     let (fm, em) = run(Friction::Mixed, &[true; 3]);
     let scale = fh.iter().map(|x| x.norm()).fold(0.0, Real::max);
     for (i, (a, b)) in fh.iter().zip(&fm).enumerate() {
-        assert!((*a - *b).norm() <= 1e-12 * scale, "point {i}: {a:?} against {b:?}");
+        assert!(
+            (*a - *b).norm() <= 1e-12 * scale,
+            "point {i}: {a:?} against {b:?}"
+        );
     }
     assert!((eh - em).abs() <= 1e-12 * eh.abs(), "{eh} against {em}");
     assert!(eh != ez, "the two laws must differ on this state");
@@ -217,7 +224,10 @@ fn frictional_membranes_are_a_seeded_exact_nested_fraction() {
             assert_eq!(flags.iter().filter(|&&x| x).count(), k, "seed {seed}");
             // nested: every membrane frictional at a lower fraction stays so
             assert!(prev.iter().zip(&flags).all(|(a, b)| !a || *b));
-            assert_eq!(flags, mixed_scene(k as Real / 10.0, seed).frictional_membranes());
+            assert_eq!(
+                flags,
+                mixed_scene(k as Real / 10.0, seed).frictional_membranes()
+            );
             prev = flags;
         }
     }
@@ -319,7 +329,10 @@ fn recorded_laws_follow_each_rule() {
             assert_eq!(c.high, laws.high(c.i as usize, c.j as usize), "{rule}");
             seen[usize::from(!c.high)] += 1;
         }
-        assert!(seen[0] > 0 && seen[1] > 0, "{rule}: both laws must occur: {seen:?}");
+        assert!(
+            seen[0] > 0 && seen[1] > 0,
+            "{rule}: both laws must occur: {seen:?}"
+        );
         let own: Vec<bool> = last.obs.membranes.iter().map(|m| m.frictional).collect();
         match rule {
             MixedRule::Pairs => assert!(own.iter().all(|f| !f)),
@@ -393,7 +406,14 @@ fn replicas_are_bitwise_independent_of_the_list_and_mixed_reduces_exactly() {
         };
         let mut out = Vec::new();
         let s = run_replica(scene, &proto, &rp, |r, p| {
-            out.push((r.relax_steps, bits(r.obs.f_wall), p.pos.iter().map(|q| (bits(q.x), bits(q.y))).collect::<Vec<_>>()))
+            out.push((
+                r.relax_steps,
+                bits(r.obs.f_wall),
+                p.pos
+                    .iter()
+                    .map(|q| (bits(q.x), bits(q.y)))
+                    .collect::<Vec<_>>(),
+            ))
         })
         .unwrap();
         assert!(!s.stop.is_fatal(), "{}", s.stop);
@@ -410,10 +430,16 @@ fn replicas_are_bitwise_independent_of_the_list_and_mixed_reduces_exactly() {
         assert!(a == run(&sc, 0.17), "{friction}: another skin, other bits");
     }
     let high = run(&base(Friction::High, None), RelaxParams::default().skin);
-    let all = run(&base(Friction::Mixed, Some(1.0)), RelaxParams::default().skin);
+    let all = run(
+        &base(Friction::Mixed, Some(1.0)),
+        RelaxParams::default().skin,
+    );
     assert!(high == all, "mixed at fraction 1 differs from high");
     let zero = run(&base(Friction::Zero, None), RelaxParams::default().skin);
-    let none = run(&base(Friction::Mixed, Some(0.0)), RelaxParams::default().skin);
+    let none = run(
+        &base(Friction::Mixed, Some(0.0)),
+        RelaxParams::default().skin,
+    );
     assert!(zero == none, "mixed at fraction 0 differs from zero");
     assert!(high != zero);
 }

@@ -162,7 +162,12 @@ fn every_shipped_sweep_plans() {
         if path.extension().is_some_and(|x| x == "toml") {
             let p = Plan::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             assert!(!p.replicas.is_empty(), "{}", path.display());
-            assert!(p.warnings.is_empty(), "{}: {:?}", path.display(), p.warnings);
+            assert!(
+                p.warnings.is_empty(),
+                "{}: {:?}",
+                path.display(),
+                p.warnings
+            );
             n += 1;
         }
     }
@@ -172,5 +177,9 @@ fn every_shipped_sweep_plans() {
     let seeds = |pt: &softgrain::sweep::ReplicaJob| pt.scene.seed;
     let first: Vec<u64> = p.replicas[..6].iter().map(seeds).collect();
     assert_eq!(first, [1, 2, 3, 4, 5, 6]);
-    assert!(p.replicas.chunks(6).all(|c| c.iter().map(seeds).eq(first.iter().copied())));
+    assert!(
+        p.replicas
+            .chunks(6)
+            .all(|c| c.iter().map(seeds).eq(first.iter().copied()))
+    );
 }

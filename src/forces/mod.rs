@@ -44,8 +44,8 @@ use contacts::ContactScratch;
 #[cfg(target_arch = "x86_64")]
 pub use kernels::Avx2Token;
 pub use kernels::Isa;
-pub use laws::MixedLaws;
 use kernels::{Kernels, with_kernels};
+pub use laws::MixedLaws;
 pub use neighbors::NeighborList;
 pub use reduce::PassStats;
 use reduce::StatAcc;

@@ -321,11 +321,7 @@ impl Sweep<'_> {
                 let q = q as usize;
                 let st = &mut self.st[q];
                 *st = StatAcc::default();
-                k.stats_ring(
-                    st,
-                    &force[q * n..(q + 1) * n],
-                    &vel[q * n..(q + 1) * n],
-                );
+                k.stats_ring(st, &force[q * n..(q + 1) * n], &vel[q * n..(q + 1) * n]);
             }
             pending = end;
         }

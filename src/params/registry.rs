@@ -16,8 +16,8 @@
 //! A key's default is read from the section struct's `Default`, never written here.
 
 use super::{
-    Friction, Method, MixedRule, Mode, ParamError, Placement, PressureLaw, ProtocolParams, RecordParams,
-    RelaxParams, Scenario, SceneParams,
+    Friction, Method, MixedRule, Mode, ParamError, Placement, PressureLaw, ProtocolParams,
+    RecordParams, RelaxParams, Scenario, SceneParams,
 };
 use crate::math::Real;
 use std::fmt;

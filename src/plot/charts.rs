@@ -171,8 +171,9 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         };
         files.extend(fig.save(&out.join("open_channels"), size)?);
         // frustration: the same at each point's highest pressure against the fraction of
-        // frictional membranes (where the sweep has friction mixed)
+        // frictional membranes (where the sweep has friction mixed), one colour per rule
         let hf = col("high_fraction")?;
+        let rule = strings(&c, "mixed_rule", &cp)?;
         let oc = col("open_contact_mean")?;
         let mut last: BTreeMap<u32, usize> = BTreeMap::new();
         for i in (0..pt.len()).filter(|&i| pn[i] > 0.0 && hf[i].is_finite()) {
@@ -182,41 +183,47 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
             }
         }
         if last.len() >= 2 {
-            let mut rows: Vec<usize> = last.into_values().collect();
-            rows.sort_by(|&a, &b| hf[a].total_cmp(&hf[b]).then(a.cmp(&b)));
+            let rows: Vec<usize> = last.into_values().collect();
             let pmax = rows.iter().map(|&i| p[i]).fold(f64::NEG_INFINITY, f64::max);
-            let pick = |v: &[f64]| -> Vec<(f64, f64)> {
-                rows.iter()
-                    .filter(|&&i| v[i].is_finite())
-                    .map(|&i| (hf[i], v[i]))
-                    .collect()
-            };
-            let series = vec![
-                Series {
-                    label: "replicas with a spanning pore path".into(),
-                    xy: pick(&span),
-                    err: None,
-                    mark: Mark::Points,
-                    color: 0,
-                },
-                Series {
-                    label: "replicas with a spanning path through pores and open contacts".into(),
-                    xy: pick(&joint),
-                    err: None,
-                    mark: Mark::Points,
-                    color: 1,
-                },
-                Series {
-                    label: "fraction of open contacts (mean)".into(),
+            let mut rules: Vec<&str> = rows.iter().map(|&i| rule[i].as_str()).collect();
+            rules.sort_unstable();
+            rules.dedup();
+            let mut series = Vec::new();
+            for (k, r) in rules.iter().enumerate() {
+                let mut mine: Vec<usize> =
+                    rows.iter().copied().filter(|&i| rule[i] == *r).collect();
+                mine.sort_by(|&a, &b| hf[a].total_cmp(&hf[b]).then(a.cmp(&b)));
+                let pick = |v: &[f64]| -> Vec<(f64, f64)> {
+                    mine.iter()
+                        .filter(|&&i| v[i].is_finite())
+                        .map(|&i| (hf[i], v[i]))
+                        .collect()
+                };
+                series.push(Series {
+                    label: format!("open contacts (mean fraction), rule {r}"),
                     xy: pick(&oc),
                     err: None,
                     mark: Mark::Line,
-                    color: 2,
-                },
-            ];
+                    color: k,
+                });
+                series.push(Series {
+                    label: format!("replicas spanning through pores and open contacts, rule {r}"),
+                    xy: pick(&joint),
+                    err: None,
+                    mark: Mark::Points,
+                    color: k,
+                });
+                series.push(Series {
+                    label: format!("replicas spanning through pores, rule {r}"),
+                    xy: pick(&span),
+                    err: None,
+                    mark: Mark::Dashed,
+                    color: k,
+                });
+            }
             let fig = Figure {
                 title: format!("Open paths against frustration at P*l0 = {pmax}"),
-                x_label: "high_fraction (frictional membranes / N)".into(),
+                x_label: "high_fraction (frictional membranes / N; rule pairs: pairs)".into(),
                 y_label: "fraction".into(),
                 log_y: false,
                 series,
