@@ -667,7 +667,7 @@ pub fn save(
     rows: &[AccuracyRow],
     provenance: &serde_json::Value,
 ) -> Result<Vec<std::path::PathBuf>, crate::plot::PlotError> {
-    use crate::plot::figure::{Figure, Mark, Series};
+    use crate::plot::figure::{Axis, Figure, Mark, Output, Series};
     let mut table = Accuracy::default();
     for r in rows {
         table.push(r.clone());
@@ -684,30 +684,29 @@ pub fn save(
             series
                 .entry(v.knob)
                 .or_default()
-                .push((v.point_steps.log10(), v.err_f_wall));
+                .push((v.point_steps, v.err_f_wall));
         }
     }
-    let fig = Figure {
-        title: "Error of F_w against cost (mean over seeds)".into(),
-        x_label: "log10(point-steps)".into(),
-        y_label: "relative error of F_w".into(),
-        log_y: true,
-        series: series
+    let fig = Figure::single(
+        "Error of F_w against cost (mean over seeds)",
+        Axis::log("cost (point-steps)"),
+        Axis::log("relative error of F_w (1)"),
+        series
             .into_iter()
             .enumerate()
             .map(|(i, (k, mut xy))| {
                 xy.sort_by(|a, b| a.0.total_cmp(&b.0));
                 Series {
-                    label: k,
+                    label: format!("knob {k}"),
                     xy,
                     err: None,
-                    mark: Mark::Points,
+                    mark: Mark::marker(i),
                     color: i,
                 }
             })
             .collect(),
-    };
-    let mut files = fig.save(&out.join("accuracy"), (900, 640))?;
+    );
+    let mut files = fig.save(&out.join("accuracy"), &Output::default())?;
     files.push(path);
     Ok(files)
 }

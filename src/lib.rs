@@ -3,7 +3,8 @@
 //! Deterministic ensembles of 2D soft-grain packings: N inflated membranes (closed spring-mass
 //! rings of n points) squeezed in a walled square box, after J. A. Åström and M. Karttunen,
 //! *Cell aggregation: Packing soft grains*, Phys. Rev. E 73, 062301 (2006),
-//! doi:10.1103/PhysRevE.73.062301. The model is specified in MODEL.md (shared with the project).
+//! doi:10.1103/PhysRevE.73.062301. The model is specified in [`doc::model`] (`src/doc/MODEL.md`)
+//! and the tail-fit method in [`doc::fits`] (`src/doc/FITS.md`), both shipped in the crate.
 //!
 //! ## Module map (physics core first; nothing in it knows about files or the CLI)
 //!
@@ -36,6 +37,14 @@ pub mod aggregate;
 pub mod channels;
 pub mod cli;
 pub mod forces;
+
+/// The notes the code and README cite, as rustdoc pages (`cargo doc --open`).
+pub mod doc {
+    #[doc = include_str!("doc/MODEL.md")]
+    pub mod model {}
+    #[doc = include_str!("doc/FITS.md")]
+    pub mod fits {}
+}
 pub mod io;
 pub mod math;
 pub mod model;

@@ -4,7 +4,9 @@
 
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};
-use softgrain::plot::render::{Shade, load_frames, movie, pick, render};
+use softgrain::plot::charts::{PlotOptions, plot_dataset};
+use softgrain::plot::figure::Output;
+use softgrain::plot::render::{Scales, Shade, draw_frame, load_frames, movie, pick, render};
 use softgrain::runner::{Progress, RunOptions, run_plan};
 use softgrain::sweep::Plan;
 use std::collections::BTreeSet;
@@ -55,6 +57,50 @@ fn png_stats(p: &Path) -> (u32, u32, usize) {
     (info.width, info.height, distinct.len())
 }
 
+/// The texts of an SVG.
+fn svg_texts(text: &str) -> Vec<String> {
+    let doc = roxmltree::Document::parse(text).unwrap();
+    doc.descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| n.text().unwrap_or("").trim().to_string())
+        .filter(|t| !t.is_empty())
+        .collect()
+}
+
+/// Tick labels are plain (no `-0.000`, no fractional exponents, at most 4 decimals) and
+/// axis titles carry a unit in brackets.
+fn check_labels(p: &Path) {
+    let texts = svg_texts(&std::fs::read_to_string(p).unwrap());
+    for t in &texts {
+        if let Ok(v) = t.parse::<f64>() {
+            assert!(
+                !(t.starts_with('-') && v == 0.0),
+                "{}: tick '{t}'",
+                p.display()
+            );
+            if let Some((_, d)) = t.split_once('.') {
+                let digits = d.split('e').next().unwrap();
+                assert!(digits.len() <= 4, "{}: tick '{t}'", p.display());
+            }
+            if let Some((_, e)) = t.split_once('e') {
+                assert!(e.parse::<i32>().is_ok(), "{}: tick '{t}'", p.display());
+            }
+        }
+    }
+    // the axis titles name their unit in brackets
+    let axis_like: Vec<&String> = texts
+        .iter()
+        .filter(|t| t.contains("P*l0 (") || t.starts_with("f / <f>") || t.starts_with("E = eps*l0"))
+        .collect();
+    for t in axis_like {
+        assert!(
+            t.ends_with(')'),
+            "{}: axis '{t}' without a unit",
+            p.display()
+        );
+    }
+}
+
 fn check_svg(p: &Path) {
     let text = std::fs::read_to_string(p).unwrap();
     let doc = roxmltree::Document::parse(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
@@ -81,7 +127,14 @@ fn render_movie_and_plots_of_a_small_sweep() {
     assert!(!f.contacts.is_empty());
     let base = dir.join("plots").join("packing");
     std::fs::create_dir_all(base.parent().unwrap()).unwrap();
-    let files = render(f, &label, Shade::Contacts, &base).unwrap();
+    let files = render(
+        f,
+        &label,
+        Shade::Contacts,
+        &base,
+        &Output::default().sized((1000, 860)),
+    )
+    .unwrap();
     let (w, h, distinct) = png_stats(&files[1]);
     assert_eq!((w, h), (1000, 860));
     assert!(
@@ -119,8 +172,9 @@ fn render_movie_and_plots_of_a_small_sweep() {
         ..Default::default()
     };
     aggregate(&dir, &opts).unwrap();
-    let files = softgrain::plot::charts::plot_dataset(&dir).unwrap();
+    let files = plot_dataset(&dir, &PlotOptions::default()).unwrap();
     for name in [
+        "curves",
         "curves_f_wall",
         "curves_porosity",
         "curves_z",
@@ -141,13 +195,55 @@ fn render_movie_and_plots_of_a_small_sweep() {
         match f.extension().unwrap().to_str().unwrap() {
             "png" => {
                 let (w, h, distinct) = png_stats(f);
-                assert_eq!((w, h), (900, 640), "{}", f.display());
+                let stem = f.file_stem().unwrap().to_string_lossy();
+                if stem != "curves" && stem != "pf_z" {
+                    assert_eq!((w, h), (900, 640), "{}", f.display());
+                }
                 assert!(distinct > 50, "{}: blank ({distinct} colours)", f.display());
             }
-            "svg" => check_svg(f),
+            "svg" => {
+                check_svg(f);
+                check_labels(f);
+            }
             other => panic!("unexpected {other}"),
         }
     }
+    // PDF and a higher DPI on request
+    let opts = PlotOptions {
+        output: Output {
+            dpi: 192,
+            svg: false,
+            png: true,
+            pdf: true,
+            ..Output::default()
+        },
+        out_dir: Some(dir.join("plots-print")),
+        area_p_l0: Some(10.0),
+    };
+    let print = plot_dataset(&dir, &opts).unwrap();
+    assert!(print.iter().all(|f| f.starts_with(dir.join("plots-print"))));
+    let png = print
+        .iter()
+        .find(|f| f.ends_with("bulk_modulus.png"))
+        .unwrap();
+    assert_eq!(png_stats(png).0, 1800, "192 dpi: twice the pixels");
+    let pdf = std::fs::read(
+        print
+            .iter()
+            .find(|f| f.ends_with("bulk_modulus.pdf"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(&pdf[..5], b"%PDF-");
+    assert!(
+        pdf.windows(12).any(|w| w == b"/Type /Page\n"),
+        "no page in the PDF"
+    );
+    assert!(
+        pdf.windows(5).any(|w| w == b"/Font"),
+        "no embedded font in the PDF"
+    );
+    assert!(!print.iter().any(|f| f.extension().unwrap() == "svg"));
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -172,9 +268,65 @@ fn missing_snapshots_give_a_clear_error() {
         e.contains("has no snapshots table") && e.contains("did not record snapshots"),
         "{e}"
     );
-    let e = softgrain::plot::charts::plot_dataset(&dir)
+    let e = plot_dataset(&dir, &PlotOptions::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("run `softgrain aggregate"), "{e}");
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A movie's colour scales hold every frame: drawn on the run's scales, every frame shows the
+/// same colour-bar ticks, although the frames' own largest forces differ.
+#[test]
+fn movie_frames_share_their_scales() {
+    let dir = dataset(SWEEP, "scales");
+    let (_, label, frames) = load_frames(&dir, None).unwrap();
+    let all = Scales::of(&frames);
+    let own: Vec<Scales> = frames
+        .iter()
+        .map(|f| Scales::of(std::iter::once(f)))
+        .collect();
+    assert!(
+        own.iter().any(|s| s.force < all.force),
+        "frames with less force than the run"
+    );
+    let force_ticks = softgrain::plot::render::colour_bar_ticks(0.0, all.force);
+    let area_ticks = softgrain::plot::render::colour_bar_ticks(all.area.0, all.area.1);
+    for f in &frames {
+        let mut svg = String::new();
+        {
+            use plotters::prelude::*;
+            let root = SVGBackend::with_string(&mut svg, (760, 620)).into_drawing_area();
+            draw_frame(&root, f, &label, Shade::Area, &all).unwrap();
+            root.present().unwrap();
+        }
+        let texts = svg_texts(&svg);
+        for t in force_ticks.iter().chain(&area_ticks) {
+            assert!(texts.contains(t), "record {}: tick {t} missing", f.step);
+        }
+        for s in &own {
+            assert!(s.area.0 >= all.area.0 && s.area.1 <= all.area.1 && s.force <= all.force);
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Every file README links to is in the repository.
+#[test]
+fn readme_links_resolve() {
+    let text = std::fs::read_to_string("README.md").unwrap();
+    let mut n = 0;
+    for part in text.split("](").skip(1) {
+        let target = part.split(')').next().unwrap();
+        if target.starts_with("http") || target.starts_with('#') {
+            continue;
+        }
+        let path = target.split('#').next().unwrap();
+        assert!(
+            Path::new(path).exists(),
+            "README links to {path}, which is not in the repository"
+        );
+        n += 1;
+    }
+    assert!(n > 0);
 }

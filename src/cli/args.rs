@@ -337,6 +337,67 @@ pub struct FitFileArgs {
     pub progress: ProgressArgs,
 }
 
+/// The size, resolution and formats of figures.
+#[derive(Debug, Args)]
+pub struct FigureArgs {
+    /// Size in CSS pixels (1/96 inch), WIDTHxHEIGHT (default: each figure's own).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<(u32, u32)>,
+    /// PNG resolution: pixels per inch (the PNG has size * dpi / 96 pixels).
+    #[arg(long, default_value_t = 96, value_parser = int_in(24u32, 1200))]
+    pub dpi: u32,
+    /// Formats to write, comma-separated: svg, png, pdf.
+    #[arg(long, value_delimiter = ',', default_values_t = [FigureFormat::Svg, FigureFormat::Png])]
+    pub format: Vec<FigureFormat>,
+}
+
+/// A figure file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FigureFormat {
+    /// Scalable vector graphics.
+    Svg,
+    /// Bitmap at `--dpi`.
+    Png,
+    /// Vector PDF (text in the embedded font).
+    Pdf,
+}
+
+impl std::fmt::Display for FigureFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FigureFormat::Svg => "svg",
+            FigureFormat::Png => "png",
+            FigureFormat::Pdf => "pdf",
+        })
+    }
+}
+
+impl FigureArgs {
+    /// The output settings, with `default` as the size when `--size` is not given.
+    pub fn output(&self, default: (u32, u32)) -> crate::plot::figure::Output {
+        crate::plot::figure::Output {
+            size: self.size.unwrap_or(default),
+            dpi: self.dpi,
+            svg: self.format.contains(&FigureFormat::Svg),
+            png: self.format.contains(&FigureFormat::Png),
+            pdf: self.format.contains(&FigureFormat::Pdf),
+            only: None,
+        }
+    }
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("must be WIDTHxHEIGHT in pixels, each in [100, 10000], got '{s}'");
+    let (a, b) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = a.trim().parse().map_err(|_| bad())?;
+    let h: u32 = b.trim().parse().map_err(|_| bad())?;
+    if (100..=10_000).contains(&w) && (100..=10_000).contains(&h) {
+        Ok((w, h))
+    } else {
+        Err(bad())
+    }
+}
+
 /// `softgrain render`.
 #[derive(Debug, Args)]
 pub struct RenderArgs {
@@ -348,15 +409,20 @@ pub struct RenderArgs {
     /// Record index to draw.
     #[arg(long, conflicts_with = "p_l0", value_parser = int_in(0i32, i32::MAX))]
     pub step: Option<i32>,
-    /// Draw the record nearest this pressure (default: the last inflation record).
-    #[arg(long, value_parser = real_in(0.0, 1e9))]
-    pub p_l0: Option<f64>,
+    /// Draw the record nearest this pressure (default: the last inflation record); several,
+    /// comma-separated, draw a panel grid with one colour scale (e.g. --p-l0 0,10,20,40).
+    #[arg(long, value_delimiter = ',', value_parser = real_in(0.0, 1e9))]
+    pub p_l0: Vec<f64>,
     /// What shades the membranes.
     #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
     pub color: crate::plot::render::Shade,
-    /// Output file stem (default: <DIR>/plots/packing-<replica>-<step>).
+    /// Output file stem (default: <DIR>/plots/packing-<replica>-<step>, or
+    /// packings-<replica> for a grid).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Size, resolution and formats.
+    #[command(flatten)]
+    pub figure: FigureArgs,
 }
 
 /// `softgrain movie`.
@@ -383,6 +449,18 @@ pub struct MovieArgs {
 pub struct PlotArgs {
     /// Dataset directory (after `softgrain aggregate`).
     pub dir: PathBuf,
+    /// Output directory (default: <DIR>/plots).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Pressure of the area distribution (the nearest aggregated one; default: the highest).
+    #[arg(long, value_parser = real_in(0.0, 1e9))]
+    pub area_p_l0: Option<f64>,
+    /// Only these figures, comma-separated names as in the file names (e.g. curves,pf_z).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Size, resolution and formats.
+    #[command(flatten)]
+    pub figure: FigureArgs,
 }
 
 /// `softgrain accuracy`.

@@ -3,7 +3,7 @@
 
 use super::args::{
     AccuracyArgs, AggregateArgs, CompactArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs,
-    RenderArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
+    PlotArgs, RenderArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
 };
 use super::exit;
 use super::slurm::quote;
@@ -670,14 +670,27 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
 pub fn render(a: RenderArgs) -> Result<()> {
     use crate::plot::render;
     let (id, label, frames) = render::load_frames(&a.dir, a.replica.as_deref())?;
-    let f = render::pick(&frames, a.step, a.p_l0)?;
-    let base = a
-        .out
-        .unwrap_or_else(|| a.dir.join("plots").join(format!("packing-{id}-{}", f.step)));
+    let picked: Vec<&render::Frame> = if a.p_l0.len() > 1 {
+        a.p_l0
+            .iter()
+            .map(|&p| render::pick(&frames, None, Some(p)))
+            .collect::<std::result::Result<_, _>>()?
+    } else {
+        vec![render::pick(&frames, a.step, a.p_l0.first().copied())?]
+    };
+    let base = a.out.clone().unwrap_or_else(|| {
+        let name = if picked.len() > 1 {
+            format!("packings-{id}")
+        } else {
+            format!("packing-{id}-{}", picked[0].step)
+        };
+        a.dir.join("plots").join(name)
+    });
     if let Some(d) = base.parent() {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    for p in render::render(f, &label, a.color, &base)? {
+    let out = a.figure.output(render::grid_size(picked.len()));
+    for p in render::render_grid(&picked, &label, a.color, &base, &out)? {
         println!("{}", p.display());
     }
     Ok(())
@@ -701,8 +714,22 @@ pub fn movie(a: MovieArgs) -> Result<()> {
 }
 
 /// `softgrain plot`.
-pub fn plot(dir: &Path) -> Result<()> {
-    for p in crate::plot::charts::plot_dataset(dir)? {
+pub fn plot(a: PlotArgs) -> Result<()> {
+    let mut output = a.figure.output((900, 640));
+    output.only = (!a.only.is_empty()).then(|| a.only.clone());
+    let opts = crate::plot::charts::PlotOptions {
+        output,
+        out_dir: a.out.clone(),
+        area_p_l0: a.area_p_l0,
+    };
+    let files = crate::plot::charts::plot_dataset(&a.dir, &opts)?;
+    if files.is_empty() && !a.only.is_empty() {
+        bail!(
+            "--only {}: no figure of that name in this dataset (names are the file stems of a full `softgrain plot`, such as curves, pf_z, bulk_modulus)",
+            a.only.join(",")
+        );
+    }
+    for p in files {
         println!("{}", p.display());
     }
     Ok(())

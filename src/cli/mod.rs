@@ -36,7 +36,7 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Fit(a) => ok(commands::fit(a)),
         Command::Render(a) => ok(commands::render(a)),
         Command::Movie(a) => ok(commands::movie(a)),
-        Command::Plot(a) => ok(commands::plot(&a.dir)),
+        Command::Plot(a) => ok(commands::plot(a)),
         Command::Accuracy(a) => ok(commands::accuracy(a)),
         Command::Scene(a) => ok(commands::scene(a)),
         Command::Keys => {

@@ -1,15 +1,39 @@
-//! The standard plots of an aggregated dataset (`softgrain plot <DIR>`), read from `agg/`:
-//! F_w, porosity and Z against P*l0 with the theory lines; P(f) on log-linear axes with the
-//! fitted exp and halfnorm tails drawn over it, per grid point and pressure bin; CCDFs; the area
-//! distribution at the highest pressure with its Gaussian fit; K against E beside E/(2 r0).
+//! The standard plots of an aggregated dataset (`softgrain plot <DIR>`), read from `agg/`, and
+//! the paper's figure types:
+//!
+//! * `curves`: F_w, porosity and Z against P*l0 in three panels with the theory lines, every
+//!   grid point (both frictions) on one figure; `curves_f_wall`, `curves_porosity`, `curves_z`,
+//!   `curves_f_contact` one quantity each. F_w is compared per wall: the measured F_w / 4
+//!   against the square arrangement's force on one wall, F_sq.
+//! * `pf_<point>`: P(f/<f>) on log-linear axes per pressure bin with the fitted exp and
+//!   halfnorm tails, the fitted parameters and the verdict beside the plot; `ccdf_<point>`;
+//!   `pf_z`: P(f/<f>) at several Z, one panel per grid point, with their fits.
+//! * `area_distribution`: reduced areas at a chosen pressure (default: the highest) with the
+//!   Gaussian fit.
+//! * `bulk_modulus` (K against E with the prediction E/(2 r0)) and `shear_modulus` (G/K).
+//! * `open_channels` and `frustration` where the sweep recorded the channel analysis.
+//!
+//! Axes carry units: F is the force unit (that of E = eps*l0 and of P*l0), r0 the length unit.
 
 use super::PlotError;
-use super::figure::{Figure, Mark, Series};
+use super::figure::{Axis, Dash, Figure, Mark, Output, Panel, Series, THEORY};
 use crate::aggregate::columns::{f64s, strings};
 use crate::aggregate::fit::{Model, logpdf};
 use crate::io::read::read_table;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// Options of [`plot_dataset`].
+#[derive(Clone, Debug, Default)]
+pub struct PlotOptions {
+    /// Files, size and DPI.
+    pub output: Output,
+    /// Where to write (default: `<DIR>/plots`).
+    pub out_dir: Option<PathBuf>,
+    /// The pressure of the area distribution (the nearest aggregated one; default: each grid
+    /// point's highest).
+    pub area_p_l0: Option<f64>,
+}
 
 fn table(dir: &Path, name: &str) -> Result<(arrow_array::RecordBatch, PathBuf), PlotError> {
     let p = dir.join("agg").join(format!("{name}.parquet"));
@@ -29,11 +53,12 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
     let e = f64s(b, "eps_l0", p)?;
     let n = f64s(b, "n_membranes", p)?;
     let hf = f64s(b, "high_fraction", p)?;
+    let rule = strings(b, "mixed_rule", p)?;
     let mut seen = BTreeMap::new();
     for i in 0..pt.len() {
         seen.entry(pt[i] as u32).or_insert_with(|| {
             let f = if hf[i].is_finite() {
-                format!(" f={}", hf[i])
+                format!(" {} f={}", rule[i], hf[i])
             } else {
                 String::new()
             };
@@ -43,65 +68,105 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
     Ok(seen.into_iter().collect())
 }
 
-/// Makes every plot into `<dir>/plots/`; returns the files written.
-pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
-    let out = dir.join("plots");
+const P_AXIS: &str = "P*l0 (F)";
+
+/// A grid point's label without its friction (theory lines do not depend on it).
+fn theory_key(label: &str) -> String {
+    label
+        .split(' ')
+        .filter(|w| w.contains('='))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Makes every plot into `<dir>/plots/` (or `opts.out_dir`); returns the files written.
+pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, PlotError> {
+    let out = opts.out_dir.clone().unwrap_or_else(|| dir.join("plots"));
     std::fs::create_dir_all(&out).map_err(|source| crate::io::IoError::Write {
         path: out.clone(),
         source,
     })?;
+    let o = &opts.output;
     let mut files = Vec::new();
-    let size = (900, 640);
     // curves
     let (c, cp) = table(dir, "curves")?;
     let labels = point_labels(&c, &cp)?;
     let pt = f64s(&c, "point", &cp)?;
     let p = f64s(&c, "p_l0", &cp)?;
     let col = |n: &str| f64s(&c, n, &cp);
-    for (name, ylabel, mean, se, theory, tlabel) in [
+    // (name, panel title, y label, mean, se, scale of the mean, theory, theory label)
+    type Curve<'a> = (
+        &'a str,
+        &'a str,
+        &'a str,
+        &'a str,
+        &'a str,
+        f64,
+        Option<&'a str>,
+        &'a str,
+    );
+    let curves: [Curve; 4] = [
         (
             "f_wall",
-            "F_w (force, units of E)",
+            "Wall force",
+            "F_w / 4, mean normal force per wall (F)",
             "f_wall_mean",
             "f_wall_se",
+            0.25,
             Some("f_sq_paper"),
-            "F_sq (square arrangement)",
+            "F_sq, one wall of the square arrangement",
         ),
         (
             "porosity",
-            "porosity 1 - tau",
+            "Porosity",
+            "porosity 1 - tau (1)",
             "porosity_mean",
             "porosity_se",
+            1.0,
             Some("porosity_d_exact"),
-            "1 - tau_d (dilute, exact n-gons)",
+            "1 - tau_d, dilute (exact n-gons)",
         ),
-        ("z", "Z (contacts per membrane)", "z_mean", "z_se", None, ""),
+        (
+            "z",
+            "Contacts",
+            "Z (contacts per membrane)",
+            "z_mean",
+            "z_se",
+            1.0,
+            None,
+            "",
+        ),
         (
             "f_contact",
-            "mean contact force (units of E)",
+            "Mean contact force",
+            "mean contact force (F)",
             "f_contact_mean_mean",
             "f_contact_mean_se",
+            1.0,
             Some("f_a_paper"),
-            "F_a (prediction)",
+            "F_a, prediction",
         ),
-    ] {
+    ];
+    let mut panels = Vec::new();
+    for (name, ptitle, ylabel, mean, se, scale, theory, tlabel) in curves {
         let (m, s) = (col(mean)?, col(se)?);
         let th = match theory {
             Some(t) => Some(col(t)?),
             None => None,
         };
         let mut series = Vec::new();
+        let mut theory_lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
         for (k, (id, lab)) in labels.iter().enumerate() {
             let rows: Vec<usize> = (0..pt.len()).filter(|&i| pt[i] as u32 == *id).collect();
             series.push(Series {
-                label: lab.clone(),
-                xy: rows.iter().map(|&i| (p[i], m[i])).collect(),
+                label: format!("{lab}, measured (mean +- SE)"),
+                xy: rows.iter().map(|&i| (p[i], scale * m[i])).collect(),
                 err: Some(
                     rows.iter()
-                        .map(|&i| if s[i].is_finite() { s[i] } else { 0.0 })
+                        .map(|&i| if s[i].is_finite() { scale * s[i] } else { 0.0 })
                         .collect(),
                 ),
-                mark: Mark::Points,
+                mark: Mark::marker(k),
                 color: k,
             });
             if let Some(t) = &th {
@@ -110,128 +175,210 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
                     .filter(|&&i| t[i].is_finite() && (name != "porosity" || t[i] > 0.0))
                     .map(|&i| (p[i], t[i]))
                     .collect();
-                if !xy.is_empty() {
-                    series.push(Series {
-                        label: format!("{tlabel}, {lab}"),
-                        xy,
-                        err: None,
-                        mark: Mark::Dashed,
-                        color: k,
-                    });
+                // the theory does not depend on friction: one line per distinct curve
+                if !xy.is_empty() && !theory_lines.iter().any(|(_, d)| *d == xy) {
+                    theory_lines.push((theory_key(lab), xy));
                 }
             }
         }
-        let fig = Figure {
-            title: format!("{name} against P*l0 (mean +- SE over replicas)"),
-            x_label: "P*l0 (force, units of E)".into(),
-            y_label: ylabel.into(),
-            log_y: false,
+        for (j, (key, xy)) in theory_lines.drain(..).enumerate() {
+            series.push(Series {
+                label: format!("theory {key}: {tlabel}"),
+                xy,
+                err: None,
+                mark: Mark::Line(if j % 2 == 0 {
+                    Dash::Dashed
+                } else {
+                    Dash::Dotted
+                }),
+                color: THEORY,
+            });
+        }
+        let panel = Panel {
+            title: ptitle.into(),
+            x: Axis::linear(P_AXIS),
+            y: Axis::linear(ylabel),
             series,
         };
-        files.extend(fig.save(&out.join(format!("curves_{name}")), size)?);
+        files.extend(
+            Figure {
+                title: format!("{ptitle} against P*l0"),
+                panels: vec![Panel {
+                    title: String::new(),
+                    ..panel.clone()
+                }],
+                cols: 1,
+                notes: vec![
+                    "markers: measured, mean +- SE over replicas".into(),
+                    "grey lines: theory (MODEL.md section 7)".into(),
+                ],
+            }
+            .save(&out.join(format!("curves_{name}")), o)?,
+        );
+        if name != "f_contact" {
+            panels.push(panel);
+        }
     }
+    files.extend(
+        Figure {
+            title: "F_w, porosity and Z against P*l0".into(),
+            panels,
+            cols: 3,
+            notes: vec![
+                "markers: measured, mean +- SE over replicas".into(),
+                "dashed: theory (MODEL.md section 7)".into(),
+            ],
+        }
+        .save(&out.join("curves"), &o.sized((1500, 560)))?,
+    );
     // open channels against P*l0 (where the sweep recorded the analysis)
     let pn = col("pore_n_replicas")?;
     if pn.iter().any(|&n| n > 0.0) {
-        let (span, open) = (col("pore_spanning_replicas")?, col("pore_open_mean")?);
-        let joint = col("joint_spanning_replicas")?;
-        let mut series = Vec::new();
-        for (k, (id, lab)) in labels.iter().enumerate() {
-            let rows: Vec<usize> = (0..pt.len())
-                .filter(|&i| pt[i] as u32 == *id && pn[i] > 0.0)
-                .collect();
-            series.push(Series {
-                label: format!("replicas with a spanning open path, {lab}"),
-                xy: rows.iter().map(|&i| (p[i], span[i])).collect(),
-                err: None,
-                mark: Mark::Points,
-                color: k,
-            });
-            series.push(Series {
-                label: format!("... through pores and open contacts, {lab}"),
-                xy: rows.iter().map(|&i| (p[i], joint[i])).collect(),
-                err: None,
-                mark: Mark::Dashed,
-                color: k,
-            });
-            series.push(Series {
-                label: format!("open pore fraction, {lab}"),
-                xy: rows.iter().map(|&i| (p[i], open[i])).collect(),
-                err: None,
-                mark: Mark::Line,
-                color: k,
-            });
-        }
-        let fig = Figure {
-            title: "Open channels against P*l0".into(),
-            x_label: "P*l0 (force, units of E)".into(),
-            y_label: "fraction".into(),
-            log_y: false,
-            series,
+        files.extend(open_channels(&c, &cp, &labels, &out, o)?);
+    }
+    files.extend(force_plots(dir, &labels, &out, o)?);
+    files.extend(area_plot(dir, &labels, opts.area_p_l0, &out, o)?);
+    files.extend(moduli(dir, &out, o)?);
+    Ok(files)
+}
+
+fn open_channels(
+    c: &arrow_array::RecordBatch,
+    cp: &Path,
+    labels: &[(u32, String)],
+    out: &Path,
+    o: &Output,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let col = |n: &str| f64s(c, n, cp);
+    let (pt, p, pn) = (col("point")?, col("p_l0")?, col("pore_n_replicas")?);
+    let (span, open) = (col("pore_spanning_replicas")?, col("pore_open_mean")?);
+    let (joint, oc) = (col("joint_spanning_replicas")?, col("open_contact_mean")?);
+    let mut files = Vec::new();
+    let mut series = Vec::new();
+    for (k, (id, lab)) in labels.iter().enumerate() {
+        let rows: Vec<usize> = (0..pt.len())
+            .filter(|&i| pt[i] as u32 == *id && pn[i] > 0.0)
+            .collect();
+        let pick = |v: &[f64]| -> Vec<(f64, f64)> {
+            rows.iter()
+                .filter(|&&i| v[i].is_finite())
+                .map(|&i| (p[i], v[i]))
+                .collect()
         };
-        files.extend(fig.save(&out.join("open_channels"), size)?);
-        // frustration: the same at each point's highest pressure against the fraction of
-        // frictional membranes (where the sweep has friction mixed), one colour per rule
-        let hf = col("high_fraction")?;
-        let rule = strings(&c, "mixed_rule", &cp)?;
-        let oc = col("open_contact_mean")?;
-        let mut last: BTreeMap<u32, usize> = BTreeMap::new();
-        for i in (0..pt.len()).filter(|&i| pn[i] > 0.0 && hf[i].is_finite()) {
-            let e = last.entry(pt[i] as u32).or_insert(i);
-            if p[i] > p[*e] {
-                *e = i;
-            }
-        }
-        if last.len() >= 2 {
-            let rows: Vec<usize> = last.into_values().collect();
-            let pmax = rows.iter().map(|&i| p[i]).fold(f64::NEG_INFINITY, f64::max);
-            let mut rules: Vec<&str> = rows.iter().map(|&i| rule[i].as_str()).collect();
-            rules.sort_unstable();
-            rules.dedup();
-            let mut series = Vec::new();
-            for (k, r) in rules.iter().enumerate() {
-                let mut mine: Vec<usize> =
-                    rows.iter().copied().filter(|&i| rule[i] == *r).collect();
-                mine.sort_by(|&a, &b| hf[a].total_cmp(&hf[b]).then(a.cmp(&b)));
-                let pick = |v: &[f64]| -> Vec<(f64, f64)> {
-                    mine.iter()
-                        .filter(|&&i| v[i].is_finite())
-                        .map(|&i| (hf[i], v[i]))
-                        .collect()
-                };
-                series.push(Series {
-                    label: format!("open contacts (mean fraction), rule {r}"),
-                    xy: pick(&oc),
-                    err: None,
-                    mark: Mark::Line,
-                    color: k,
-                });
-                series.push(Series {
-                    label: format!("replicas spanning through pores and open contacts, rule {r}"),
-                    xy: pick(&joint),
-                    err: None,
-                    mark: Mark::Points,
-                    color: k,
-                });
-                series.push(Series {
-                    label: format!("replicas spanning through pores, rule {r}"),
-                    xy: pick(&span),
-                    err: None,
-                    mark: Mark::Dashed,
-                    color: k,
-                });
-            }
-            let fig = Figure {
-                title: format!("Open paths against frustration at P*l0 = {pmax}"),
-                x_label: "high_fraction (frictional membranes / N; rule pairs: pairs)".into(),
-                y_label: "fraction".into(),
-                log_y: false,
-                series,
-            };
-            files.extend(fig.save(&out.join("frustration"), size)?);
+        series.push(Series {
+            label: format!("{lab}: replicas with a pore path"),
+            xy: pick(&span),
+            err: None,
+            mark: Mark::marker(0),
+            color: k,
+        });
+        series.push(Series {
+            label: format!("{lab}: replicas with a path through pores and open contacts"),
+            xy: pick(&joint),
+            err: None,
+            mark: Mark::marker(2),
+            color: k,
+        });
+        series.push(Series {
+            label: format!("{lab}: open pore area / box area"),
+            xy: pick(&open),
+            err: None,
+            mark: Mark::Line(Dash::Solid),
+            color: k,
+        });
+        series.push(Series {
+            label: format!("{lab}: open contacts / contacts"),
+            xy: pick(&oc),
+            err: None,
+            mark: Mark::Line(Dash::Dotted),
+            color: k,
+        });
+    }
+    files.extend(
+        Figure::single(
+            "Open channels against P*l0",
+            Axis::linear(P_AXIS),
+            Axis::linear("fraction (1)"),
+            series,
+        )
+        .with_notes(vec![
+            "a path joins two opposite walls; open contacts carry less than record.open_force times the mean contact force".into(),
+        ])
+        .save(&out.join("open_channels"), o)?,
+    );
+    // frustration: the same at each point's highest pressure against the fraction of
+    // frictional membranes (where the sweep has friction mixed), one colour per rule
+    let hf = col("high_fraction")?;
+    let rule = strings(c, "mixed_rule", cp)?;
+    let mut last: BTreeMap<u32, usize> = BTreeMap::new();
+    for i in (0..pt.len()).filter(|&i| pn[i] > 0.0 && hf[i].is_finite()) {
+        let e = last.entry(pt[i] as u32).or_insert(i);
+        if p[i] > p[*e] {
+            *e = i;
         }
     }
-    // P(f) and CCDF with the fitted tails, normalisation f/<f>, pressure bins
+    if last.len() >= 2 {
+        let rows: Vec<usize> = last.into_values().collect();
+        let pmax = rows.iter().map(|&i| p[i]).fold(f64::NEG_INFINITY, f64::max);
+        let mut rules: Vec<&str> = rows.iter().map(|&i| rule[i].as_str()).collect();
+        rules.sort_unstable();
+        rules.dedup();
+        let mut series = Vec::new();
+        for (k, r) in rules.iter().enumerate() {
+            let mut mine: Vec<usize> = rows.iter().copied().filter(|&i| rule[i] == *r).collect();
+            mine.sort_by(|&a, &b| hf[a].total_cmp(&hf[b]).then(a.cmp(&b)));
+            let pick = |v: &[f64]| -> Vec<(f64, f64)> {
+                mine.iter()
+                    .filter(|&&i| v[i].is_finite())
+                    .map(|&i| (hf[i], v[i]))
+                    .collect()
+            };
+            series.push(Series {
+                label: format!("rule {r}: open contacts / contacts"),
+                xy: pick(&oc),
+                err: None,
+                mark: Mark::Line(Dash::Solid),
+                color: k,
+            });
+            series.push(Series {
+                label: format!("rule {r}: replicas with a path through pores and open contacts"),
+                xy: pick(&joint),
+                err: None,
+                mark: Mark::marker(2),
+                color: k,
+            });
+            series.push(Series {
+                label: format!("rule {r}: replicas with a pore path"),
+                xy: pick(&span),
+                err: None,
+                mark: Mark::marker(0),
+                color: k,
+            });
+        }
+        files.extend(
+            Figure::single(
+                format!("Open paths against frustration at P*l0 = {pmax}"),
+                Axis::linear(
+                    "high_fraction: frictional share of membranes (rule pairs: of pairs) (1)",
+                ),
+                Axis::linear("fraction (1)"),
+                series,
+            )
+            .save(&out.join("frustration"), o)?,
+        );
+    }
+    Ok(files)
+}
+
+/// The force distributions: P(f) with fits and verdicts per pressure bin, CCDFs, and P(f) at
+/// several Z.
+fn force_plots(
+    dir: &Path,
+    labels: &[(u32, String)],
+    out: &Path,
+    o: &Output,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let mut files = Vec::new();
     let (h, hp) = table(dir, "force_hist")?;
     let (t, tp) = table(dir, "tail_fits")?;
     let hpt = f64s(&h, "point", &hp)?;
@@ -262,110 +409,242 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         f64s(&t, "p2", &tp)?,
         f64s(&t, "n_tail", &tp)?,
     );
-    for (id, lab) in &labels {
-        let mut pf = Vec::new();
-        let mut cc = Vec::new();
-        let bins: Vec<u32> = {
-            let mut v: Vec<u32> = (0..hpt.len())
-                .filter(|&i| hpt[i] as u32 == *id && hkind[i] == "p_l0")
-                .map(|i| hbin[i] as u32)
-                .collect();
-            v.sort();
-            v.dedup();
-            v
+    let (vz, vlo, vhi) = (
+        f64s(&t, "vuong_r_norm", &tp)?,
+        f64s(&t, "vuong_norm_lo", &tp)?,
+        f64s(&t, "vuong_norm_hi", &tp)?,
+    );
+    let (vs, verdict) = (strings(&t, "vs_model", &tp)?, strings(&t, "verdict", &tp)?);
+    // the fit row of (point, kind, bin, model) at the fixed cut f_min = 1
+    let fit_row = |id: u32, kind: &str, b: u32, m: &str| {
+        (0..tpt.len()).find(|&i| {
+            tpt[i] as u32 == id
+                && tkind[i] == kind
+                && tnorm[i] == "mean"
+                && tbin[i] as u32 == b
+                && tmodel[i] == m
+                && trule[i] == "fixed"
+                && (tfmin[i] - 1.0).abs() < 1e-12
+        })
+    };
+    let num = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.3}")
+        } else {
+            "-".into()
+        }
+    };
+    // one group: its data, fitted tails and a note with the parameters and the verdict
+    let group = |id: u32, kind: &str, b: u32, k: usize, bl: &str, legend_fits: bool| {
+        let rows: Vec<usize> = (0..hpt.len())
+            .filter(|&i| {
+                hpt[i] as u32 == id
+                    && hkind[i] == kind
+                    && hnorm[i] == "mean"
+                    && hscale[i] == "lin"
+                    && hbin[i] as u32 == b
+            })
+            .collect();
+        if rows.is_empty() {
+            return None;
+        }
+        let n_all = hn[rows[0]];
+        let mut series = vec![Series {
+            label: format!("{bl}: measured"),
+            xy: rows
+                .iter()
+                .filter(|&&i| hden[i] > 0.0)
+                .map(|&i| (0.5 * (hlo[i] + hhi[i]), hden[i]))
+                .collect(),
+            err: None,
+            mark: Mark::marker(k),
+            color: k,
+        }];
+        let ccdf = Series {
+            label: bl.to_string(),
+            xy: rows
+                .iter()
+                .filter(|&&i| hccdf[i] > 0.0)
+                .map(|&i| (hlo[i], hccdf[i]))
+                .collect(),
+            err: None,
+            mark: Mark::Line(Dash::Solid),
+            color: k,
         };
-        for (k, b) in bins.iter().enumerate() {
-            let rows: Vec<usize> = (0..hpt.len())
-                .filter(|&i| {
-                    hpt[i] as u32 == *id
-                        && hkind[i] == "p_l0"
-                        && hnorm[i] == "mean"
-                        && hscale[i] == "lin"
-                        && hbin[i] as u32 == *b
-                })
-                .collect();
-            if rows.is_empty() {
+        let mut note = format!("{bl}, {} contacts:", n_all as i64);
+        for (m, dash) in [(Model::EXP, Dash::Dashed), (Model::HALFNORM, Dash::Dotted)] {
+            let Some(r) = fit_row(id, kind, b, m.name()) else {
+                continue;
+            };
+            if tstatus[r] != "ok" {
+                note.push_str(&format!(" {} {};", m.name(), tstatus[r]));
                 continue;
             }
-            let bl = format!("P*l0 in [{:.1}, {:.1})", blo[rows[0]], bhi[rows[0]]);
-            let n_all = hn[rows[0]];
-            pf.push(Series {
-                label: bl.clone(),
-                xy: rows
-                    .iter()
-                    .filter(|&&i| hden[i] > 0.0)
-                    .map(|&i| (0.5 * (hlo[i] + hhi[i]), hden[i]))
-                    .collect(),
+            let xmax = rows.iter().map(|&i| hhi[i]).fold(1.0, f64::max);
+            // the fitted tail density times the tail fraction, so that it sits on P(f)
+            let frac = tn[r] / n_all;
+            let xy: Vec<(f64, f64)> = (0..=60)
+                .map(|s| 1.0 + (xmax - 1.0) * s as f64 / 60.0)
+                .map(|x| (x, frac * logpdf(m, 1.0, [tp1[r], tp2[r]], x).exp()))
+                .collect();
+            series.push(Series {
+                label: if legend_fits {
+                    format!("{bl}: {} fit above f/<f> = 1", m.name())
+                } else {
+                    String::new()
+                },
+                xy,
                 err: None,
-                mark: Mark::Points,
+                mark: Mark::Line(dash),
                 color: k,
             });
-            cc.push(Series {
-                label: bl.clone(),
-                xy: rows
-                    .iter()
-                    .filter(|&&i| hccdf[i] > 0.0)
-                    .map(|&i| (hlo[i], hccdf[i]))
-                    .collect(),
-                err: None,
-                mark: Mark::Line,
-                color: k,
-            });
-            // fitted tails at f_min = 1, scaled by the tail fraction so they sit on P(f)
-            for (m, style) in [(Model::EXP, Mark::Dashed), (Model::HALFNORM, Mark::Line)] {
-                let r = (0..tpt.len()).find(|&i| {
-                    tpt[i] as u32 == *id
-                        && tkind[i] == "p_l0"
-                        && tnorm[i] == "mean"
-                        && tbin[i] as u32 == *b
-                        && tmodel[i] == m.name()
-                        && trule[i] == "fixed"
-                        && (tfmin[i] - 1.0).abs() < 1e-12
-                        && tstatus[i] == "ok"
-                });
-                if let Some(r) = r {
-                    let xmax = rows.iter().map(|&i| hhi[i]).fold(1.0, f64::max);
-                    let frac = tn[r] / n_all;
-                    let xy: Vec<(f64, f64)> = (0..=60)
-                        .map(|s| 1.0 + (xmax - 1.0) * s as f64 / 60.0)
-                        .map(|x| (x, frac * logpdf(m, 1.0, [tp1[r], tp2[r]], x).exp()))
-                        .collect();
-                    pf.push(Series {
-                        label: format!("{} fit (f_min = 1), {bl}", m.name()),
-                        xy,
-                        err: None,
-                        mark: style,
-                        color: k,
-                    });
+            note.push_str(&format!(
+                " {} {} {},",
+                m.name(),
+                m.0.param_names()[0],
+                num(tp1[r])
+            ));
+        }
+        if let Some(r) = fit_row(id, kind, b, Model::EXP.name())
+            && !vs[r].is_empty()
+        {
+            note.push_str(&format!(
+                " exp vs {} Vuong z {} [{}, {}] -> {}",
+                vs[r],
+                num(vz[r]),
+                num(vlo[r]),
+                num(vhi[r]),
+                if verdict[r].is_empty() {
+                    "no verdict"
+                } else {
+                    verdict[r].as_str()
                 }
+            ));
+        }
+        if let Some(r) = fit_row(id, kind, b, Model::CEXP.name())
+            && tstatus[r] == "ok"
+        {
+            note.push_str(&format!("; cexp beta {}", num(tp2[r])));
+        }
+        Some((series, ccdf, note))
+    };
+    let bins_of = |id: u32, kind: &str| {
+        let mut v: Vec<(u32, f64, f64)> = (0..hpt.len())
+            .filter(|&i| hpt[i] as u32 == id && hkind[i] == kind)
+            .map(|i| (hbin[i] as u32, blo[i], bhi[i]))
+            .collect();
+        v.sort_by_key(|a| a.0);
+        v.dedup_by(|a, b| a.0 == b.0);
+        v
+    };
+    let mut z_panels: Vec<Panel> = Vec::new();
+    let mut z_colours: Vec<u64> = Vec::new();
+    for (id, lab) in labels {
+        let (mut pf, mut cc, mut notes) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, (b, lo, hi)) in bins_of(*id, "p_l0").into_iter().enumerate() {
+            let bl = format!("P*l0 in [{lo:.1}, {hi:.1})");
+            if let Some((s, c, n)) = group(*id, "p_l0", b, k, &bl, true) {
+                pf.extend(s);
+                cc.push(c);
+                notes.push(n);
             }
         }
-        if pf.is_empty() {
-            continue;
+        if !pf.is_empty() {
+            let slug = lab.replace(' ', "_").replace('=', "");
+            files.extend(
+                Figure::single(
+                    format!("P(f/<f>), {lab}"),
+                    Axis::linear("f / <f> (1)"),
+                    Axis::log("P(f/<f>) (1)"),
+                    pf,
+                )
+                .with_notes(
+                    std::iter::once(
+                        "fits at f/<f> >= 1; Vuong z < 0 favours halfnorm, [95% cluster-bootstrap interval]".to_string(),
+                    )
+                    .chain(notes)
+                    .collect(),
+                )
+                .save(&out.join(format!("pf_{slug}")), o)?,
+            );
+            files.extend(
+                Figure::single(
+                    format!("CCDF of f/<f>, {lab}"),
+                    Axis::linear("f / <f> (1)"),
+                    Axis::log("P(F >= f) (1)"),
+                    cc,
+                )
+                .save(&out.join(format!("ccdf_{slug}")), o)?,
+            );
         }
-        let slug = lab.replace(' ', "_").replace('=', "");
+        let mut zs = Vec::new();
+        for (b, lo, hi) in bins_of(*id, "z") {
+            // the Z bins with enough contacts for an ok exp fit, coloured alike in every panel
+            let fitted =
+                fit_row(*id, "z", b, Model::EXP.name()).is_some_and(|r| tstatus[r] == "ok");
+            if !fitted {
+                continue;
+            }
+            let k = z_colours
+                .iter()
+                .position(|&e| e == lo.to_bits())
+                .unwrap_or_else(|| {
+                    z_colours.push(lo.to_bits());
+                    z_colours.len() - 1
+                });
+            let bl = format!("Z in [{lo:.2}, {hi:.2})");
+            if let Some((s, _, _)) = group(*id, "z", b, k, &bl, false) {
+                zs.extend(s);
+            }
+        }
+        if !zs.is_empty() {
+            z_panels.push(Panel {
+                title: lab.clone(),
+                x: Axis::linear("f / <f> (1)"),
+                y: Axis::log("P(f/<f>) (1)"),
+                series: zs,
+            });
+        }
+    }
+    if !z_panels.is_empty() {
+        // the fits' styles, once in the legend (each drawn in the colour of its Z bin)
+        for (name, dash) in [("exp", Dash::Dashed), ("halfnorm", Dash::Dotted)] {
+            let last = z_panels.len() - 1;
+            z_panels[last].series.push(Series {
+                label: format!("{name} fit above f/<f> = 1 (colour of its Z bin)"),
+                xy: vec![(f64::NAN, f64::NAN)],
+                err: None,
+                mark: Mark::Line(dash),
+                color: THEORY,
+            });
+        }
+        let cols = z_panels.len().min(2);
+        let rows = z_panels.len().div_ceil(cols);
         files.extend(
             Figure {
-                title: format!("P(f/<f>), {lab}"),
-                x_label: "f / <f>".into(),
-                y_label: "P(f/<f>)".into(),
-                log_y: true,
-                series: pf,
+                title: "P(f/<f>) at several Z, with the fitted tails".into(),
+                panels: z_panels,
+                cols,
+                notes: vec![
+                    "Z bins with an ok exp fit at f/<f> >= 1; parameters and verdicts: agg/tail_fits (bin_kind z)".into(),
+                ],
             }
-            .save(&out.join(format!("pf_{slug}")), size)?,
-        );
-        files.extend(
-            Figure {
-                title: format!("CCDF of f/<f>, {lab}"),
-                x_label: "f / <f>".into(),
-                y_label: "P(F >= f)".into(),
-                log_y: true,
-                series: cc,
-            }
-            .save(&out.join(format!("ccdf_{slug}")), size)?,
+            .save(
+                &out.join("pf_z"),
+                &o.sized((1500, (440 * rows as u32).max(560))),
+            )?,
         );
     }
-    // area distribution at the highest pressure, with its Gaussian fit
+    Ok(files)
+}
+
+fn area_plot(
+    dir: &Path,
+    labels: &[(u32, String)],
+    at: Option<f64>,
+    out: &Path,
+    o: &Output,
+) -> Result<Vec<PathBuf>, PlotError> {
     let (ah, ahp) = table(dir, "area_hist")?;
     let (ad, adp) = table(dir, "area_dist")?;
     let (apt, ap, alo, ahi, aden) = (
@@ -383,156 +662,154 @@ pub fn plot_dataset(dir: &Path) -> Result<Vec<PathBuf>, PlotError> {
         f64s(&ad, "ks_d", &adp)?,
     );
     let mut series = Vec::new();
+    let mut notes = Vec::new();
     for (k, (id, lab)) in labels.iter().enumerate() {
-        let pmax = (0..dpt.len())
-            .filter(|&i| dpt[i] as u32 == *id)
-            .map(|i| dp[i])
-            .fold(f64::NEG_INFINITY, f64::max);
+        let mine: Vec<usize> = (0..dpt.len()).filter(|&i| dpt[i] as u32 == *id).collect();
+        // the aggregated pressure nearest the one asked for, or the highest
+        let Some(&d) = mine.iter().min_by(|&&a, &&b| match at {
+            Some(x) => (dp[a] - x).abs().total_cmp(&(dp[b] - x).abs()),
+            None => dp[b].total_cmp(&dp[a]),
+        }) else {
+            continue;
+        };
+        let pv = dp[d];
         let rows: Vec<usize> = (0..apt.len())
-            .filter(|&i| apt[i] as u32 == *id && ap[i].to_bits() == pmax.to_bits())
+            .filter(|&i| apt[i] as u32 == *id && ap[i].to_bits() == pv.to_bits())
             .collect();
-        if let Some(d) =
-            (0..dpt.len()).find(|&i| dpt[i] as u32 == *id && dp[i].to_bits() == pmax.to_bits())
-        {
-            series.push(Series {
-                label: format!("{lab}, P*l0 = {pmax}"),
-                xy: rows
-                    .iter()
-                    .map(|&i| (0.5 * (alo[i] + ahi[i]), aden[i]))
-                    .collect(),
-                err: None,
-                mark: Mark::Points,
-                color: k,
-            });
-            let (mu, sd) = (dmu[d], dsd[d]);
-            if sd > 0.0 {
-                let xy = (0..=80)
-                    .map(|s| mu - 4.0 * sd + 8.0 * sd * s as f64 / 80.0)
-                    .map(|x| {
-                        (
-                            x,
-                            (-(x - mu).powi(2) / (2.0 * sd * sd)).exp()
-                                / (sd * (2.0 * std::f64::consts::PI).sqrt()),
-                        )
-                    })
-                    .collect();
-                series.push(Series {
-                    label: format!("Gaussian fit (KS D = {:.3})", dks[d]),
-                    xy,
-                    err: None,
-                    mark: Mark::Line,
-                    color: k,
-                });
-            }
-        }
-    }
-    if !series.is_empty() {
-        files.extend(
-            Figure {
-                title: "Reduced areas N a / L^2 at the highest pressure".into(),
-                x_label: "N a / L^2".into(),
-                y_label: "density".into(),
-                log_y: false,
-                series,
-            }
-            .save(&out.join("area_distribution"), size)?,
-        );
-    }
-    // bulk modulus against E
-    let (b, bp) = table(dir, "bulk_modulus")?;
-    if b.num_rows() > 0 {
-        let (be, bk, bse, bth) = (
-            f64s(&b, "eps_l0", &bp)?,
-            f64s(&b, "k_mean", &bp)?,
-            f64s(&b, "k_se", &bp)?,
-            f64s(&b, "k_theory", &bp)?,
-        );
-        let fr = strings(&b, "friction", &bp)?;
-        let mut series = Vec::new();
-        let mut fs: Vec<String> = fr.clone();
-        fs.sort();
-        fs.dedup();
-        for (k, f) in fs.iter().enumerate() {
-            let rows: Vec<usize> = (0..be.len()).filter(|&i| &fr[i] == f).collect();
-            series.push(Series {
-                label: format!("K, friction {f}"),
-                xy: rows.iter().map(|&i| (be[i], bk[i])).collect(),
-                err: Some(
-                    rows.iter()
-                        .map(|&i| if bse[i].is_finite() { bse[i] } else { 0.0 })
-                        .collect(),
-                ),
-                mark: Mark::Points,
-                color: k,
-            });
-        }
-        let mut th: Vec<(f64, f64)> = (0..be.len()).map(|i| (be[i], bth[i])).collect();
-        th.sort_by(|a, b| a.0.total_cmp(&b.0));
-        th.dedup_by(|a, b| a.0.to_bits() == b.0.to_bits());
         series.push(Series {
-            label: "E / (2 r0)".into(),
-            xy: th,
+            label: format!("{lab}, P*l0 = {pv}: measured"),
+            xy: rows
+                .iter()
+                .map(|&i| (0.5 * (alo[i] + ahi[i]), aden[i]))
+                .collect(),
             err: None,
-            mark: Mark::Line,
-            color: 7,
+            mark: Mark::marker(k),
+            color: k,
+        });
+        let (mu, sd) = (dmu[d], dsd[d]);
+        if sd > 0.0 {
+            let xy = (0..=80)
+                .map(|s| mu - 4.0 * sd + 8.0 * sd * s as f64 / 80.0)
+                .map(|x| {
+                    (
+                        x,
+                        (-(x - mu).powi(2) / (2.0 * sd * sd)).exp()
+                            / (sd * (2.0 * std::f64::consts::PI).sqrt()),
+                    )
+                })
+                .collect();
+            series.push(Series {
+                label: format!("{lab}: Gaussian fit"),
+                xy,
+                err: None,
+                mark: Mark::Line(Dash::Dashed),
+                color: k,
+            });
+            notes.push(format!(
+                "{lab}: mu = {mu:.4}, sigma = {sd:.4}, KS D = {:.3}",
+                dks[d]
+            ));
+        }
+    }
+    if series.is_empty() {
+        return Ok(Vec::new());
+    }
+    let title = match at {
+        Some(x) => format!("Reduced areas N a / L^2 near P*l0 = {x}"),
+        None => "Reduced areas N a / L^2 at the highest pressure".into(),
+    };
+    Figure::single(
+        title,
+        Axis::linear("reduced area N a / L^2 (1)"),
+        Axis::linear("probability density (1)"),
+        series,
+    )
+    .with_notes(notes)
+    .save(&out.join("area_distribution"), o)
+}
+
+fn moduli(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError> {
+    let mut files = Vec::new();
+    let (b, bp) = table(dir, "bulk_modulus")?;
+    if b.num_rows() == 0 {
+        return Ok(files);
+    }
+    let (be, bk, bse, bth) = (
+        f64s(&b, "eps_l0", &bp)?,
+        f64s(&b, "k_mean", &bp)?,
+        f64s(&b, "k_se", &bp)?,
+        f64s(&b, "k_theory", &bp)?,
+    );
+    let fr = strings(&b, "friction", &bp)?;
+    let mut series = Vec::new();
+    let mut fs: Vec<String> = fr.clone();
+    fs.sort();
+    fs.dedup();
+    let se = |v: &[f64], i: usize, s: f64| if v[i].is_finite() { v[i] / s } else { 0.0 };
+    for (k, f) in fs.iter().enumerate() {
+        let rows: Vec<usize> = (0..be.len()).filter(|&i| &fr[i] == f).collect();
+        series.push(Series {
+            label: format!("K, friction {f} (mean +- SE)"),
+            xy: rows.iter().map(|&i| (be[i], bk[i])).collect(),
+            err: Some(rows.iter().map(|&i| se(&bse, i, 1.0)).collect()),
+            mark: Mark::marker(k),
+            color: k,
+        });
+    }
+    let mut th: Vec<(f64, f64)> = (0..be.len()).map(|i| (be[i], bth[i])).collect();
+    th.sort_by(|a, b| a.0.total_cmp(&b.0));
+    th.dedup_by(|a, b| a.0.to_bits() == b.0.to_bits());
+    series.push(Series {
+        label: "prediction K = E / (2 r0)".into(),
+        xy: th,
+        err: None,
+        mark: Mark::Line(Dash::Dashed),
+        color: THEORY,
+    });
+    files.extend(
+        Figure::single(
+            "Bulk modulus against stiffness",
+            Axis::linear("E = eps*l0 (F)"),
+            Axis::linear("K (F / r0)"),
+            series,
+        )
+        .save(&out.join("bulk_modulus"), o)?,
+    );
+    // shear modulus relative to K, against E (where the sweep sheared)
+    let (bg, bgse) = (f64s(&b, "g_mean", &bp)?, f64s(&b, "g_se", &bp)?);
+    if bg.iter().any(|g| g.is_finite()) {
+        let mut series = Vec::new();
+        for (k, f) in fs.iter().enumerate() {
+            let rows: Vec<usize> = (0..be.len())
+                .filter(|&i| &fr[i] == f && bg[i].is_finite() && bk[i].is_finite())
+                .collect();
+            series.push(Series {
+                label: format!("G / K, friction {f} (mean +- SE of G, over K)"),
+                xy: rows.iter().map(|&i| (be[i], bg[i] / bk[i])).collect(),
+                err: Some(rows.iter().map(|&i| se(&bgse, i, bk[i])).collect()),
+                mark: Mark::marker(k),
+                color: k,
+            });
+        }
+        let mut es: Vec<f64> = be.clone();
+        es.sort_by(f64::total_cmp);
+        es.dedup_by(|a, b| a.to_bits() == b.to_bits());
+        series.push(Series {
+            label: "free energy: G = 0".into(),
+            xy: es.iter().map(|&e| (e, 0.0)).collect(),
+            err: None,
+            mark: Mark::Line(Dash::Dashed),
+            color: THEORY,
         });
         files.extend(
-            Figure {
-                title: "Bulk modulus against stiffness".into(),
-                x_label: "E = eps*l0 (force)".into(),
-                y_label: "K (force / r0)".into(),
-                log_y: false,
+            Figure::single(
+                "Shear modulus against stiffness",
+                Axis::linear("E = eps*l0 (F)"),
+                Axis::linear("G / K (1)"),
                 series,
-            }
-            .save(&out.join("bulk_modulus"), size)?,
+            )
+            .save(&out.join("shear_modulus"), o)?,
         );
-        // shear modulus relative to K, against E (where the sweep sheared)
-        let (bg, bgse) = (f64s(&b, "g_mean", &bp)?, f64s(&b, "g_se", &bp)?);
-        if bg.iter().any(|g| g.is_finite()) {
-            let mut series = Vec::new();
-            for (k, f) in fs.iter().enumerate() {
-                let rows: Vec<usize> = (0..be.len())
-                    .filter(|&i| &fr[i] == f && bg[i].is_finite() && bk[i].is_finite())
-                    .collect();
-                series.push(Series {
-                    label: format!("G / K, friction {f}"),
-                    xy: rows.iter().map(|&i| (be[i], bg[i] / bk[i])).collect(),
-                    err: Some(
-                        rows.iter()
-                            .map(|&i| {
-                                if bgse[i].is_finite() {
-                                    bgse[i] / bk[i]
-                                } else {
-                                    0.0
-                                }
-                            })
-                            .collect(),
-                    ),
-                    mark: Mark::Points,
-                    color: k,
-                });
-            }
-            let mut es: Vec<f64> = be.clone();
-            es.sort_by(f64::total_cmp);
-            es.dedup_by(|a, b| a.to_bits() == b.to_bits());
-            series.push(Series {
-                label: "free energy: G = 0".into(),
-                xy: es.iter().map(|&e| (e, 0.0)).collect(),
-                err: None,
-                mark: Mark::Line,
-                color: 7,
-            });
-            files.extend(
-                Figure {
-                    title: "Shear modulus against stiffness".into(),
-                    x_label: "E = eps*l0 (force)".into(),
-                    y_label: "G / K".into(),
-                    log_y: false,
-                    series,
-                }
-                .save(&out.join("shear_modulus"), size)?,
-            );
-        }
     }
     Ok(files)
 }

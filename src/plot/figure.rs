@@ -1,25 +1,72 @@
-//! A small figure description (series, axes, legend) drawn identically to SVG and PNG.
+//! A small figure description (panels of series on linear or logarithmic axes, a shared legend
+//! beside the data, notes) drawn identically to SVG, PNG (at any DPI) and PDF.
+//!
+//! What the figures guarantee, and `tests/plots.rs` checks: every axis label carries a unit;
+//! tick labels are plain decimals with as many digits as the tick spacing needs (no "-0.000",
+//! no fractional powers on log axes); every legend entry has its own glyph (markers for data,
+//! dash patterns for fits and theory, colour for the group); the legend and notes sit in a panel
+//! beside the data, never over it.
 
 use super::{PlotError, register_font};
 use plotters::coord::Shift;
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// How a series is drawn.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Mark {
-    /// Solid line.
-    Line,
-    /// Dashed line (theory, fits).
+/// A data marker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Marker {
+    /// Filled circle.
+    Circle,
+    /// Filled square.
+    Square,
+    /// Filled triangle.
+    Triangle,
+    /// Diagonal cross.
+    Cross,
+    /// Open circle.
+    Ring,
+}
+
+/// A line's dash pattern.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Dash {
+    /// Solid.
+    Solid,
+    /// Long dashes.
     Dashed,
-    /// Markers (with error bars when given).
-    Points,
+    /// Dots.
+    Dotted,
+}
+
+/// How a series is drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Mark {
+    /// Markers (with error bars when given): measured data.
+    Points(Marker),
+    /// A line: fits, theory, or data joined in order.
+    Line(Dash),
+}
+
+impl Mark {
+    /// The markers of the n-th data group.
+    pub fn marker(n: usize) -> Mark {
+        const M: [Marker; 5] = [
+            Marker::Circle,
+            Marker::Square,
+            Marker::Triangle,
+            Marker::Cross,
+            Marker::Ring,
+        ];
+        Mark::Points(M[n % M.len()])
+    }
 }
 
 /// One series.
 #[derive(Clone, Debug)]
 pub struct Series {
-    /// Legend text.
+    /// Legend text (series with the same text and style share one entry).
     pub label: String,
     /// Data.
     pub xy: Vec<(f64, f64)>,
@@ -31,23 +78,251 @@ pub struct Series {
     pub color: usize,
 }
 
-/// A figure: title, labelled axes with units, series and legend.
+/// One axis: its label (with the unit in brackets), scale and optional fixed range.
 #[derive(Clone, Debug)]
-pub struct Figure {
-    /// Title.
+pub struct Axis {
+    /// Label with unit, e.g. `P*l0 (force, units of E)`.
+    pub label: String,
+    /// Logarithmic scale.
+    pub log: bool,
+    /// Fixed range; `None`: the data's, padded.
+    pub range: Option<(f64, f64)>,
+}
+
+impl Axis {
+    /// A linear axis.
+    pub fn linear(label: impl Into<String>) -> Axis {
+        Axis {
+            label: label.into(),
+            log: false,
+            range: None,
+        }
+    }
+    /// A logarithmic axis.
+    pub fn log(label: impl Into<String>) -> Axis {
+        Axis {
+            label: label.into(),
+            log: true,
+            range: None,
+        }
+    }
+}
+
+/// One set of axes with its series.
+#[derive(Clone, Debug)]
+pub struct Panel {
+    /// Panel title (empty for a single-panel figure).
     pub title: String,
-    /// x-axis label with unit.
-    pub x_label: String,
-    /// y-axis label with unit.
-    pub y_label: String,
-    /// Logarithmic y axis.
-    pub log_y: bool,
+    /// x axis.
+    pub x: Axis,
+    /// y axis.
+    pub y: Axis,
     /// Series.
     pub series: Vec<Series>,
 }
 
-/// A colour of the qualitative palette.
+/// A figure: a title, panels on a grid, and one legend (with notes) beside them.
+#[derive(Clone, Debug)]
+pub struct Figure {
+    /// Title.
+    pub title: String,
+    /// Panels, row by row.
+    pub panels: Vec<Panel>,
+    /// Panels per row.
+    pub cols: usize,
+    /// Lines of text under the legend (fitted parameters, verdicts, what a line is).
+    pub notes: Vec<String>,
+}
+
+/// Which files to write, and how large.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Output {
+    /// Size in CSS pixels (1/96 inch): the SVG's size; the PDF's at 96 per inch.
+    pub size: (u32, u32),
+    /// Resolution of the PNG: `size * dpi / 96` pixels, everything scaled alike.
+    pub dpi: u32,
+    /// Write `<base>.svg`.
+    pub svg: bool,
+    /// Write `<base>.png`.
+    pub png: bool,
+    /// Write `<base>.pdf` (vector, converted from the SVG with the embedded font).
+    pub pdf: bool,
+    /// Write only the figures with these names (file stems); `None`: every figure.
+    pub only: Option<Vec<String>>,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Output {
+            size: (900, 640),
+            dpi: 96,
+            svg: true,
+            png: true,
+            pdf: false,
+            only: None,
+        }
+    }
+}
+
+impl Output {
+    /// The same formats and DPI at another size.
+    pub fn sized(&self, size: (u32, u32)) -> Output {
+        Output {
+            size,
+            ..self.clone()
+        }
+    }
+}
+
+/// Something drawn on a drawing area at a scale `k` (1 for SVG and PDF, `dpi / 96` for PNG):
+/// every length in pixels (fonts, margins, line widths, markers) is multiplied by `k`.
+pub trait Drawing {
+    /// Draws on `root`.
+    fn draw_on<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        k: f64,
+    ) -> Result<(), String>;
+}
+
+/// Writes `drawing` to `<base>.svg`, `.png` and `.pdf` as `out` asks; returns the files.
+pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<PathBuf>, PlotError> {
+    if let Some(only) = &out.only {
+        let stem = base.file_name().map(|s| s.to_string_lossy().to_string());
+        if !only.iter().any(|o| Some(o) == stem.as_ref()) {
+            return Ok(Vec::new());
+        }
+    }
+    register_font();
+    let derr = |p: &Path| {
+        let p = p.to_path_buf();
+        move |e: String| PlotError::Draw {
+            path: p,
+            message: e,
+        }
+    };
+    let mut files = Vec::new();
+    if out.svg || out.pdf {
+        let mut text = String::new();
+        {
+            let root = SVGBackend::with_string(&mut text, out.size).into_drawing_area();
+            drawing.draw_on(&root, 1.0).map_err(derr(base))?;
+            root.present()
+                .map_err(|e| e.to_string())
+                .map_err(derr(base))?;
+        }
+        if out.svg {
+            let svg = base.with_extension("svg");
+            write(&svg, text.as_bytes())?;
+            files.push(svg);
+        }
+        if out.pdf {
+            let pdf = base.with_extension("pdf");
+            let bytes = svg_to_pdf(&text).map_err(derr(&pdf))?;
+            write(&pdf, &bytes)?;
+            files.push(pdf);
+        }
+    }
+    if out.png {
+        let png = base.with_extension("png");
+        let k = out.dpi.max(1) as f64 / 96.0;
+        let px = (
+            ((out.size.0 as f64 * k).round() as u32).max(1),
+            ((out.size.1 as f64 * k).round() as u32).max(1),
+        );
+        {
+            let root = BitMapBackend::new(&png, px).into_drawing_area();
+            drawing.draw_on(&root, k).map_err(derr(&png))?;
+            root.present()
+                .map_err(|e| e.to_string())
+                .map_err(derr(&png))?;
+        }
+        files.push(png);
+    }
+    Ok(files)
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
+    std::fs::write(path, bytes).map_err(|source| {
+        PlotError::Io(crate::io::IoError::Write {
+            path: path.to_path_buf(),
+            source,
+        })
+    })
+}
+
+/// A PDF of an SVG document, text set in the embedded DejaVu Sans (no system font).
+pub fn svg_to_pdf(svg: &str) -> Result<Vec<u8>, String> {
+    use svg2pdf::usvg;
+    let mut db = usvg::fontdb::Database::new();
+    db.load_font_data(dejavu::sans::regular().to_vec());
+    db.load_font_data(dejavu::sans::bold().to_vec());
+    db.set_sans_serif_family("DejaVu Sans");
+    let opt = usvg::Options {
+        fontdb: std::sync::Arc::new(db),
+        ..Default::default()
+    };
+    let tree = usvg::Tree::from_str(svg, &opt).map_err(|e| e.to_string())?;
+    // 96 per inch: the page is the SVG's size in CSS pixels
+    svg2pdf::to_pdf(
+        &tree,
+        svg2pdf::ConversionOptions::default(),
+        svg2pdf::PageOptions { dpi: 96.0 },
+    )
+    .map_err(|e| e.to_string())
+}
+
+impl Figure {
+    /// A figure of one panel.
+    pub fn single(title: impl Into<String>, x: Axis, y: Axis, series: Vec<Series>) -> Figure {
+        Figure {
+            title: title.into(),
+            panels: vec![Panel {
+                title: String::new(),
+                x,
+                y,
+                series,
+            }],
+            cols: 1,
+            notes: Vec::new(),
+        }
+    }
+
+    /// With these notes under the legend.
+    pub fn with_notes(mut self, notes: Vec<String>) -> Figure {
+        self.notes = notes;
+        self
+    }
+
+    /// Writes the figure as `out` asks (see [`save`]).
+    pub fn save(&self, base: &Path, out: &Output) -> Result<Vec<PathBuf>, PlotError> {
+        save(self, base, out)
+    }
+
+    /// The legend: one entry per distinct (label, style, colour), in order of appearance.
+    pub fn legend(&self) -> Vec<(String, Mark, usize)> {
+        let mut out: Vec<(String, Mark, usize)> = Vec::new();
+        for s in self.panels.iter().flat_map(|p| &p.series) {
+            if s.label.is_empty() || s.xy.is_empty() {
+                continue;
+            }
+            let e = (s.label.clone(), s.mark, s.color);
+            if !out.contains(&e) {
+                out.push(e);
+            }
+        }
+        out
+    }
+}
+
+/// The palette index of the dark grey used for theory lines.
+pub const THEORY: usize = 8;
+
+/// A colour of the qualitative palette (indices 0-7; 8 is the theory grey).
 pub fn palette(i: usize) -> RGBColor {
+    if i == THEORY {
+        return RGBColor(70, 70, 70);
+    }
     const P: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
         RGBColor(214, 39, 40),
@@ -61,159 +336,505 @@ pub fn palette(i: usize) -> RGBColor {
     P[i % P.len()]
 }
 
-impl Figure {
-    /// Writes `<base>.svg` and `<base>.png`; returns both paths.
-    pub fn save(&self, base: &Path, size: (u32, u32)) -> Result<Vec<PathBuf>, PlotError> {
-        register_font();
-        let svg = base.with_extension("svg");
-        let png = base.with_extension("png");
-        let err = |p: &Path| {
-            let p = p.to_path_buf();
-            move |e: String| PlotError::Draw {
-                path: p,
-                message: e,
-            }
-        };
-        {
-            let root = SVGBackend::new(&svg, size).into_drawing_area();
-            self.draw(&root).map_err(err(&svg))?;
-            root.present()
-                .map_err(|e| e.to_string())
-                .map_err(err(&svg))?;
-        }
-        {
-            let root = BitMapBackend::new(&png, size).into_drawing_area();
-            self.draw(&root).map_err(err(&png))?;
-            root.present()
-                .map_err(|e| e.to_string())
-                .map_err(err(&png))?;
-        }
-        Ok(vec![svg, png])
+/// Digits after the point for ticks on a linear axis spanning `span`: enough for ticks about
+/// an eighth of the span apart (the axes ask for about 8).
+pub fn tick_decimals(span: f64) -> usize {
+    if !(span.is_finite() && span > 0.0) {
+        return 0;
     }
+    (-(span / 8.0).log10().floor()).clamp(0.0, 8.0) as usize
+}
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let t = |y: f64| if self.log_y { y.log10() } else { y };
-        let pts: Vec<(f64, f64)> = self
-            .series
-            .iter()
-            .flat_map(|s| {
-                s.xy.iter()
-                    .enumerate()
-                    .map(move |(i, p)| (p.0, p.1, s.err.as_ref().map_or(0.0, |e| e[i])))
-            })
-            .filter(|(x, y, _)| x.is_finite() && y.is_finite() && (!self.log_y || *y > 0.0))
-            .flat_map(|(x, y, e)| {
-                [
-                    (x, t(y)),
-                    (x, if self.log_y { t(y) } else { y + e }),
-                    (x, if self.log_y { t(y) } else { y - e }),
-                ]
-            })
-            .collect();
-        if pts.is_empty() {
-            return Err(format!("figure '{}' has no finite data", self.title));
-        }
-        let (mut x0, mut x1, mut y0, mut y1) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for (x, y) in &pts {
-            x0 = x0.min(*x);
-            x1 = x1.max(*x);
-            y0 = y0.min(*y);
-            y1 = y1.max(*y);
-        }
-        let pad = |a: f64, b: f64| {
-            let d = if b > a {
-                0.05 * (b - a)
-            } else {
-                0.5 * a.abs().max(1.0)
-            };
-            (a - d, b + d)
+/// A tick label on a linear axis with `decimals` digits (`0`, never `-0.000`; scientific
+/// notation beyond 1e6).
+pub fn tick_linear(v: f64, decimals: usize) -> String {
+    if v.abs() >= 1e6 {
+        return tick_log(v);
+    }
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        s.trim_start_matches('-').to_string()
+    } else {
+        s
+    }
+}
+
+/// A tick label on a logarithmic axis: `0.001` .. `1000` as decimals, `1e-5` or `2e6` beyond
+/// (shortest mantissa, integer exponent).
+pub fn tick_log(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let a = v.abs();
+    if (1e-3..1e4).contains(&a) {
+        let s = format!("{v:.6}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        return s.to_string();
+    }
+    let e = a.log10().floor() as i32;
+    let m = v / 10f64.powi(e);
+    let ms = format!("{m:.2}");
+    let ms = ms.trim_end_matches('0').trim_end_matches('.');
+    format!("{ms}e{e}")
+}
+
+fn fnt(k: f64, size: f64) -> (&'static str, f64) {
+    ("sans-serif", size * k)
+}
+
+fn px(k: f64, v: f64) -> u32 {
+    (v * k).round().max(1.0) as u32
+}
+
+/// The range of `v` on a linear or logarithmic axis, padded, or the axis's fixed range.
+fn range_of(axis: &Axis, v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    if let Some(r) = axis.range {
+        return Some(r);
+    }
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v.filter(|x| x.is_finite() && (!axis.log || *x > 0.0)) {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return None;
+    }
+    Some(if axis.log {
+        let (a, b) = (lo.log10(), hi.log10());
+        let d = if b > a { 0.05 * (b - a) } else { 0.5 };
+        (10f64.powf(a - d), 10f64.powf(b + d))
+    } else {
+        let d = if hi > lo {
+            0.05 * (hi - lo)
+        } else {
+            0.5 * lo.abs().max(1.0)
         };
-        let (x0, x1) = pad(x0, x1);
-        let (y0, y1) = pad(y0, y1);
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 22))
-            .margin(14)
-            .x_label_area_size(48)
-            .y_label_area_size(72)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| e.to_string())?;
-        let log = self.log_y;
-        let yfmt = move |v: &f64| {
-            if log {
-                format!("1e{v:.1}")
-            } else {
-                format!("{v:.3}")
+        (lo - d, hi + d)
+    })
+}
+
+impl Drawing for Figure {
+    fn draw_on<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        k: f64,
+    ) -> Result<(), String> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let (w, h) = root.dim_in_pixel();
+        let title_h = px(k, 40.0);
+        let (top, body) = root.split_vertically(title_h);
+        top.draw(&Text::new(
+            self.title.clone(),
+            (px(k, 16.0) as i32, px(k, 10.0) as i32),
+            fnt(k, 20.0),
+        ))
+        .map_err(e)?;
+        let legend = self.legend();
+        let lw = legend_width(&body, &legend, &self.notes, k).min((w as f64 * 0.42) as u32);
+        let (plots, side) = body.split_horizontally(w.saturating_sub(lw));
+        let cols = self.cols.max(1);
+        let rows = self.panels.len().div_ceil(cols).max(1);
+        let cells = plots.split_evenly((rows, cols));
+        for (p, area) in self.panels.iter().zip(&cells) {
+            draw_panel(area, p, k)?;
+        }
+        draw_legend(&side, &legend, &self.notes, k)?;
+        let _ = h;
+        Ok(())
+    }
+}
+
+/// Wraps `s` into lines of at most `n` characters at spaces.
+fn wrap(s: &str, n: usize) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    for word in s.split(' ') {
+        if !cur.is_empty() && cur.chars().count() + 1 + word.chars().count() > n {
+            out.push(std::mem::take(&mut cur));
+        }
+        if !cur.is_empty() {
+            cur.push(' ');
+        }
+        cur.push_str(word);
+    }
+    if !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
+const LEGEND_CHARS: usize = 44;
+
+fn legend_width<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    legend: &[(String, Mark, usize)],
+    notes: &[String],
+    k: f64,
+) -> u32 {
+    let font = fnt(k, 13.0);
+    let mut widest = 0u32;
+    for line in legend
+        .iter()
+        .flat_map(|l| wrap(&l.0, LEGEND_CHARS))
+        .chain(notes.iter().flat_map(|n| wrap(n, LEGEND_CHARS + 8)))
+    {
+        let w = area
+            .estimate_text_size(&line, &font.into_text_style(area))
+            .map(|s| s.0)
+            .unwrap_or((line.chars().count() as f64 * 7.5 * k) as u32);
+        widest = widest.max(w);
+    }
+    if widest == 0 {
+        return px(k, 12.0);
+    }
+    widest + px(k, 60.0)
+}
+
+fn draw_glyph<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    (x, y): (i32, i32),
+    mark: Mark,
+    c: RGBColor,
+    k: f64,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let len = px(k, 28.0) as i32;
+    match mark {
+        Mark::Points(m) => {
+            marker_at(area, (x + len / 2, y), m, c, k)?;
+        }
+        Mark::Line(d) => {
+            let style = c.stroke_width(px(k, 2.0));
+            let (on, off) = dash_pattern(d, k);
+            let mut s = 0;
+            while s < len {
+                let t = (s + on).min(len);
+                area.draw(&PathElement::new(vec![(x + s, y), (x + t, y)], style))
+                    .map_err(e)?;
+                s = t + off;
             }
-        };
-        chart
-            .configure_mesh()
-            .x_desc(&self.x_label)
-            .y_desc(&self.y_label)
-            .y_label_formatter(&yfmt)
-            .label_style(("sans-serif", 14))
-            .axis_desc_style(("sans-serif", 16))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        for s in &self.series {
-            let c = palette(s.color);
-            let data: Vec<(f64, f64)> =
-                s.xy.iter()
-                    .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log || p.1 > 0.0))
-                    .map(|p| (p.0, t(p.1)))
-                    .collect();
-            let anno = match s.mark {
-                Mark::Line => chart
-                    .draw_series(LineSeries::new(data.clone(), c.stroke_width(2)))
-                    .map_err(|e| e.to_string())?,
-                Mark::Dashed => {
-                    // dashes: draw every other short segment
-                    let mut segs = Vec::new();
-                    for (k, w) in data.windows(2).enumerate() {
-                        if k % 2 == 0 {
-                            segs.push(PathElement::new(vec![w[0], w[1]], c.stroke_width(2)));
-                        }
-                    }
-                    chart.draw_series(segs).map_err(|e| e.to_string())?
-                }
-                Mark::Points => {
-                    if let Some(err) = &s.err {
-                        let bars: Vec<_> = s
-                            .xy
-                            .iter()
+        }
+    }
+    Ok(())
+}
+
+fn dash_pattern(d: Dash, k: f64) -> (i32, i32) {
+    match d {
+        Dash::Solid => (1_000_000, 0),
+        Dash::Dashed => (px(k, 9.0) as i32, px(k, 5.0) as i32),
+        Dash::Dotted => (px(k, 2.0) as i32, px(k, 4.0) as i32),
+    }
+}
+
+fn marker_at<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    (x, y): (i32, i32),
+    m: Marker,
+    c: RGBColor,
+    k: f64,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let r = px(k, 4.0) as i32;
+    match m {
+        Marker::Circle => area.draw(&Circle::new((x, y), r, c.filled())),
+        Marker::Ring => area.draw(&Circle::new((x, y), r, c.stroke_width(px(k, 1.5)))),
+        Marker::Square => area.draw(&Rectangle::new(
+            [(x - r, y - r), (x + r, y + r)],
+            c.filled(),
+        )),
+        Marker::Triangle => area.draw(&Polygon::new(
+            vec![(x, y - r - 1), (x - r - 1, y + r), (x + r + 1, y + r)],
+            c.filled(),
+        )),
+        Marker::Cross => {
+            let s = c.stroke_width(px(k, 2.0));
+            area.draw(&PathElement::new(vec![(x - r, y - r), (x + r, y + r)], s))
+                .and_then(|_| area.draw(&PathElement::new(vec![(x - r, y + r), (x + r, y - r)], s)))
+        }
+    }
+    .map_err(e)
+}
+
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    legend: &[(String, Mark, usize)],
+    notes: &[String],
+    k: f64,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let line_h = px(k, 17.0) as i32;
+    let x0 = px(k, 8.0) as i32;
+    let text_x = x0 + px(k, 36.0) as i32;
+    let mut y = px(k, 20.0) as i32;
+    for (label, mark, color) in legend {
+        draw_glyph(area, (x0, y), *mark, palette(*color), k)?;
+        for (i, line) in wrap(label, LEGEND_CHARS).iter().enumerate() {
+            area.draw(&Text::new(
+                line.clone(),
+                (text_x, y - px(k, 7.0) as i32 + i as i32 * line_h),
+                fnt(k, 13.0),
+            ))
+            .map_err(e)?;
+            if i > 0 {
+                y += line_h;
+            }
+        }
+        y += line_h + px(k, 3.0) as i32;
+    }
+    if !notes.is_empty() {
+        y += line_h / 2;
+        for n in notes {
+            for line in wrap(n, LEGEND_CHARS + 8) {
+                area.draw(&Text::new(line, (x0, y - px(k, 7.0) as i32), fnt(k, 12.0)))
+                    .map_err(e)?;
+                y += px(k, 15.0) as i32;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    p: &Panel,
+    k: f64,
+) -> Result<(), String> {
+    let xr = range_of(&p.x, p.series.iter().flat_map(|s| s.xy.iter().map(|q| q.0)));
+    let ys = p.series.iter().flat_map(|s| {
+        s.xy.iter().enumerate().flat_map(move |(i, q)| {
+            let e = s.err.as_ref().map_or(0.0, |e| e[i]);
+            let e = if e.is_finite() { e } else { 0.0 };
+            [q.1, q.1 + e, q.1 - e]
+        })
+    });
+    let yr = range_of(&p.y, ys);
+    let (Some(xr), Some(yr)) = (xr, yr) else {
+        return Err(format!(
+            "panel '{}' of '{}' has no finite data",
+            p.title, p.y.label
+        ));
+    };
+    let (x0, x1, y0, y1) = (xr.0, xr.1, yr.0, yr.1);
+    let lin = |a: f64, b: f64| -> RangedCoordf64 { (a..b).into() };
+    let log = |a: f64, b: f64| -> LogCoord<f64> { (a..b).log_scale().into() };
+    match (p.x.log, p.y.log) {
+        (false, false) => draw_in(area, p, k, lin(x0, x1), lin(y0, y1)),
+        (false, true) => draw_in(area, p, k, lin(x0, x1), log(y0, y1)),
+        (true, false) => draw_in(area, p, k, log(x0, x1), lin(y0, y1)),
+        (true, true) => draw_in(area, p, k, log(x0, x1), log(y0, y1)),
+    }
+}
+
+fn draw_in<DB, X, Y>(
+    area: &DrawingArea<DB, Shift>,
+    p: &Panel,
+    k: f64,
+    x: X,
+    y: Y,
+) -> Result<(), String>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let (xr, yr) = (x.range(), y.range());
+    let mut b = ChartBuilder::on(area);
+    b.margin(px(k, 10.0))
+        .x_label_area_size(px(k, 46.0))
+        .y_label_area_size(px(k, 74.0));
+    if !p.title.is_empty() {
+        b.caption(&p.title, fnt(k, 15.0));
+    }
+    let mut chart = b.build_cartesian_2d(x, y).map_err(e)?;
+    let (xd, yd) = (
+        tick_decimals(xr.end - xr.start),
+        tick_decimals(yr.end - yr.start),
+    );
+    let (xlog, ylog) = (p.x.log, p.y.log);
+    let xfmt = move |v: &f64| {
+        if xlog {
+            tick_log(*v)
+        } else {
+            tick_linear(*v, xd)
+        }
+    };
+    let yfmt = move |v: &f64| {
+        if ylog {
+            tick_log(*v)
+        } else {
+            tick_linear(*v, yd)
+        }
+    };
+    chart
+        .configure_mesh()
+        .x_desc(&p.x.label)
+        .y_desc(&p.y.label)
+        .x_labels(8)
+        .y_labels(8)
+        .x_label_formatter(&xfmt)
+        .y_label_formatter(&yfmt)
+        .label_style(fnt(k, 13.0))
+        .axis_desc_style(fnt(k, 15.0))
+        .light_line_style(RGBColor(235, 235, 235).stroke_width(px(k, 1.0)))
+        .bold_line_style(RGBColor(205, 205, 205).stroke_width(px(k, 1.0)))
+        .draw()
+        .map_err(e)?;
+    let ok = |q: &(f64, f64)| {
+        q.0.is_finite() && q.1.is_finite() && (!xlog || q.0 > 0.0) && (!ylog || q.1 > 0.0)
+    };
+    for s in &p.series {
+        let c = palette(s.color);
+        let data: Vec<(f64, f64)> = s.xy.iter().copied().filter(ok).collect();
+        match s.mark {
+            Mark::Line(Dash::Solid) => {
+                chart
+                    .draw_series(LineSeries::new(data, c.stroke_width(px(k, 2.0))))
+                    .map_err(e)?;
+            }
+            Mark::Line(d) => {
+                let (on, off) = dash_pattern(d, k);
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        data,
+                        on,
+                        off,
+                        c.stroke_width(px(k, 2.0)),
+                    ))
+                    .map_err(e)?;
+            }
+            Mark::Points(m) => {
+                if let Some(err) = &s.err {
+                    let bars: Vec<_> =
+                        s.xy.iter()
                             .zip(err)
-                            .filter(|(p, e)| p.0.is_finite() && p.1.is_finite() && e.is_finite())
-                            .map(|(p, e)| {
+                            .filter(|(q, er)| ok(q) && er.is_finite() && **er > 0.0)
+                            .filter(|(q, er)| !ylog || q.1 - **er > 0.0)
+                            .map(|(q, er)| {
                                 PathElement::new(
-                                    vec![(p.0, p.1 - e), (p.0, p.1 + e)],
-                                    c.stroke_width(1),
+                                    vec![(q.0, q.1 - er), (q.0, q.1 + er)],
+                                    c.stroke_width(px(k, 1.0)),
                                 )
                             })
                             .collect();
-                        chart.draw_series(bars).map_err(|e| e.to_string())?;
-                    }
-                    chart
-                        .draw_series(data.iter().map(|p| Circle::new(*p, 3, c.filled())))
-                        .map_err(|e| e.to_string())?
+                    chart.draw_series(bars).map_err(e)?;
                 }
-            };
-            anno.label(s.label.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(3))
-            });
+                let r = px(k, 4.0) as i32;
+                let pts = data.iter().copied();
+                match m {
+                    Marker::Circle => chart
+                        .draw_series(
+                            pts.map(|q| EmptyElement::at(q) + Circle::new((0, 0), r, c.filled())),
+                        )
+                        .map(|_| ()),
+                    Marker::Ring => chart
+                        .draw_series(pts.map(|q| {
+                            EmptyElement::at(q) + Circle::new((0, 0), r, c.stroke_width(px(k, 1.5)))
+                        }))
+                        .map(|_| ()),
+                    Marker::Square => chart
+                        .draw_series(pts.map(|q| {
+                            EmptyElement::at(q) + Rectangle::new([(-r, -r), (r, r)], c.filled())
+                        }))
+                        .map(|_| ()),
+                    Marker::Triangle => chart
+                        .draw_series(pts.map(|q| {
+                            EmptyElement::at(q)
+                                + Polygon::new(
+                                    vec![(0, -r - 1), (-r - 1, r), (r + 1, r)],
+                                    c.filled(),
+                                )
+                        }))
+                        .map(|_| ()),
+                    Marker::Cross => chart
+                        .draw_series(pts.map(|q| {
+                            let st = c.stroke_width(px(k, 2.0));
+                            EmptyElement::at(q)
+                                + PathElement::new(vec![(-r, -r), (r, r)], st)
+                                + PathElement::new(vec![(-r, r), (r, -r)], st)
+                        }))
+                        .map(|_| ()),
+                }
+                .map_err(e)?;
+            }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| e.to_string())?;
-        Ok(())
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_are_plain_decimals() {
+        assert_eq!(tick_decimals(60.0), 0);
+        assert_eq!(tick_decimals(0.02), 3);
+        assert_eq!(tick_decimals(1.0), 1);
+        assert_eq!(tick_decimals(0.5), 2);
+        assert_eq!(tick_decimals(5.0), 1);
+        assert_eq!(tick_linear(-0.0001, 3), "0.000");
+        assert_eq!(tick_linear(-1e-12, 0), "0");
+        assert_eq!(tick_linear(12.5, 1), "12.5");
+        assert_eq!(tick_linear(2.5e7, 0), "2.5e7");
+        assert_eq!(tick_log(0.001), "0.001");
+        assert_eq!(tick_log(0.5), "0.5");
+        assert_eq!(tick_log(100.0), "100");
+        assert_eq!(tick_log(1e-5), "1e-5");
+        assert_eq!(tick_log(2e6), "2e6");
+        assert_eq!(tick_log(3.16e-7), "3.16e-7");
+        for v in [1e-9, 3e-4, 0.02, 1.0, 7.0, 5e4, 1e12] {
+            let s = tick_log(v);
+            let back: f64 = s.parse().unwrap();
+            assert!((back - v).abs() <= 0.01 * v, "{v}: {s}");
+            assert!(!s.contains("e-0") && !s.contains(".e"), "{s}");
+        }
+    }
+
+    #[test]
+    fn legend_entries_are_distinct_and_skip_empty_series() {
+        let s = |label: &str, mark: Mark, color: usize, n: usize| Series {
+            label: label.into(),
+            xy: vec![(1.0, 1.0); n],
+            err: None,
+            mark,
+            color,
+        };
+        let f = Figure {
+            title: "t".into(),
+            panels: vec![
+                Panel {
+                    title: "a".into(),
+                    x: Axis::linear("x (1)"),
+                    y: Axis::linear("y (1)"),
+                    series: vec![
+                        s("data", Mark::marker(0), 0, 3),
+                        s("fit", Mark::Line(Dash::Dashed), 0, 3),
+                        s("empty", Mark::marker(1), 1, 0),
+                    ],
+                },
+                Panel {
+                    title: "b".into(),
+                    x: Axis::linear("x (1)"),
+                    y: Axis::linear("y (1)"),
+                    series: vec![s("data", Mark::marker(0), 0, 2)],
+                },
+            ],
+            cols: 2,
+            notes: vec![],
+        };
+        let l = f.legend();
+        assert_eq!(l.len(), 2);
+        assert_ne!(l[0].1, l[1].1);
+    }
+
+    #[test]
+    fn wrapping_keeps_words() {
+        assert_eq!(wrap("a bb ccc dddd", 6), vec!["a bb", "ccc", "dddd"]);
+        assert_eq!(wrap("", 6), Vec::<String>::new());
     }
 }

@@ -4,6 +4,7 @@
 //! segment between the centroids of every pair in contact, its width and colour proportional to
 //! the contact force, with colour bars and the pressure in the caption.
 
+use super::figure::Output;
 use super::{PlotError, register_font};
 use crate::io::DataTable;
 use crate::io::dataset::{Dataset, load_plan};
@@ -31,6 +32,8 @@ pub struct Frame {
     pub p_l0: f64,
     /// Box side at this record.
     pub box_size: f64,
+    /// The box's sides `(L_x, L_y)` (a rectangle under the shear protocol).
+    pub sides: (f64, f64),
     /// Points of each membrane.
     pub rings: Vec<Vec<(f64, f64)>>,
     /// Per membrane: area and contact count.
@@ -103,6 +106,8 @@ pub fn load_frames(
         }
         let k = steps.step.iter().position(|s| *s == step);
         let box_size = k.map_or(job.scene.box_size, |k| steps.box_current[k]);
+        let shear = k.map_or(1.0, |k| steps.box_shear[k]);
+        let sides = crate::forces::box_sides(box_size, shear);
         let z = k.map_or(0.0, |k| steps.z[k]);
         let mut area = vec![f64::NAN; nm];
         let mut n_contacts = vec![0u32; nm];
@@ -129,6 +134,7 @@ pub fn load_frames(
             step,
             p_l0,
             box_size,
+            sides,
             rings,
             area,
             n_contacts,
@@ -165,71 +171,109 @@ fn blues(t: f64) -> RGBColor {
     RGBColor(lerp(235.0, 90.0), lerp(242.0, 140.0), lerp(250.0, 205.0))
 }
 
-/// Draws one frame on a drawing area (shared by PNG, SVG and GIF output).
-pub fn draw_frame<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
+/// The colour scales of a picture or a movie, fixed over all its frames: the largest contact
+/// force, the range of membrane areas and the largest contact count.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scales {
+    /// Force at the top of the force scale.
+    pub force: f64,
+    /// Membrane areas at the ends of the area scale.
+    pub area: (f64, f64),
+    /// Contact count at the top of the contact scale.
+    pub contacts: f64,
+}
+
+impl Scales {
+    /// The scales that hold every frame of `frames`.
+    pub fn of<'a>(frames: impl IntoIterator<Item = &'a Frame>) -> Scales {
+        let mut s = Scales {
+            force: 0.0,
+            area: (f64::INFINITY, f64::NEG_INFINITY),
+            contacts: 1.0,
+        };
+        for f in frames {
+            for c in &f.contacts {
+                if c.2.is_finite() {
+                    s.force = s.force.max(c.2);
+                }
+            }
+            for a in f.area.iter().filter(|a| a.is_finite()) {
+                s.area = (s.area.0.min(*a), s.area.1.max(*a));
+            }
+            s.contacts = s
+                .contacts
+                .max(f.n_contacts.iter().copied().max().unwrap_or(0) as f64);
+        }
+        s.force = s.force.max(1e-300);
+        if !(s.area.0.is_finite() && s.area.1 > s.area.0) {
+            let a = if s.area.0.is_finite() { s.area.0 } else { 1.0 };
+            s.area = (a * 0.9, a * 1.1 + 1e-300);
+        }
+        s
+    }
+
+    /// The shading scale of `shade`: its title and range.
+    pub fn shade_range(&self, shade: Shade) -> (&'static str, f64, f64) {
+        match shade {
+            Shade::Area => ("membrane area (r0^2)", self.area.0, self.area.1),
+            Shade::Contacts => ("contacts per membrane", 0.0, self.contacts),
+        }
+    }
+}
+
+fn px(k: f64, v: f64) -> u32 {
+    (v * k).round().max(1.0) as u32
+}
+
+/// One packing in a drawing area: box, membranes shaded on `scales`, force chains.
+fn draw_packing<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
     f: &Frame,
-    label: &str,
+    caption: &str,
     shade: Shade,
-    f_scale: f64,
+    scales: &Scales,
+    k: f64,
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    root.fill(&WHITE).map_err(e)?;
-    let (w, h) = root.dim_in_pixel();
-    let (main, footer) = root.split_vertically(h.saturating_sub(22));
-    let (plot, bars) = main.split_horizontally(w.saturating_sub(170));
-    let l = f.box_size;
-    let caption = format!(
-        "P*l0 = {:.2}, Z = {:.2}, {} contacts (record {})",
-        f.p_l0,
-        f.z,
-        f.contacts.len(),
-        f.step
-    );
-    let mut chart = ChartBuilder::on(&plot)
-        .caption(caption, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(48)
-        .build_cartesian_2d(-0.02 * l..1.02 * l, -0.02 * l..1.02 * l)
+    let (lx, ly) = f.sides;
+    let span = lx.max(ly);
+    let d = super::figure::tick_decimals(span);
+    let fmt = move |v: &f64| super::figure::tick_linear(*v, d.saturating_sub(1));
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 15.0 * k))
+        .margin(px(k, 8.0))
+        .x_label_area_size(px(k, 38.0))
+        .y_label_area_size(px(k, 46.0))
+        .build_cartesian_2d(-0.02 * span..1.02 * span, -0.02 * span..1.02 * span)
         .map_err(e)?;
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("x / r0")
-        .y_desc("y / r0")
-        .label_style(("sans-serif", 13))
+        .x_desc("x (r0)")
+        .y_desc("y (r0)")
+        .x_label_formatter(&fmt)
+        .y_label_formatter(&fmt)
+        .label_style(("sans-serif", 12.0 * k))
+        .axis_desc_style(("sans-serif", 13.0 * k))
         .draw()
         .map_err(e)?;
     // walls
     chart
         .draw_series(std::iter::once(Rectangle::new(
-            [(0.0, 0.0), (l, l)],
-            BLACK.stroke_width(3),
+            [(0.0, 0.0), (lx, ly)],
+            BLACK.stroke_width(px(k, 3.0)),
         )))
         .map_err(e)?;
-    let (a_lo, a_hi) = f
-        .area
-        .iter()
-        .filter(|a| a.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), a| {
-            (lo.min(*a), hi.max(*a))
-        });
-    let c_hi = f.n_contacts.iter().copied().max().unwrap_or(1).max(1) as f64;
-    for (k, r) in f.rings.iter().enumerate() {
+    let (_, lo, hi) = scales.shade_range(shade);
+    for (m, r) in f.rings.iter().enumerate() {
         if r.is_empty() {
             continue;
         }
-        let t = match shade {
-            Shade::Area => {
-                if a_hi > a_lo {
-                    (f.area[k] - a_lo) / (a_hi - a_lo)
-                } else {
-                    0.5
-                }
-            }
-            Shade::Contacts => f.n_contacts[k] as f64 / c_hi,
+        let v = match shade {
+            Shade::Area => f.area[m],
+            Shade::Contacts => f.n_contacts[m] as f64,
         };
+        let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
         chart
             .draw_series(std::iter::once(Polygon::new(r.clone(), blues(t).filled())))
             .map_err(e)?;
@@ -238,7 +282,7 @@ pub fn draw_frame<DB: DrawingBackend>(
         chart
             .draw_series(std::iter::once(PathElement::new(
                 closed,
-                RGBColor(60, 60, 80).stroke_width(1),
+                RGBColor(60, 60, 80).stroke_width(px(k, 1.0)),
             )))
             .map_err(e)?;
     }
@@ -257,8 +301,8 @@ pub fn draw_frame<DB: DrawingBackend>(
     let mut cs = f.contacts.clone();
     cs.sort_by(|a, b| a.2.total_cmp(&b.2));
     for (i, j, force) in cs {
-        let t = force / f_scale;
-        let width = (1.0 + 7.0 * t).round() as u32;
+        let t = (force / scales.force).clamp(0.0, 1.0);
+        let width = px(k, 1.0 + 7.0 * t);
         chart
             .draw_series(std::iter::once(PathElement::new(
                 vec![cents[i as usize], cents[j as usize]],
@@ -266,18 +310,93 @@ pub fn draw_frame<DB: DrawingBackend>(
             )))
             .map_err(e)?;
     }
-    // colour bars: force (viridis) and membranes (blues)
-    let (fb, mb) = bars.split_horizontally(85);
-    colour_bar(&fb, "force f", 0.0, f_scale, viridis)?;
-    let (name, lo, hi) = match shade {
-        Shade::Area => ("area / r0^2", a_lo, a_hi),
-        Shade::Contacts => ("contacts", 0.0, c_hi),
-    };
-    colour_bar(&mb, name, lo, hi, blues)?;
-    footer
-        .draw(&Text::new(label.to_string(), (14, 2), ("sans-serif", 13)))
-        .map_err(e)?;
     Ok(())
+}
+
+/// The caption of a frame.
+pub fn caption(f: &Frame) -> String {
+    format!(
+        "P*l0 = {:.2}, Z = {:.2}, {} contacts (record {})",
+        f.p_l0,
+        f.z,
+        f.contacts.len(),
+        f.step
+    )
+}
+
+/// Packings on a grid of panels with one pair of colour bars (force, shading) for all of them,
+/// and the replica's description under them: one frame or many, on fixed scales.
+pub struct Packings<'a> {
+    /// The frames, in reading order.
+    pub frames: Vec<&'a Frame>,
+    /// The replica's description.
+    pub label: String,
+    /// What shades the membranes.
+    pub shade: Shade,
+    /// The colour scales.
+    pub scales: Scales,
+    /// Panels per row.
+    pub cols: usize,
+}
+
+impl super::figure::Drawing for Packings<'_> {
+    fn draw_on<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        k: f64,
+    ) -> Result<(), String> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let (w, h) = root.dim_in_pixel();
+        let (main, footer) = root.split_vertically(h.saturating_sub(px(k, 24.0)));
+        let (plots, bars) = main.split_horizontally(w.saturating_sub(px(k, 190.0)));
+        let cols = self.cols.max(1);
+        let rows = self.frames.len().div_ceil(cols).max(1);
+        let cells = plots.split_evenly((rows, cols));
+        for (f, cell) in self.frames.iter().zip(&cells) {
+            draw_packing(cell, f, &caption(f), self.shade, &self.scales, k)?;
+        }
+        let (fb, mb) = bars.split_horizontally(px(k, 95.0));
+        colour_bar(&fb, "contact force (F)", 0.0, self.scales.force, viridis, k)?;
+        let (name, lo, hi) = self.scales.shade_range(self.shade);
+        colour_bar(&mb, name, lo, hi, blues, k)?;
+        footer
+            .draw(&Text::new(
+                self.label.clone(),
+                (px(k, 14.0) as i32, px(k, 3.0) as i32),
+                ("sans-serif", 13.0 * k),
+            ))
+            .map_err(e)?;
+        Ok(())
+    }
+}
+
+/// Draws one frame on a drawing area with its colour bars on `scales` (one frame of a movie).
+pub fn draw_frame<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    f: &Frame,
+    label: &str,
+    shade: Shade,
+    scales: &Scales,
+) -> Result<(), String> {
+    use super::figure::Drawing;
+    register_font();
+    Packings {
+        frames: vec![f],
+        label: label.to_string(),
+        shade,
+        scales: *scales,
+        cols: 1,
+    }
+    .draw_on(root, 1.0)
+}
+
+/// The tick labels of a colour bar from `lo` to `hi` (five, evenly spaced).
+pub fn colour_bar_ticks(lo: f64, hi: f64) -> Vec<String> {
+    let d = super::figure::tick_decimals(hi - lo);
+    (0..=4)
+        .map(|i| super::figure::tick_linear(lo + i as f64 / 4.0 * (hi - lo), d))
+        .collect()
 }
 
 fn colour_bar<DB: DrawingBackend>(
@@ -286,36 +405,49 @@ fn colour_bar<DB: DrawingBackend>(
     lo: f64,
     hi: f64,
     cmap: fn(f64) -> RGBColor,
+    k: f64,
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     let (_, h) = area.dim_in_pixel();
-    let (top, bottom) = (60i32, h as i32 - 80);
+    let (top, bottom) = (px(k, 70.0) as i32, h as i32 - px(k, 60.0) as i32);
+    let (x0, x1) = (px(k, 10.0) as i32, px(k, 30.0) as i32);
     let steps = 64;
     for s in 0..steps {
         let t = s as f64 / (steps - 1) as f64;
         let y1 = bottom - ((bottom - top) as f64 * (s as f64 / steps as f64)) as i32;
         let y0 = bottom - ((bottom - top) as f64 * ((s + 1) as f64 / steps as f64)) as i32;
-        area.draw(&Rectangle::new([(10, y0), (30, y1)], cmap(t).filled()))
+        area.draw(&Rectangle::new([(x0, y0), (x1, y1)], cmap(t).filled()))
             .map_err(e)?;
     }
     area.draw(&Rectangle::new(
-        [(10, top), (30, bottom)],
-        BLACK.stroke_width(1),
+        [(x0, top), (x1, bottom)],
+        BLACK.stroke_width(px(k, 1.0)),
     ))
     .map_err(e)?;
-    area.draw(&Text::new(
-        title.to_string(),
-        (4, top - 30),
-        ("sans-serif", 13),
-    ))
-    .map_err(e)?;
-    for k in 0..=4 {
-        let t = k as f64 / 4.0;
-        let y = bottom - ((bottom - top) as f64 * t) as i32;
+    // the title in two lines at most, above the bar
+    let words: Vec<&str> = title.split(' ').collect();
+    let half = words.len().div_ceil(2);
+    for (i, line) in [words[..half].join(" "), words[half..].join(" ")]
+        .iter()
+        .filter(|l| !l.is_empty())
+        .enumerate()
+    {
         area.draw(&Text::new(
-            format!("{:.3}", lo + t * (hi - lo)),
-            (34, y - 6),
-            ("sans-serif", 12),
+            line.clone(),
+            (
+                px(k, 4.0) as i32,
+                top - px(k, 44.0) as i32 + i as i32 * px(k, 16.0) as i32,
+            ),
+            ("sans-serif", 12.0 * k),
+        ))
+        .map_err(e)?;
+    }
+    for (i, t) in colour_bar_ticks(lo, hi).into_iter().enumerate() {
+        let y = bottom - ((bottom - top) as f64 * i as f64 / 4.0) as i32;
+        area.draw(&Text::new(
+            t,
+            (x1 + px(k, 4.0) as i32, y - px(k, 6.0) as i32),
+            ("sans-serif", 12.0 * k),
         ))
         .map_err(e)?;
     }
@@ -354,48 +486,57 @@ pub fn pick(frames: &[Frame], step: Option<i32>, p_l0: Option<f64>) -> Result<&F
         .unwrap_or(&frames[frames.len() - 1]))
 }
 
-/// Renders one frame to `<base>.svg` and `<base>.png`.
+/// Renders one frame to `<base>.svg` and `<base>.png` (as `out` asks), on its own scales.
 pub fn render(
     frame: &Frame,
     label: &str,
     shade: Shade,
     base: &Path,
+    out: &Output,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    register_font();
-    let size = (1000, 860);
-    let f_scale = frame
-        .contacts
-        .iter()
-        .map(|c| c.2)
-        .fold(0.0, f64::max)
-        .max(1e-300);
-    let svg = base.with_extension("svg");
-    let png = base.with_extension("png");
-    let derr = |p: &Path| {
-        let p = p.to_path_buf();
-        move |m: String| PlotError::Draw {
-            path: p,
-            message: m,
-        }
-    };
-    {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
-        draw_frame(&root, frame, label, shade, f_scale).map_err(derr(&svg))?;
-        root.present()
-            .map_err(|e| e.to_string())
-            .map_err(derr(&svg))?;
-    }
-    {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
-        draw_frame(&root, frame, label, shade, f_scale).map_err(derr(&png))?;
-        root.present()
-            .map_err(|e| e.to_string())
-            .map_err(derr(&png))?;
-    }
-    Ok(vec![svg, png])
+    render_grid(&[frame], label, shade, base, out)
 }
 
-/// An animated GIF of all frames (one per recorded pressure), with a common force scale.
+/// Renders frames on a grid of panels with one colour scale for all (the paper's packings at a
+/// sequence of pressures).
+pub fn render_grid(
+    frames: &[&Frame],
+    label: &str,
+    shade: Shade,
+    base: &Path,
+    out: &Output,
+) -> Result<Vec<PathBuf>, PlotError> {
+    if frames.is_empty() {
+        return Err(PlotError::Missing("no frames to draw".into()));
+    }
+    let cols = match frames.len() {
+        1 => 1,
+        2 | 4 => 2,
+        _ => 3,
+    };
+    let pic = Packings {
+        frames: frames.to_vec(),
+        label: label.to_string(),
+        shade,
+        scales: Scales::of(frames.iter().copied()),
+        cols,
+    };
+    super::figure::save(&pic, base, out)
+}
+
+/// The default size of a picture of `n` packings.
+pub fn grid_size(n: usize) -> (u32, u32) {
+    match n {
+        0 | 1 => (1000, 860),
+        2 => (1500, 700),
+        3 => (1900, 660),
+        4 => (1300, 1150),
+        n => (1900, 560 * n.div_ceil(3) as u32 + 40),
+    }
+}
+
+/// An animated GIF of all frames (one per recorded pressure), every colour scale fixed over the
+/// whole run.
 pub fn movie(
     frames: &[Frame],
     label: &str,
@@ -407,20 +548,16 @@ pub fn movie(
     if frames.is_empty() {
         return Err(PlotError::Missing("no frames to animate".into()));
     }
-    let f_scale = frames
-        .iter()
-        .flat_map(|f| f.contacts.iter().map(|c| c.2))
-        .fold(0.0, f64::max)
-        .max(1e-300);
+    let scales = Scales::of(frames);
     let derr = |m: String| PlotError::Draw {
         path: path.to_path_buf(),
         message: m,
     };
-    let root = BitMapBackend::gif(path, (700, 600), delay_ms)
+    let root = BitMapBackend::gif(path, (760, 620), delay_ms)
         .map_err(|e| derr(e.to_string()))?
         .into_drawing_area();
     for f in frames {
-        draw_frame(&root, f, label, shade, f_scale).map_err(derr)?;
+        draw_frame(&root, f, label, shade, &scales).map_err(derr)?;
         root.present().map_err(|e| derr(e.to_string()))?;
     }
     Ok(path.to_path_buf())
