@@ -54,6 +54,7 @@ pub mod plot;
 pub mod progress;
 pub mod protocol;
 pub mod relax;
+pub mod report;
 pub mod runner;
 pub mod spec;
 pub mod sweep;

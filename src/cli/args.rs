@@ -83,6 +83,10 @@ pub enum Command {
     Movie(MovieArgs),
     /// The standard plots of an aggregated dataset into <DIR>/plots/ (SVG and PNG).
     Plot(PlotArgs),
+    /// One self-contained HTML page of a dataset (<DIR>/report.html): status and failures,
+    /// provenance, packings, curves, force distributions with their fits, the verdict table,
+    /// the data dictionary (reads files only, never simulates; byte-identical for a dataset)
+    Report(ReportArgs),
     /// Speed against error: vary every numerical knob on a reference scene, measure the error of
     /// each observable against a tightly converged reference, and its cost.
     Accuracy(AccuracyArgs),
@@ -139,6 +143,9 @@ pub struct RunArgs {
     /// Redo replicas that are already written.
     #[arg(long)]
     pub force: bool,
+    /// Write the dataset's HTML report (`<OUT>/report.html`) when the run ends.
+    #[arg(long)]
+    pub report: bool,
     /// Progress display.
     #[command(flatten)]
     pub progress: ProgressArgs,
@@ -193,6 +200,9 @@ pub struct SlurmArgs {
     /// The softgrain binary the jobs run, on a path every node sees (default: this one).
     #[arg(long)]
     pub bin: Option<PathBuf>,
+    /// The final job also writes the HTML report (`<OUT>/report.html`) after aggregating.
+    #[arg(long)]
+    pub report: bool,
     /// Also submit: sbatch the array, then the final job after every task.
     #[arg(long)]
     pub submit: bool,
@@ -442,6 +452,13 @@ pub struct MovieArgs {
     /// Output file (default: <DIR>/plots/inflation-<replica>.gif).
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// `softgrain report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Dataset directory.
+    pub dir: PathBuf,
 }
 
 /// `softgrain plot`.

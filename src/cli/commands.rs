@@ -3,7 +3,7 @@
 
 use super::args::{
     AccuracyArgs, AggregateArgs, CompactArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs,
-    PlotArgs, RenderArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
+    PlotArgs, RenderArgs, ReportArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
 };
 use super::exit;
 use super::slurm::quote;
@@ -226,6 +226,10 @@ pub fn run(a: RunArgs) -> Result<u8> {
         r.commits,
     );
     let dir = quote(&opts.out.display().to_string());
+    if a.report {
+        let p = crate::report::report(&opts.out)?;
+        eprintln!("[softgrain] report: {}", p.display());
+    }
     if r.failed > 0 {
         eprintln!(
             "[softgrain] {} replicas failed (their stop reasons are recorded): `softgrain status {dir}` lists them; next: `softgrain aggregate {dir}` (uses the done ones)",
@@ -379,6 +383,7 @@ pub fn slurm(a: SlurmArgs) -> Result<()> {
         partition: a.partition.clone(),
         account: a.account.clone(),
         allow_partial: a.allow_partial,
+        report: a.report,
         name: job_name(&plan.name),
     };
     let scripts = job.scripts()?;
@@ -710,6 +715,12 @@ pub fn movie(a: MovieArgs) -> Result<()> {
         "{}",
         render::movie(&frames, &label, a.color, &path, a.delay)?.display()
     );
+    Ok(())
+}
+
+/// `softgrain report`.
+pub fn report(a: ReportArgs) -> Result<()> {
+    println!("{}", crate::report::report(&a.dir)?.display());
     Ok(())
 }
 

@@ -37,6 +37,7 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Render(a) => ok(commands::render(a)),
         Command::Movie(a) => ok(commands::movie(a)),
         Command::Plot(a) => ok(commands::plot(a)),
+        Command::Report(a) => ok(commands::report(a)),
         Command::Accuracy(a) => ok(commands::accuracy(a)),
         Command::Scene(a) => ok(commands::scene(a)),
         Command::Keys => {

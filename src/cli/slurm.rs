@@ -114,6 +114,8 @@ pub struct SlurmJob {
     pub account: Option<String>,
     /// The final job aggregates whatever finished.
     pub allow_partial: bool,
+    /// The final job writes the HTML report after aggregating.
+    pub report: bool,
     /// The job name (the sweep's name, reduced to letters, digits, `-`, `_`, `.`).
     pub name: String,
 }
@@ -157,11 +159,21 @@ impl SlurmJob {
              exec {bin} run {sweep} --out {q_out} --array-shards {n} --log-every 60\n",
             name = self.name
         );
+        // the last step: aggregate, then (with --report) the report
+        let last = |agg: String| {
+            if self.report {
+                format!("{agg} || exit $?\nexec {bin} report {q_out}\n")
+            } else {
+                format!("exec {agg}\n")
+            }
+        };
         let finish_cmds = if self.allow_partial {
             format!(
                 "{bin} status {q_out} --quick || echo \"softgrain: aggregating a partial dataset (status exit $?)\" >&2\n\
-                 {bin} compact {q_out} --merge\n\
-                 exec {bin} aggregate {q_out} --skip-damaged --log-every 60\n"
+                 {bin} compact {q_out} --merge\n{}",
+                last(format!(
+                    "{bin} aggregate {q_out} --skip-damaged --log-every 60"
+                ))
             )
         } else {
             format!(
@@ -171,8 +183,8 @@ impl SlurmJob {
                  \x20 echo \"softgrain: the dataset is incomplete (status exit $code, listed above); nothing aggregated. Submit again to finish it: bash\" {submit} >&2\n\
                  \x20 exit \"$code\"\n\
                  fi\n\
-                 {bin} compact {q_out} --merge\n\
-                 exec {bin} aggregate {q_out} --log-every 60\n",
+                 {bin} compact {q_out} --merge\n{}",
+                last(format!("{bin} aggregate {q_out} --log-every 60")),
                 submit = quote(&text(&dir.join("submit.sh"), "the submit script")?)
             )
         };

@@ -28,7 +28,7 @@ fail() { echo "slurm test: $*" >&2; exit 1; }
 
 # 1. a complete run
 odd="$work/run \$(touch SUBST) 'x'; touch INJECTED; '"
-"$bin" slurm "$sweep" --out "$odd" --shards 3 --submit | tee submit.log
+"$bin" slurm "$sweep" --out "$odd" --shards 3 --submit --report | tee submit.log
 wait_idle
 final=$(sed -nE 's/.*final job ([0-9]+).*/\1/p' submit.log)
 [[ -n "$final" ]] || fail "no final job id in: $(cat submit.log)"
@@ -44,7 +44,9 @@ import json, sys
 s = json.load(open(sys.argv[1]))
 assert s["complete"] and s["done"] == s["planned"] == 6 and s["exit_code"] == 0, s
 PY
-"$bin" run "$sweep" --out "$work/local" --quiet
+grep -q "Tail-fit verdicts" "$odd/report.html" || fail "the final job wrote no report of the aggregated dataset"
+"$bin" run "$sweep" --out "$work/local" --quiet --report
+grep -q "Not aggregated" "$work/local/report.html" || fail "run --report wrote no report"
 "$bin" aggregate "$work/local" --quiet
 for f in "$work/local/agg/"*.parquet; do
   cmp "$f" "$odd/agg/$(basename "$f")" || fail "$(basename "$f") differs from the local run's"

@@ -1,0 +1,560 @@
+//! The morning report of a dataset (`softgrain report DIR`): one self-contained HTML page,
+//! `DIR/report.html`, with every figure inline as SVG, no script, no external resource.
+//!
+//! It reads only the dataset's files (plan, replica tables, snapshots, `agg/`), never
+//! simulates, and is byte-identical for the same dataset (no clock, sorted content). What is
+//! missing (not aggregated, no snapshots, replicas not run) is said in the page, not an error.
+//! Sections: the sweep and its provenance; replicas by status with the failures' messages,
+//! wall time and throughput; the figures (packings at the highest pressure with force chains,
+//! the curves with theory, P(f/<f>) with the fitted tails, areas); the tail-fit verdicts per
+//! grid point and pressure bin; the data dictionary; the commands that remake each figure.
+
+use crate::io::DataTable;
+use crate::io::dataset::{Dataset, load_plan, status};
+use crate::io::schema::{Replicas, Table};
+use crate::io::store::Verify;
+use crate::plot::PlotError;
+use crate::plot::charts::{PlotOptions, plot_dataset};
+use crate::plot::figure::Output;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Why a report cannot be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReportError {
+    /// The dataset cannot be read (not a dataset, damaged plan).
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
+    /// A figure cannot be drawn.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// HTML-escapes text.
+pub fn esc(s: &str) -> String {
+    let mut o = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '&' => o.push_str("&amp;"),
+            '<' => o.push_str("&lt;"),
+            '>' => o.push_str("&gt;"),
+            '"' => o.push_str("&quot;"),
+            '\'' => o.push_str("&#39;"),
+            c => o.push(c),
+        }
+    }
+    o
+}
+
+/// Inline Markdown of the data dictionary: `code` spans, everything else escaped.
+fn inline_md(s: &str) -> String {
+    let mut out = String::new();
+    for (i, part) in s.split('`').enumerate() {
+        if i % 2 == 1 {
+            let _ = write!(out, "<code>{}</code>", esc(part));
+        } else {
+            out.push_str(&esc(part));
+        }
+    }
+    out
+}
+
+/// The subset of Markdown the data dictionary uses (headings, pipe tables, paragraphs) as HTML.
+pub fn markdown_to_html(md: &str) -> String {
+    let mut out = String::new();
+    let mut in_table = false;
+    let mut header = true;
+    for line in md.lines() {
+        let t = line.trim();
+        if t.starts_with('|') {
+            let cells: Vec<&str> = t.trim_matches('|').split(" | ").map(str::trim).collect();
+            if cells
+                .iter()
+                .all(|c| c.chars().all(|ch| ch == '-' || ch == ':'))
+            {
+                continue;
+            }
+            if !in_table {
+                out.push_str("<table>\n");
+                in_table = true;
+                header = true;
+            }
+            let tag = if header { "th" } else { "td" };
+            out.push_str("<tr>");
+            for c in cells {
+                let _ = write!(out, "<{tag}>{}</{tag}>", inline_md(c));
+            }
+            out.push_str("</tr>\n");
+            header = false;
+            continue;
+        }
+        if in_table {
+            out.push_str("</table>\n");
+            in_table = false;
+        }
+        if let Some(h) = t.strip_prefix("### ") {
+            let _ = writeln!(out, "<h3>{}</h3>", inline_md(h));
+        } else if !t.is_empty() {
+            let _ = writeln!(out, "<p>{}</p>", inline_md(t));
+        }
+    }
+    if in_table {
+        out.push_str("</table>\n");
+    }
+    out
+}
+
+/// An SVG file's document, ready to inline (the XML declaration dropped).
+fn inline_svg(path: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let start = text.find("<svg")?;
+    Some(text[start..].trim_end().to_string())
+}
+
+fn figure(out: &mut String, svg: &str, caption: &str, command: &str) {
+    figure_in(out, "", svg, caption, command)
+}
+
+fn figure_in(out: &mut String, class: &str, svg: &str, caption: &str, command: &str) {
+    let class = if class.is_empty() {
+        String::new()
+    } else {
+        format!(" class=\"{class}\"")
+    };
+    let _ = write!(
+        out,
+        "<figure{class}>\n{svg}\n<figcaption>{}<br><code>{}</code></figcaption>\n</figure>\n",
+        esc(caption),
+        esc(command)
+    );
+}
+
+const STYLE: &str = "body{font-family:sans-serif;max-width:1560px;margin:1em auto;padding:0 1em;color:#222}\
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;margin-top:1.6em}\
+table{border-collapse:collapse;margin:.5em 0;font-size:.9em}\
+td,th{border:1px solid #ccc;padding:2px 6px;text-align:left;vertical-align:top}\
+th{background:#f2f2f2}figure{margin:1em 0}figure svg{max-width:100%;height:auto}\
+figcaption{font-size:.9em;color:#444}.missing{color:#a33}code{font-size:.95em}\
+.ok{color:#262}.bad{color:#a33}figure.half{display:inline-block;width:49%;vertical-align:top;margin:.5em 0}";
+
+/// Writes `dir/report.html` (atomically) and returns its path.
+pub fn report(dir: &Path) -> Result<PathBuf, ReportError> {
+    let html = render(dir)?;
+    let path = dir.join("report.html");
+    crate::io::store::write_file(&path, html.as_bytes(), false)?;
+    Ok(path)
+}
+
+/// The report of `dir` as HTML text (deterministic).
+pub fn render(dir: &Path) -> Result<String, ReportError> {
+    let plan = load_plan(dir)?;
+    let st = status(dir, Verify::Quick)?;
+    let d = dir.display().to_string();
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>softgrain report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n<h1>Sweep <code>{}</code></h1>\n",
+        esc(&plan.name),
+        esc(&plan.name)
+    );
+    if !plan.description.is_empty() {
+        let _ = writeln!(h, "<p>{}</p>", esc(&plan.description));
+    }
+    // the sweep and its provenance
+    let schema: serde_json::Value = std::fs::read_to_string(dir.join("_schema.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    let get = |k: &str| {
+        schema
+            .get(k)
+            .map(|v| v.to_string().trim_matches('"').to_string())
+            .unwrap_or_else(|| "unknown".into())
+    };
+    h.push_str("<table>\n");
+    for (k, v) in [
+        ("plan hash", plan.hash.clone()),
+        ("physics version", plan.physics_version.to_string()),
+        ("written by softgrain", get("engine_version")),
+        ("commit of the writer", get("git_commit")),
+        (
+            "report made by",
+            format!(
+                "softgrain {} ({})",
+                env!("CARGO_PKG_VERSION"),
+                env!("SOFTGRAIN_GIT_COMMIT")
+            ),
+        ),
+        ("master seed", plan.master_seed.to_string()),
+        (
+            "grid",
+            format!(
+                "{} points x {} seeds = {} replicas",
+                plan.n_points,
+                plan.seeds_per_point,
+                plan.replicas.len()
+            ),
+        ),
+    ] {
+        let _ = writeln!(h, "<tr><th>{}</th><td>{}</td></tr>", esc(k), esc(&v));
+    }
+    h.push_str("</table>\n");
+    if plan.axes.is_empty() {
+        h.push_str("<p>No axes: every replica has the same parameters.</p>\n");
+    } else {
+        h.push_str("<table>\n<tr><th>axis</th><th>values</th></tr>\n");
+        for a in &plan.axes {
+            let vals: Vec<String> = a.values.iter().map(|v| v.join(", ")).collect();
+            let _ = writeln!(
+                h,
+                "<tr><td><code>{}</code></td><td>{}</td></tr>",
+                esc(&a.keys.join(" + ")),
+                esc(&vals.join(" | "))
+            );
+        }
+        h.push_str("</table>\n");
+    }
+    // replicas by status
+    h.push_str("<h2>Replicas</h2>\n<table>\n<tr><th>planned</th><th>done</th><th>failed</th><th>pending</th><th>damaged</th></tr>\n");
+    let _ = writeln!(
+        h,
+        "<tr><td>{}</td><td class=\"ok\">{}</td><td class=\"{}\">{}</td><td>{}</td><td class=\"{}\">{}</td></tr>\n</table>",
+        st.planned,
+        st.done,
+        if st.failed > 0 { "bad" } else { "ok" },
+        st.failed,
+        st.pending,
+        if st.damaged.is_empty() { "ok" } else { "bad" },
+        st.damaged.len()
+    );
+    let ds = Dataset::open(dir, Verify::Quick)?;
+    let (mut wall, mut psteps, mut n_rep) = (0.0, 0i64, 0usize);
+    let mut fails: Vec<(usize, String, String, String)> = Vec::new();
+    for job in &plan.replicas {
+        let Ok(Some(r)) = ds.read::<Replicas>(job, DataTable::Replicas) else {
+            continue;
+        };
+        for i in 0..r.len() {
+            wall += r.wall_time_s[i];
+            psteps += r.point_steps[i];
+            n_rep += 1;
+            let stop = r.stop[i].0.as_str();
+            if !matches!(stop, "converged" | "ramped") {
+                fails.push((
+                    job.index,
+                    job.id.clone(),
+                    stop.to_string(),
+                    r.stop_message[i].clone(),
+                ));
+            }
+        }
+    }
+    if n_rep > 0 {
+        let _ = writeln!(
+            h,
+            "<p>{n_rep} replicas written: {:.1} s of replica time, {:.3e} point-steps ({:.3e} per second of replica time).</p>",
+            wall,
+            psteps as f64,
+            if wall > 0.0 {
+                psteps as f64 / wall
+            } else {
+                0.0
+            }
+        );
+    }
+    if !fails.is_empty() {
+        h.push_str("<table>\n<tr><th>replica</th><th>id</th><th>stop</th><th>message</th></tr>\n");
+        for (i, id, stop, msg) in &fails {
+            let _ = writeln!(
+                h,
+                "<tr><td>{i}</td><td><code>{}</code></td><td class=\"bad\">{}</td><td>{}</td></tr>",
+                esc(id),
+                esc(stop),
+                esc(msg)
+            );
+        }
+        h.push_str("</table>\n");
+    }
+    if !st.damaged.is_empty() {
+        h.push_str("<p class=\"missing\">Damaged replicas (rerun <code>softgrain run</code> to redo them):</p>\n<ul>\n");
+        for (id, f, why) in &st.damaged {
+            let _ = writeln!(
+                h,
+                "<li><code>{}</code>: {} ({})</li>",
+                esc(id),
+                esc(why),
+                esc(&f.display().to_string())
+            );
+        }
+        h.push_str("</ul>\n");
+    }
+    if st.pending > 0 {
+        let _ = writeln!(
+            h,
+            "<p class=\"missing\">{} replicas not run yet: <code>softgrain run</code> on the sweep file resumes.</p>",
+            st.pending
+        );
+    }
+    // figures: the standard plots as SVG into a scratch directory, inlined, then removed
+    h.push_str("<h2>Packings at the highest pressure</h2>\n");
+    packings(&mut h, dir, &plan)?;
+    let aggregated = dir.join("agg").join("curves.parquet").exists();
+    if !aggregated {
+        let _ = writeln!(
+            h,
+            "<p class=\"missing\">Not aggregated: run <code>softgrain aggregate {}</code>, then the report again, for the curves, force distributions, fits and areas.</p>",
+            esc(&d)
+        );
+    } else {
+        let scratch = scratch_dir(dir);
+        let opts = PlotOptions {
+            output: Output {
+                svg: true,
+                png: false,
+                pdf: false,
+                ..Output::default()
+            },
+            out_dir: Some(scratch.clone()),
+            area_p_l0: None,
+        };
+        let made = plot_dataset(dir, &opts);
+        let svg = |name: &str| inline_svg(&scratch.join(format!("{name}.svg")));
+        let cmd = |only: &str| format!("softgrain plot {d} --only {only}");
+        if let Ok(files) = &made {
+            h.push_str("<h2>Against pressure</h2>\n");
+            if let Some(s) = svg("curves") {
+                figure(
+                    &mut h,
+                    &s,
+                    "F_w per wall, porosity and Z against P*l0, with the theory lines.",
+                    &cmd("curves"),
+                );
+            }
+            if let Some(s) = svg("curves_f_contact") {
+                figure(
+                    &mut h,
+                    &s,
+                    "Mean contact force against P*l0, with the prediction F_a.",
+                    &cmd("curves_f_contact"),
+                );
+            }
+            for extra in [
+                "open_channels",
+                "frustration",
+                "bulk_modulus",
+                "shear_modulus",
+            ] {
+                if let Some(s) = svg(extra) {
+                    figure(&mut h, &s, &format!("{extra}."), &cmd(extra));
+                }
+            }
+            h.push_str("<h2>Force distributions</h2>\n");
+            let mut stems: Vec<String> = files
+                .iter()
+                .filter(|f| f.extension().is_some_and(|e| e == "svg"))
+                .filter_map(|f| f.file_stem().map(|s| s.to_string_lossy().to_string()))
+                .filter(|s| s.starts_with("pf_") && s != "pf_z")
+                .collect();
+            stems.sort();
+            for s in &stems {
+                if let Some(x) = svg(s) {
+                    figure(
+                        &mut h,
+                        &x,
+                        "P(f/<f>) per pressure bin with the fitted exp and halfnorm tails, parameters and verdicts.",
+                        &cmd(s),
+                    );
+                }
+            }
+            if let Some(s) = svg("pf_z") {
+                figure(
+                    &mut h,
+                    &s,
+                    "P(f/<f>) at several Z with the fitted tails.",
+                    &cmd("pf_z"),
+                );
+            }
+            h.push_str("<h2>Areas</h2>\n");
+            if let Some(s) = svg("area_distribution") {
+                figure(
+                    &mut h,
+                    &s,
+                    "Reduced areas at the highest pressure with their Gaussian fits.",
+                    &cmd("area_distribution"),
+                );
+            }
+        }
+        let _ = std::fs::remove_dir_all(&scratch);
+        if let Err(e) = made {
+            let _ = writeln!(
+                h,
+                "<p class=\"missing\">The figures could not be made: {}</p>",
+                esc(&e.to_string())
+            );
+        }
+        verdicts(&mut h, dir)?;
+    }
+    // data dictionary and commands
+    h.push_str("<h2>Data dictionary</h2>\n");
+    h.push_str(&markdown_to_html(&crate::io::schema::markdown_dictionary()));
+    let _ = write!(
+        h,
+        "<h2>Commands</h2>\n<table>\n<tr><td>status</td><td><code>softgrain status {d}</code></td></tr>\n<tr><td>aggregate</td><td><code>softgrain aggregate {d}</code></td></tr>\n<tr><td>every figure</td><td><code>softgrain plot {d}</code></td></tr>\n<tr><td>a packing</td><td><code>softgrain render {d} --replica ID --p-l0 P</code></td></tr>\n<tr><td>this report</td><td><code>softgrain report {d}</code></td></tr>\n</table>\n</body>\n</html>\n",
+        d = esc(&d)
+    );
+    Ok(h)
+}
+
+/// A scratch directory for the figures, inside the dataset (removed again).
+fn scratch_dir(dir: &Path) -> PathBuf {
+    dir.join(format!(".report-{}.tmp", std::process::id()))
+}
+
+/// One packing per grid point at its highest recorded pressure (the first replica with
+/// snapshots), or why there is none.
+fn packings(h: &mut String, dir: &Path, plan: &crate::sweep::Plan) -> Result<(), ReportError> {
+    use crate::plot::render::{Packings, Scales, Shade, load_frames, pick};
+    let mut seen = std::collections::BTreeSet::new();
+    let mut any = false;
+    for job in plan.replicas.iter().filter(|j| j.snapshots) {
+        if !seen.insert(job.point) {
+            continue;
+        }
+        let Ok((id, label, frames)) = load_frames(dir, Some(&job.id)) else {
+            continue;
+        };
+        let Ok(f) = pick(&frames, None, None) else {
+            continue;
+        };
+        let pic = Packings {
+            frames: vec![f],
+            label: label.clone(),
+            shade: Shade::Contacts,
+            scales: Scales::of(std::iter::once(f)),
+            cols: 1,
+        };
+        let mut svg = String::new();
+        {
+            use crate::plot::figure::Drawing;
+            use plotters::prelude::*;
+            crate::plot::register_font();
+            let root = SVGBackend::with_string(&mut svg, (900, 780)).into_drawing_area();
+            pic.draw_on(&root, 1.0).map_err(|m| PlotError::Draw {
+                path: dir.to_path_buf(),
+                message: m,
+            })?;
+            root.present().map_err(|e| PlotError::Draw {
+                path: dir.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        }
+        let start = svg.find("<svg").unwrap_or(0);
+        figure_in(
+            h,
+            "half",
+            &svg[start..],
+            &format!("Grid point {}: {label}, replica {id}.", job.point),
+            &format!(
+                "softgrain render {} --replica {} --color contacts",
+                dir.display(),
+                &id[..id.len().min(8)]
+            ),
+        );
+        any = true;
+    }
+    if !any {
+        h.push_str("<p class=\"missing\">No snapshots: the sweep did not record them, or their replicas have not run. Set <code>[record] snapshots_every</code> (and <code>snapshot_seeds</code>) in the sweep file.</p>\n");
+    }
+    Ok(())
+}
+
+/// The tail-fit verdicts per grid point and pressure bin at f_min = 1 (normalisation f/<f>).
+fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
+    use crate::aggregate::columns::{f64s, strings};
+    let p = dir.join("agg").join("tail_fits.parquet");
+    if !p.exists() {
+        return Ok(());
+    }
+    let t = crate::io::read::read_table(&p)?;
+    let (pt, kind, norm, bin) = (
+        f64s(&t, "point", &p)?,
+        strings(&t, "bin_kind", &p)?,
+        strings(&t, "normalisation", &p)?,
+        f64s(&t, "bin_index", &p)?,
+    );
+    let (lo, hi, model, rule, fmin) = (
+        f64s(&t, "bin_lo", &p)?,
+        f64s(&t, "bin_hi", &p)?,
+        strings(&t, "model", &p)?,
+        strings(&t, "f_min_rule", &p)?,
+        f64s(&t, "f_min", &p)?,
+    );
+    let (fr, e) = (strings(&t, "friction", &p)?, f64s(&t, "eps_l0", &p)?);
+    let (vs, z, zlo, zhi, verdict, gof, status, n, p2) = (
+        strings(&t, "vs_model", &p)?,
+        f64s(&t, "vuong_r_norm", &p)?,
+        f64s(&t, "vuong_norm_lo", &p)?,
+        f64s(&t, "vuong_norm_hi", &p)?,
+        strings(&t, "verdict", &p)?,
+        f64s(&t, "gof_p", &p)?,
+        strings(&t, "status", &p)?,
+        f64s(&t, "n_tail", &p)?,
+        f64s(&t, "p2", &p)?,
+    );
+    let num = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.3}")
+        } else {
+            "-".into()
+        }
+    };
+    h.push_str("<h2>Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by Vuong's test (z &lt; 0 favours halfnorm) with its 95% cluster-bootstrap interval, the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>Vuong z</th><th>95% interval</th><th>verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
+    let fixed = |i: usize| {
+        kind[i] == "p_l0"
+            && norm[i] == "mean"
+            && rule[i] == "fixed"
+            && (fmin[i] - 1.0).abs() < 1e-12
+    };
+    let mut rows: Vec<usize> = (0..pt.len())
+        .filter(|&i| fixed(i) && model[i] == "exp")
+        .collect();
+    rows.sort_by(|&a, &b| pt[a].total_cmp(&pt[b]).then(bin[a].total_cmp(&bin[b])));
+    for i in rows {
+        let cexp = (0..pt.len()).find(|&j| {
+            fixed(j)
+                && model[j] == "cexp"
+                && pt[j].to_bits() == pt[i].to_bits()
+                && bin[j].to_bits() == bin[i].to_bits()
+        });
+        let class = if verdict[i] == "inconclusive" {
+            ""
+        } else {
+            " class=\"ok\""
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td{class}>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            pt[i] as i64,
+            esc(&fr[i]),
+            e[i],
+            lo[i],
+            hi[i],
+            n[i] as i64,
+            esc(&vs[i]),
+            num(z[i]),
+            num(zlo[i]),
+            num(zhi[i]),
+            esc(&verdict[i]),
+            num(gof[i]),
+            cexp.map_or("-".into(), |j| if status[j] == "ok" {
+                num(p2[j])
+            } else {
+                esc(&status[j])
+            }),
+            esc(&status[i]),
+        );
+    }
+    h.push_str("</table>\n");
+    Ok(())
+}

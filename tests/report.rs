@@ -1,0 +1,212 @@
+//! The HTML report of a real small dataset: valid HTML (no parse error of the WHATWG parser),
+//! self-contained (no script, no external resource), byte-identical when made again, saying
+//! what is missing before aggregation, and loaded in a real headless browser (Debian's
+//! chromium) with no console error, no resource fetched besides the page, and a screenshot
+//! that is not blank.
+
+use softgrain::aggregate::fit::FitSpec;
+use softgrain::aggregate::{AggregateOptions, aggregate};
+use softgrain::report::report;
+use softgrain::runner::{Progress, RunOptions, run_plan};
+use softgrain::sweep::Plan;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const SWEEP: &str = r#"
+name = "morning"
+description = "A small sweep for the report test"
+seed = 5
+seeds = 2
+[scene]
+n_membranes = 9
+n_points = 16
+box = 7.5
+eps_l0 = 300.0
+[protocol]
+p_l0 = [0.0, 10.0, 20.0, 30.0]
+compress = 0.02
+[axes]
+friction = ["high", "zero"]
+[record]
+snapshots_every = 1
+snapshot_seeds = 1
+"#;
+
+fn dataset(tag: &str) -> PathBuf {
+    let out = std::env::temp_dir().join(format!("softgrain-report-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let plan = Plan::from_str(SWEEP, Path::new("morning.toml")).unwrap();
+    let mut o = RunOptions::new(&out);
+    o.progress = Progress::Quiet;
+    run_plan(&plan, &o).unwrap();
+    out
+}
+
+/// The parse errors of the WHATWG HTML parser.
+fn html_errors(text: &str) -> Vec<String> {
+    use html5ever::tendril::TendrilSink;
+    let dom = html5ever::parse_document(markup5ever_rcdom::RcDom::default(), Default::default())
+        .one(text);
+    dom.errors.iter().map(|e| e.to_string()).collect()
+}
+
+fn self_contained(text: &str) {
+    for bad in ["<script", "<link", "<img", "<iframe", "@import", "url("] {
+        assert!(!text.contains(bad), "the report has '{bad}'");
+    }
+    for attr in [" src=\"", " href=\""] {
+        for part in text.split(attr).skip(1) {
+            assert!(
+                part.starts_with('#'),
+                "external reference {attr}{}",
+                &part[..part.len().min(40)]
+            );
+        }
+    }
+}
+
+#[test]
+fn the_report_is_valid_self_contained_and_deterministic() {
+    let dir = dataset("ok");
+    // before aggregation: it says so, and still reports the replicas and packings
+    let p = report(&dir).unwrap();
+    assert_eq!(p, dir.join("report.html"));
+    let early = std::fs::read_to_string(&p).unwrap();
+    assert!(
+        early.contains("Not aggregated"),
+        "the missing aggregate is not said"
+    );
+    assert!(early.contains("<td class=\"ok\">4</td>"), "4 done replicas");
+    assert!(html_errors(&early).is_empty(), "{:?}", html_errors(&early));
+    let opts = AggregateOptions {
+        fit: FitSpec {
+            n_boot: 5,
+            n_cluster_boot: 5,
+            min_tail: 10,
+            ..Default::default()
+        },
+        p_bins: 2,
+        ..Default::default()
+    };
+    aggregate(&dir, &opts).unwrap();
+    report(&dir).unwrap();
+    let text = std::fs::read_to_string(&p).unwrap();
+    let errors = html_errors(&text);
+    assert!(errors.is_empty(), "HTML parse errors: {errors:?}");
+    self_contained(&text);
+    for want in [
+        "Sweep <code>morning</code>",
+        "plan hash",
+        "Packings at the highest pressure",
+        "Against pressure",
+        "Force distributions",
+        "Tail-fit verdicts",
+        "Data dictionary",
+        "softgrain plot",
+        "<th>verdict</th>",
+    ] {
+        assert!(text.contains(want), "the report has no '{want}'");
+    }
+    assert!(!text.contains("Not aggregated"));
+    // two packings (one per grid point with snapshots), the curves, P(f) of both points, areas
+    let svgs = text.matches("<svg").count();
+    assert!(svgs >= 6, "{svgs} inline figures");
+    // the verdict table has a row per grid point and P*l0 bin
+    let rows = text.split("<th>verdict</th>").nth(1).unwrap();
+    let rows = rows
+        .split("</table>")
+        .next()
+        .unwrap()
+        .matches("<tr>")
+        .count();
+    assert_eq!(rows, 4, "2 points x 2 bins");
+    // the same dataset, the same bytes; no scratch files left behind
+    report(&dir).unwrap();
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".report"))
+        .collect();
+    assert!(leftovers.is_empty());
+    browser_check(&p);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Opens the page in headless chromium: a copy with an error listener (the only script) logs
+/// any resource that fails, verbose logging shows every file the browser fetches, and the
+/// screenshot must not be blank. Without chromium the check is skipped, unless
+/// `SOFTGRAIN_REQUIRE_BROWSER` is set (CI sets it and installs chromium).
+fn browser_check(page: &Path) {
+    let Some(chromium) = ["chromium", "chromium-browser", "google-chrome"]
+        .into_iter()
+        .find(|b| {
+            Command::new(b)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        })
+    else {
+        assert!(
+            std::env::var_os("SOFTGRAIN_REQUIRE_BROWSER").is_none(),
+            "SOFTGRAIN_REQUIRE_BROWSER is set but no chromium is installed"
+        );
+        eprintln!("warning: no chromium: the browser check of the report did not run");
+        return;
+    };
+    let dir = page.parent().unwrap();
+    let harness = dir.join("report-harness.html");
+    let text = std::fs::read_to_string(page).unwrap();
+    let listener = "<script>window.addEventListener('error', function (e) { console.error('load error: ' + (e.target && (e.target.src || e.target.href) || e.message)); }, true);</script>";
+    std::fs::write(
+        &harness,
+        text.replacen("<head>", &format!("<head>{listener}"), 1),
+    )
+    .unwrap();
+    let shot = dir.join("report-shot.png");
+    let url = format!("file://{}", harness.canonicalize().unwrap().display());
+    let out = Command::new(chromium)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--enable-logging=stderr",
+            "--v=1",
+            "--window-size=1400,2000",
+        ])
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(&url)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    assert!(console.is_empty(), "console messages: {console:?}");
+    let fetched: BTreeSet<&str> = log
+        .lines()
+        .filter_map(|l| l.split("FileURLLoader::Start: ").nth(1))
+        .map(str::trim)
+        .collect();
+    assert!(
+        fetched.iter().all(|f| *f == url),
+        "resources fetched besides the page: {fetched:?}"
+    );
+    // not blank: many colours in the screenshot
+    let dec = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(&shot).unwrap_or_else(|e| panic!("no screenshot ({e}): {log}")),
+    ));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size().unwrap()];
+    let info = r.next_frame(&mut buf).unwrap();
+    let bpp = info.line_size / info.width as usize;
+    let distinct: BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(bpp).collect();
+    assert_eq!((info.width, info.height), (1400, 2000));
+    assert!(
+        distinct.len() > 100,
+        "blank screenshot: {} colours",
+        distinct.len()
+    );
+    let _ = std::fs::remove_file(harness);
+    let _ = std::fs::remove_file(shot);
+}
