@@ -2,6 +2,9 @@
 //! standard plots exist, have the expected size, are not blank, and SVGs parse; a sweep without
 //! snapshots gives a clear error.
 
+mod common;
+
+use common::png_stats;
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::plot::charts::{PlotOptions, plot_dataset};
@@ -9,7 +12,6 @@ use softgrain::plot::figure::Output;
 use softgrain::plot::render::{Scales, Shade, draw_frame, load_frames, movie, pick, render};
 use softgrain::runner::{Progress, RunOptions, run_plan};
 use softgrain::sweep::Plan;
-use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 const SWEEP: &str = r#"
@@ -44,17 +46,6 @@ fn dataset(text: &str, tag: &str) -> PathBuf {
     o.progress = Progress::Quiet;
     run_plan(&plan, &o).unwrap();
     out
-}
-
-/// PNG width, height and number of distinct RGBA values.
-fn png_stats(p: &Path) -> (u32, u32, usize) {
-    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
-    let mut r = dec.read_info().unwrap();
-    let mut buf = vec![0; r.output_buffer_size().unwrap()];
-    let info = r.next_frame(&mut buf).unwrap();
-    let bpp = info.line_size / info.width as usize;
-    let distinct: BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(bpp).collect();
-    (info.width, info.height, distinct.len())
 }
 
 /// The texts of an SVG.

@@ -4,6 +4,8 @@
 //! chromium) with no console error, no resource fetched besides the page, and a screenshot
 //! that is not blank.
 
+mod common;
+
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::report::report;
@@ -193,20 +195,10 @@ fn browser_check(page: &Path) {
         "resources fetched besides the page: {fetched:?}"
     );
     // not blank: many colours in the screenshot
-    let dec = png::Decoder::new(std::io::BufReader::new(
-        std::fs::File::open(&shot).unwrap_or_else(|e| panic!("no screenshot ({e}): {log}")),
-    ));
-    let mut r = dec.read_info().unwrap();
-    let mut buf = vec![0; r.output_buffer_size().unwrap()];
-    let info = r.next_frame(&mut buf).unwrap();
-    let bpp = info.line_size / info.width as usize;
-    let distinct: BTreeSet<&[u8]> = buf[..info.buffer_size()].chunks(bpp).collect();
-    assert_eq!((info.width, info.height), (1400, 2000));
-    assert!(
-        distinct.len() > 100,
-        "blank screenshot: {} colours",
-        distinct.len()
-    );
+    assert!(shot.exists(), "no screenshot: {log}");
+    let (w, h, distinct) = common::png_stats(&shot);
+    assert_eq!((w, h), (1400, 2000));
+    assert!(distinct > 100, "blank screenshot: {distinct} colours");
     let _ = std::fs::remove_file(harness);
     let _ = std::fs::remove_file(shot);
 }

@@ -385,7 +385,8 @@ fn fnt(k: f64, size: f64) -> (&'static str, f64) {
     ("sans-serif", size * k)
 }
 
-fn px(k: f64, v: f64) -> u32 {
+/// `v` pixels at scale `k`, rounded, at least 1.
+pub(super) fn px(k: f64, v: f64) -> u32 {
     (v * k).round().max(1.0) as u32
 }
 
@@ -424,7 +425,7 @@ impl Drawing for Figure {
     ) -> Result<(), String> {
         let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
         root.fill(&WHITE).map_err(e)?;
-        let (w, h) = root.dim_in_pixel();
+        let (w, _) = root.dim_in_pixel();
         let title_h = px(k, 40.0);
         let (top, body) = root.split_vertically(title_h);
         top.draw(&Text::new(
@@ -443,7 +444,6 @@ impl Drawing for Figure {
             draw_panel(area, p, k)?;
         }
         draw_legend(&side, &legend, &self.notes, k)?;
-        let _ = h;
         Ok(())
     }
 }

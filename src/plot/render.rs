@@ -4,7 +4,7 @@
 //! segment between the centroids of every pair in contact, its width and colour proportional to
 //! the contact force, with colour bars and the pressure in the caption.
 
-use super::figure::Output;
+use super::figure::{Output, px};
 use super::{PlotError, register_font};
 use crate::io::DataTable;
 use crate::io::dataset::{Dataset, load_plan};
@@ -219,10 +219,6 @@ impl Scales {
             Shade::Contacts => ("contacts per membrane", 0.0, self.contacts),
         }
     }
-}
-
-fn px(k: f64, v: f64) -> u32 {
-    (v * k).round().max(1.0) as u32
 }
 
 /// One packing in a drawing area: box, membranes shaded on `scales`, force chains.

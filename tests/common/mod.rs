@@ -36,3 +36,15 @@ pub fn rng(seed: u64) -> Pcg64Mcg {
 pub fn bits(v: Real) -> u64 {
     v.to_bits()
 }
+
+/// PNG width, height and number of distinct pixel values (a blank picture has few).
+pub fn png_stats(p: &std::path::Path) -> (u32, u32, usize) {
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(p).unwrap()));
+    let mut r = dec.read_info().unwrap();
+    let mut buf = vec![0; r.output_buffer_size().unwrap()];
+    let info = r.next_frame(&mut buf).unwrap();
+    let bpp = info.line_size / info.width as usize;
+    let distinct: std::collections::BTreeSet<&[u8]> =
+        buf[..info.buffer_size()].chunks(bpp).collect();
+    (info.width, info.height, distinct.len())
+}
