@@ -232,3 +232,64 @@ fn max_spring(pack: &Packing) -> Real {
     }
     m
 }
+
+/// Where the wall force of an inflation first reaches a fraction of its final value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Onset {
+    /// P*l0 at the crossing.
+    pub p_l0: Real,
+    /// Z at the crossing.
+    pub z: Real,
+}
+
+/// The onset of wall force: along `curve`, the (P*l0, F_w, Z) of consecutive inflation
+/// records, the first point where F_w reaches `fraction` of its value at the last record,
+/// interpolated linearly in F_w between the two records that bracket the crossing (the first
+/// record itself when it is already there). `None` when the last wall force is not positive.
+pub fn wall_force_onset(curve: &[(Real, Real, Real)], fraction: Real) -> Option<Onset> {
+    let &(_, f_end, _) = curve.last()?;
+    if !(f_end > 0.0) {
+        return None;
+    }
+    let target = fraction * f_end;
+    let k = curve.iter().position(|&(_, f, _)| f >= target)?;
+    let (p1, f1, z1) = curve[k];
+    if k == 0 {
+        return Some(Onset { p_l0: p1, z: z1 });
+    }
+    let (p0, f0, z0) = curve[k - 1];
+    // f0 < target <= f1
+    let t = (target - f0) / (f1 - f0);
+    Some(Onset {
+        p_l0: p0 + t * (p1 - p0),
+        z: z0 + t * (z1 - z0),
+    })
+}
+
+#[cfg(test)]
+mod onset_tests {
+    use super::*;
+
+    #[test]
+    fn onset_interpolates_between_the_bracketing_records() {
+        // F_w = 0, 0, 2, 10 at P = 0, 1, 2, 3 and Z = 1, 2, 3, 4
+        let c = [(0.0, 0.0, 1.0), (1.0, 0.0, 2.0), (2.0, 2.0, 3.0), (3.0, 10.0, 4.0)];
+        // 10% of 10 = 1: halfway from P = 1 to 2
+        let o = wall_force_onset(&c, 0.1).unwrap();
+        assert!((o.p_l0 - 1.5).abs() < 1e-12 && (o.z - 2.5).abs() < 1e-12, "{o:?}");
+        // 20% = 2: exactly the third record
+        let o = wall_force_onset(&c, 0.2).unwrap();
+        assert_eq!((o.p_l0, o.z), (2.0, 3.0));
+        // 60% = 6: halfway from P = 2 to 3
+        let o = wall_force_onset(&c, 0.6).unwrap();
+        assert!((o.p_l0 - 2.5).abs() < 1e-12 && (o.z - 3.5).abs() < 1e-12, "{o:?}");
+        // a later dip does not matter: the first crossing counts
+        let c2 = [(0.0, 5.0, 1.0), (1.0, 0.0, 2.0), (2.0, 10.0, 3.0)];
+        assert_eq!(
+            wall_force_onset(&c2, 0.1),
+            Some(Onset { p_l0: 0.0, z: 1.0 })
+        );
+        assert_eq!(wall_force_onset(&[(0.0, 0.0, 0.0), (1.0, 0.0, 1.0)], 0.1), None);
+        assert_eq!(wall_force_onset(&[], 0.1), None);
+    }
+}

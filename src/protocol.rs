@@ -14,7 +14,7 @@ use crate::observables::{Observation, observe};
 use crate::params::SceneParams;
 pub use crate::params::{Mode, ParamError, ProtocolParams};
 use crate::relax::{
-    RelaxContext, RelaxParams, StopReason, damped_step, damping_rate, md_step, relax,
+    RelaxContext, RelaxParams, StopReason, damped_step, damping_rate, md_step, relax, relax_budget,
 };
 use crate::topology::find_tangle;
 use serde::{Deserialize, Serialize};
@@ -73,8 +73,9 @@ pub struct StepRecord {
 /// How a replica ended.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReplicaSummary {
-    /// `Converged` when every relaxation converged; `MaxSteps` when some did not; `Ramped` for a
-    /// completed ramp; otherwise the fatal reason that ended the run.
+    /// `Converged` when every relaxation converged; `MaxSteps` when some ran out of
+    /// `relax.max_steps`; `Ramped` for a completed ramp, `Budget` for completed finite
+    /// relaxation; otherwise the fatal reason that ended the run.
     pub stop: StopReason,
     /// Records emitted.
     pub n_records: u32,
@@ -208,6 +209,25 @@ impl Runner<'_> {
         let out = relax(&mut self.pack, &mut self.ff, self.rp, ctx);
         self.total_steps += out.steps;
         (self.after(out.stop), out.steps)
+    }
+
+    /// Finite relaxation at the current pressure (at most `budget` steps), then check topology.
+    fn relax_budget_here(&mut self, p_l0: Real, budget: u64) -> (StopReason, u64) {
+        let ctx = self.ctx(p_l0);
+        let out = relax_budget(&mut self.pack, &mut self.ff, self.rp, ctx, budget);
+        self.total_steps += out.steps;
+        (self.after(out.stop), out.steps)
+    }
+
+    /// Before the compression or shear protocol: a ramped or finite inflation ends out of
+    /// balance, and the moduli are the linear response of a relaxed packing, so relax fully at
+    /// the last pressure first (a quasi-static inflation is relaxed already).
+    fn settle(&mut self, mode: Mode, p_l0: Real) -> Option<StopReason> {
+        if mode == Mode::Quasistatic {
+            return None;
+        }
+        let (stop, _) = self.relax_here(p_l0);
+        stop.is_fatal().then_some(stop)
     }
 
     fn after(&self, stop: StopReason) -> StopReason {
@@ -386,6 +406,7 @@ pub fn run_replica(
             s.stop = match (protocol.mode, s.n_unconverged) {
                 (_, k) if k > 0 => StopReason::MaxSteps,
                 (Mode::Ramped, _) => StopReason::Ramped,
+                (Mode::Finite, _) => StopReason::Budget,
                 _ => StopReason::Converged,
             };
         }
@@ -398,11 +419,16 @@ pub fn run_replica(
             summary.failed_at_p_l0 = Some(p_l0);
             return Ok(finish(&r, summary));
         }
-        let (stop, steps) = if protocol.mode == Mode::Ramped && k > 0 {
-            r.ramp(prev_p, p_l0, protocol.rate)
-        } else {
-            r.set_pressure(p_l0);
-            r.relax_here(p_l0)
+        let (stop, steps) = match (protocol.mode, protocol.budget) {
+            (Mode::Ramped, _) if k > 0 => r.ramp(prev_p, p_l0, protocol.rate),
+            (Mode::Finite, Some(budget)) => {
+                r.set_pressure(p_l0);
+                r.relax_budget_here(p_l0, budget)
+            }
+            _ => {
+                r.set_pressure(p_l0);
+                r.relax_here(p_l0)
+            }
         };
         prev_p = p_l0;
         if stop.is_fatal() {
@@ -415,13 +441,10 @@ pub fn run_replica(
     if let Some(dl) = protocol.compress {
         let p_l0 = *protocol.schedule.last().expect("validated non-empty");
         r.set_pressure(p_l0);
-        if protocol.mode == Mode::Ramped {
-            let (stop, _) = r.relax_here(p_l0);
-            if stop.is_fatal() {
-                summary.stop = stop;
-                summary.failed_at_p_l0 = Some(p_l0);
-                return Ok(finish(&r, summary));
-            }
+        if let Some(stop) = r.settle(protocol.mode, p_l0) {
+            summary.stop = stop;
+            summary.failed_at_p_l0 = Some(p_l0);
+            return Ok(finish(&r, summary));
         }
         let base = r.pack.clone();
         let l = scene.box_size;
@@ -462,13 +485,12 @@ pub fn run_replica(
     if let Some(g) = protocol.shear {
         let p_l0 = *protocol.schedule.last().expect("validated non-empty");
         r.set_pressure(p_l0);
-        if protocol.mode == Mode::Ramped && protocol.compress.is_none() {
-            let (stop, _) = r.relax_here(p_l0);
-            if stop.is_fatal() {
-                summary.stop = stop;
-                summary.failed_at_p_l0 = Some(p_l0);
-                return Ok(finish(&r, summary));
-            }
+        if protocol.compress.is_none()
+            && let Some(stop) = r.settle(protocol.mode, p_l0)
+        {
+            summary.stop = stop;
+            summary.failed_at_p_l0 = Some(p_l0);
+            return Ok(finish(&r, summary));
         }
         let base = r.pack.clone();
         // G at the strain g and at half of it, each a central difference of the deviatoric

@@ -33,6 +33,9 @@ pub enum StopReason {
     MaxSteps,
     /// Recorded during ramped dynamics (not relaxed by design).
     Ramped,
+    /// The fixed step budget of finite relaxation ended it (not relaxed by design; the
+    /// residual says how far from balance).
+    Budget,
     /// Law `area` at or beyond its burst pressure: no equilibrium exists.
     Burst(String),
     /// A point through another membrane, or a self-crossing membrane.
@@ -48,13 +51,18 @@ impl StopReason {
             StopReason::Converged => "converged",
             StopReason::MaxSteps => "max_steps",
             StopReason::Ramped => "ramped",
+            StopReason::Budget => "budget",
             StopReason::Burst(_) => "burst",
             StopReason::Tangled(_) => "tangled",
             StopReason::Diverged(_) => "diverged",
         }
     }
     /// The names a record can carry (relaxations that did not end the run).
-    pub const RECORD_NAMES: &'static [&'static str] = &["converged", "max_steps", "ramped"];
+    pub const RECORD_NAMES: &'static [&'static str] = &["converged", "max_steps", "ramped", "budget"];
+    /// The record stops that are data of their protocol: relaxed, ramped or ended by the
+    /// finite-relaxation budget by design. `max_steps` is not among them: `relax.max_steps` ran
+    /// out by accident, short of the tolerance the protocol asked for.
+    pub const DATA_NAMES: &'static [&'static str] = &["converged", "ramped", "budget"];
     /// The names of the fatal reasons.
     pub const FATAL_NAMES: &'static [&'static str] = &["burst", "tangled", "diverged"];
 
@@ -148,6 +156,26 @@ pub fn relax(
         Method::Fire => fire(pack, ff, rp, ctx),
         Method::Damped => damped(pack, ff, rp, ctx),
     }
+}
+
+/// Finite relaxation: [`relax`] with at most `budget` steps, stopping as [`StopReason::Budget`]
+/// (not [`StopReason::MaxSteps`]) when they run out; `relax.max_steps` plays no part.
+pub fn relax_budget(
+    pack: &mut Packing,
+    ff: &mut ForceField,
+    rp: &RelaxParams,
+    ctx: RelaxContext,
+    budget: u64,
+) -> RelaxOutcome {
+    let rp = RelaxParams {
+        max_steps: budget,
+        ..rp.clone()
+    };
+    let mut out = relax(pack, ff, &rp, ctx);
+    if out.stop == StopReason::MaxSteps {
+        out.stop = StopReason::Budget;
+    }
+    out
 }
 
 /// The stop test shared by the relaxers: divergence (non-finite force, points far outside the

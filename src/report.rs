@@ -240,7 +240,7 @@ pub fn render(dir: &Path) -> Result<String, ReportError> {
             psteps += r.point_steps[i];
             n_rep += 1;
             let stop = r.stop[i].0.as_str();
-            if !matches!(stop, "converged" | "ramped") {
+            if !crate::relax::StopReason::DATA_NAMES.contains(&stop) {
                 fails.push((
                     job.index,
                     job.id.clone(),

@@ -216,11 +216,22 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_micros() as i64)
         .unwrap_or(0);
+    let curve: Vec<(f64, f64, f64)> = records
+        .iter()
+        .filter(|r| r.stage == crate::protocol::Stage::Inflate)
+        .map(|r| (r.p_l0, r.obs.f_wall, r.obs.z))
+        .collect();
+    let onsets = record
+        .onset
+        .iter()
+        .map(|&f| (f, crate::observables::wall_force_onset(&curve, f)))
+        .collect();
     ReplicaOutput {
         job: job.clone(),
         sweep: sweep.to_string(),
         records,
         snapshots,
+        onsets,
         summary,
         wall_time_s: wall,
         finished_at_us: now,

@@ -197,7 +197,8 @@ pub fn apply_scenario(
         registry::PROTOCOL,
         &raw.protocol,
         &mut s.protocol,
-        ProtocolParams::validate,
+        // ranges only, as for the scene (an axis may set the mode or the budget)
+        |p: &ProtocolParams| registry::validate(registry::PROTOCOL, p),
     )?;
     apply_section(
         pos,

@@ -12,7 +12,8 @@
 use super::fit::{FitSpec, ValidFitSpec, gaussian_fit};
 use crate::io::agg_schema::{
     AggTable, AreaDist, AreaDistRow, AreaHist, AreaHistRow, BulkModulus, BulkModulusRow, Curves,
-    CurvesRow, FitGroups, FitGroupsRow, ForceHist, ForceHistRow, TailFits, TailFitsRow,
+    CurvesRow, FitGroups, FitGroupsRow, ForceHist, ForceHistRow, Onset, OnsetRow, TailFits,
+    TailFitsRow,
 };
 use crate::io::dataset::Dataset;
 use crate::io::schema::{Cat, Contacts, Membranes, Replicas, Steps, Table, part, point_batch};
@@ -47,6 +48,9 @@ pub struct AggregateOptions {
     /// Use bulk and shear moduli flagged `rearranged` or `nonlinear` too (left out and counted by
     /// default).
     pub include_flagged_k: bool,
+    /// Use inflation records that ran out of `relax.max_steps` too (left out and counted by
+    /// default).
+    pub include_unconverged: bool,
     /// Progress display.
     pub progress: Progress,
     /// Seconds between progress log lines when not on a terminal.
@@ -63,6 +67,7 @@ impl Default for AggregateOptions {
             hist_per_decade: 10,
             skip_damaged: false,
             include_flagged_k: false,
+            include_unconverged: false,
             progress: Progress::Quiet,
             log_interval: Duration::from_secs(30),
         }
@@ -80,7 +85,8 @@ pub struct AggregateReport {
     pub contacts: u64,
     /// Contacts dropped as zero-force (below the relaxation tolerance).
     pub zero_contacts: u64,
-    /// Records left out because their relaxation did not converge.
+    /// Inflation records that ran out of `relax.max_steps` (left out, or used with
+    /// `include_unconverged`).
     pub unconverged_records: u64,
     /// Damaged replicas left out (with `skip_damaged`).
     pub damaged: usize,
@@ -110,6 +116,8 @@ struct CurveSample {
     f_contact_mean: f64,
     area_mean: f64,
     p_wall: f64,
+    /// Largest point force of the record.
+    residual: f64,
     /// Open-channel analysis, where the sweep recorded it.
     pore: Option<PoreSample>,
 }
@@ -144,6 +152,48 @@ struct PointAcc {
     shear: Vec<f64>,
     /// Shear moduli left out for their flag.
     shear_flagged: usize,
+    /// The residuals of the records that gave force samples.
+    residuals: Vec<RecordResidual>,
+    /// P*l0 (bits) -> inflation records there that ran out of `relax.max_steps`.
+    unconverged: BTreeMap<u64, u32>,
+    /// Onset fraction (bits) -> each replica's onset (P*l0, Z), or none.
+    onsets: BTreeMap<u64, Vec<Option<(f64, f64)>>>,
+}
+
+/// How far from balance one record that gave force samples was, and which bins it fed.
+#[derive(Clone, Copy, Debug)]
+struct RecordResidual {
+    p_bin: u16,
+    z_bin: u16,
+    /// Largest point force.
+    residual: f64,
+    /// The same over the relaxation's force scale max(P*l0, 1e-3 E).
+    relative: f64,
+}
+
+/// Mean and largest residual (absolute and relative) of a set of records.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct ResidualStats {
+    mean: f64,
+    max: f64,
+    rel_max: f64,
+}
+
+impl ResidualStats {
+    fn of<'a>(rs: impl Iterator<Item = &'a RecordResidual>) -> ResidualStats {
+        let (mut n, mut sum, mut max, mut rel_max) = (0usize, 0.0, 0.0f64, 0.0f64);
+        for r in rs {
+            n += 1;
+            sum += r.residual;
+            max = max.max(r.residual);
+            rel_max = rel_max.max(r.relative);
+        }
+        ResidualStats {
+            mean: if n > 0 { sum / n as f64 } else { f64::NAN },
+            max,
+            rel_max,
+        }
+    }
 }
 
 /// How the contacts of a grid point are binned for P(f).
@@ -200,6 +250,8 @@ struct Group {
     xs: Vec<f64>,
     /// The replica of each sample.
     clusters: Vec<u32>,
+    /// How far from balance the group's records were.
+    residual: ResidualStats,
 }
 
 impl Group {
@@ -223,6 +275,9 @@ impl Group {
             bin_hi: self.hi,
             normalisation: Cat::from(self.norm.name()),
             n_samples: self.xs.len() as i64,
+            residual_mean: self.residual.mean,
+            residual_max: self.residual.max,
+            residual_rel_max: self.residual.rel_max,
         }
     }
 }
@@ -266,6 +321,11 @@ struct Contribution {
     /// Its shear modulus flag is `ok`.
     shear_trusted: bool,
     unconverged: u64,
+    /// P*l0 (bits) of each inflation record that ran out of `relax.max_steps`.
+    unconverged_at: Vec<u64>,
+    residuals: Vec<RecordResidual>,
+    /// (fraction, onset) of the replica.
+    onsets: Vec<(f64, Option<(f64, f64)>)>,
     contacts: u64,
     zero_contacts: u64,
 }
@@ -278,6 +338,7 @@ struct PointTables {
     area_dist: arrow_array::RecordBatch,
     area_hist: arrow_array::RecordBatch,
     bulk: arrow_array::RecordBatch,
+    onset: arrow_array::RecordBatch,
 }
 
 /// Folds the contributions of one grid point's replicas (in plan order) and computes its rows.
@@ -299,6 +360,13 @@ fn point_tables(
         }
         for (p, a) in c.areas {
             acc.areas.entry(p).or_default().push(a);
+        }
+        acc.residuals.extend(c.residuals);
+        for p in c.unconverged_at {
+            *acc.unconverged.entry(p).or_default() += 1;
+        }
+        for (f, o) in c.onsets {
+            acc.onsets.entry(f.to_bits()).or_default().push(o);
         }
         if let Some(k) = c.bulk {
             if !c.bulk_trusted {
@@ -331,6 +399,7 @@ fn point_tables(
         area_dist,
         area_hist,
         bulk: bulk_table(&one, jobs),
+        onset: onset_table(&one, jobs),
     }
 }
 
@@ -470,6 +539,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         "plan_hash": plan.hash,
         "fit": { "cuts": opts.fit.cuts, "ks_min_cut": opts.fit.ks_min_cut, "min_tail": opts.fit.min_tail, "n_boot": opts.fit.n_boot, "boot_exceed": opts.fit.boot_exceed, "n_cluster_boot": opts.fit.n_cluster_boot, "seed": opts.fit.seed },
         "p_bins": opts.p_bins, "z_bin_width": opts.z_bin_width,
+        "include_unconverged": opts.include_unconverged, "unconverged_records": report.unconverged_records,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
     })
     .to_string();
@@ -494,6 +564,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
     write(AggTable::AreaDist, concat(|t| &t.area_dist))?;
     write(AggTable::AreaHist, concat(|t| &t.area_hist))?;
     write(AggTable::BulkModulus, concat(|t| &t.bulk))?;
+    write(AggTable::Onset, concat(|t| &t.onset))?;
     staged.commit()?;
     Ok(report)
 }
@@ -503,6 +574,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
 struct Usable {
     p_l0: f64,
     z: f64,
+    residual: f64,
 }
 
 fn table<T: Table>(
@@ -529,18 +601,32 @@ fn contribution(
     };
     let st: Steps =
         table(dir, batches, DataTable::Steps)?.ok_or_else(|| missing(DataTable::Steps))?;
-    // usable records: inflation, relaxed (or ramp records)
+    // usable records: inflation, data of their protocol (relaxed, ramped or finite), and with
+    // `include_unconverged` those that ran out of relax.max_steps
     let mut usable: BTreeMap<i32, Usable> = BTreeMap::new();
     for i in 0..st.len() {
         if st.stage[i] != "inflate" {
             continue;
         }
-        if st.stop[i] != "converged" && st.stop[i] != "ramped" {
+        let stop = st.stop[i].as_str();
+        if stop == crate::relax::StopReason::MaxSteps.name() {
             out.unconverged += 1;
+            out.unconverged_at.push(st.p_l0[i].to_bits());
+            if !opts.include_unconverged {
+                continue;
+            }
+        } else if !crate::relax::StopReason::DATA_NAMES.contains(&stop) {
             continue;
         }
         let p_l0 = st.p_l0[i];
-        usable.insert(st.step[i], Usable { p_l0, z: st.z[i] });
+        usable.insert(
+            st.step[i],
+            Usable {
+                p_l0,
+                z: st.z[i],
+                residual: st.residual[i],
+            },
+        );
         out.curves.push((
             p_l0.to_bits(),
             CurveSample {
@@ -550,6 +636,7 @@ fn contribution(
                 f_contact_mean: st.f_contact_mean[i],
                 area_mean: st.area_mean[i],
                 p_wall: st.p_wall[i],
+                residual: st.residual[i],
                 pore: st.pore_open_fraction[i].map(|open| {
                     let spans = |c: &Option<crate::io::schema::Cat>| {
                         c.as_ref().is_some_and(|s| s.0.as_str() != "none")
@@ -590,6 +677,18 @@ fn contribution(
         .cloned()
         .flatten()
         .is_some_and(|f| f == "ok");
+    if let (Some(fr), Some(p), Some(z)) = (
+        reps.onset_fraction.first(),
+        reps.onset_p_l0.first(),
+        reps.onset_z.first(),
+    ) {
+        for (k, f) in fr.iter().enumerate() {
+            let at = p.get(k).copied().flatten().zip(z.get(k).copied().flatten());
+            if let Some(f) = f {
+                out.onsets.push((*f, at));
+            }
+        }
+    }
     // F_a per (step, membrane), areas per pressure
     let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();
     if let Some(m) = table::<Membranes>(dir, batches, DataTable::Membranes)? {
@@ -618,6 +717,12 @@ fn contribution(
                 let mean = live.iter().map(|&k| c.f[k]).sum::<f64>() / live.len() as f64;
                 let p_bin = bin_of(&edges, u.p_l0);
                 let z_bin = (u.z / opts.z_bin_width).floor().max(0.0) as u16;
+                out.residuals.push(RecordResidual {
+                    p_bin,
+                    z_bin,
+                    residual: u.residual,
+                    relative: u.residual / u.p_l0.max(1e-3 * job.scene.eps_l0),
+                });
                 for &k in &live {
                     let fai = fa.get(&(s, c.i[k])).copied().unwrap_or(f64::NAN);
                     let faj = fa.get(&(s, c.j[k])).copied().unwrap_or(f64::NAN);
@@ -678,7 +783,11 @@ fn curves_table(
             };
             let oc: Vec<f64> = pores.iter().filter_map(|x| x.open_contacts).collect();
             let open_contacts = (!oc.is_empty()).then(|| mean_se(&oc));
+            let residual_max = v.iter().map(|c| c.residual).fold(0.0, f64::max);
             t.push(CurvesRow {
+                n_unconverged: acc.unconverged.get(&p.to_bits()).copied().unwrap_or(0) as i32,
+                residual_mean: ms(|c| c.residual).0,
+                residual_max,
                 pore_n_replicas: pores.len() as i32,
                 pore_open_mean: pore_open.map(|m| m.0),
                 pore_open_se: pore_open.and_then(|m| m.1),
@@ -800,6 +909,10 @@ fn groups(
                     (f64::from(bin) + 1.0) * opts.z_bin_width,
                 ),
             };
+            let residual = ResidualStats::of(acc.residuals.iter().filter(|r| match kind {
+                BinKind::Pressure => r.p_bin == bin,
+                BinKind::Z => r.z_bin == bin,
+            }));
             for norm in Norm::ALL {
                 let (xs, clusters): (Vec<f64>, Vec<u32>) = ss
                     .iter()
@@ -816,6 +929,7 @@ fn groups(
                         hi,
                         xs,
                         clusters,
+                        residual,
                     });
                 }
             }
@@ -949,6 +1063,36 @@ fn bulk_table(
             g_theory: theory::shear_modulus(&j.scene),
         });
         js.push(j);
+    }
+    point_batch(&js, &[part(&t)])
+}
+
+fn onset_table(
+    points: &BTreeMap<usize, PointAcc>,
+    jobs: &BTreeMap<usize, &ReplicaJob>,
+) -> arrow_array::RecordBatch {
+    let (mut t, mut js) = (Onset::default(), Vec::new());
+    for (pt, acc) in points {
+        for (f, v) in &acc.onsets {
+            let found: Vec<(f64, f64)> = v.iter().flatten().copied().collect();
+            let p: Vec<f64> = found.iter().map(|x| x.0).collect();
+            let z: Vec<f64> = found.iter().map(|x| x.1).collect();
+            let (pm, pse) = mean_se(&p);
+            let (zm, zse) = mean_se(&z);
+            let sd = |se: Option<f64>| se.map(|s| s * (found.len() as f64).sqrt());
+            t.push(OnsetRow {
+                fraction: f64::from_bits(*f),
+                n_replicas: found.len() as i32,
+                n_none: (v.len() - found.len()) as i32,
+                p_l0_mean: (!found.is_empty()).then_some(pm),
+                p_l0_se: pse,
+                p_l0_sd: sd(pse),
+                z_mean: (!found.is_empty()).then_some(zm),
+                z_se: zse,
+                z_sd: sd(zse),
+            });
+            js.push(jobs[pt]);
+        }
     }
     point_batch(&js, &[part(&t)])
 }

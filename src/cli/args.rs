@@ -303,6 +303,10 @@ pub struct AggregateArgs {
     /// Average bulk and shear moduli flagged rearranged or nonlinear too (left out by default).
     #[arg(long)]
     pub include_flagged_k: bool,
+    /// Use inflation records that ran out of relax.max_steps too (left out and counted by
+    /// default; records of mode finite, stop budget, are always used).
+    #[arg(long)]
+    pub include_unconverged: bool,
     /// Progress display.
     #[command(flatten)]
     pub progress: ProgressArgs,

@@ -522,6 +522,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         z_bin_width: a.z_bin_width,
         skip_damaged: a.skip_damaged,
         include_flagged_k: a.include_flagged_k,
+        include_unconverged: a.include_unconverged,
         progress: a.progress.mode().0,
         log_interval: a.progress.mode().1,
         ..Default::default()
@@ -530,13 +531,18 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
     let r = crate::aggregate::aggregate(&a.dir, &opts)
         .with_context(|| format!("aggregating {}", a.dir.display()))?;
     eprintln!(
-        "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} unconverged records left out, in {:.1} s, peak memory {}",
+        "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} records that ran out of relax.max_steps {}, in {:.1} s, peak memory {}",
         r.replicas,
         r.skipped,
         r.damaged,
         r.contacts,
         r.zero_contacts,
         r.unconverged_records,
+        if opts.include_unconverged {
+            "included (--include-unconverged)"
+        } else {
+            "left out (--include-unconverged uses them)"
+        },
         t.elapsed().as_secs_f64(),
         peak_memory()
     );

@@ -23,17 +23,20 @@ pub enum AggTable {
     AreaHist,
     /// Bulk moduli.
     BulkModulus,
+    /// Onsets of wall force.
+    Onset,
 }
 
 impl AggTable {
     /// Every aggregate table, in write order.
-    pub const ALL: [AggTable; 6] = [
+    pub const ALL: [AggTable; 7] = [
         AggTable::Curves,
         AggTable::ForceHist,
         AggTable::TailFits,
         AggTable::AreaDist,
         AggTable::AreaHist,
         AggTable::BulkModulus,
+        AggTable::Onset,
     ];
 
     /// The file stem under `agg/`.
@@ -45,6 +48,7 @@ impl AggTable {
             AggTable::AreaDist => "area_dist",
             AggTable::AreaHist => "area_hist",
             AggTable::BulkModulus => "bulk_modulus",
+            AggTable::Onset => "onset",
         }
     }
 
@@ -61,6 +65,12 @@ crate::table! {
         p_l0: f64 = "F",
         /// Replicas averaged.
         n_replicas: i32 = "count",
+        /// Inflation records at this P*l0 that ran out of relax.max_steps: left out of the means (used with --include-unconverged, then counted in n_replicas).
+        n_unconverged: i32 = "count",
+        /// Mean over the replicas of the residual (largest point force) of their records: how far from force balance the packings are.
+        residual_mean: f64 = "F",
+        /// The largest of those residuals.
+        residual_max: f64 = "F",
         /// Mean total wall force F_w over replicas.
         f_wall_mean: f64 = "F",
         /// Its standard error (null with one replica).
@@ -140,6 +150,12 @@ crate::table! {
         normalisation: Cat = "category" in ["mean", "fa"],
         /// Contacts in the group (zero-force contacts dropped).
         n_samples: i64 = "count",
+        /// Mean residual (largest point force) of the group's records (every record that gave a force to the group).
+        residual_mean: f64 = "F",
+        /// The largest residual of those records.
+        residual_max: f64 = "F",
+        /// The largest residual relative to its record's force scale max(P*l0, 1e-3 E) (the scale relax.tol is relative to).
+        residual_rel_max: f64 = "1",
     }
 }
 
@@ -309,5 +325,30 @@ crate::table! {
         g_over_k: f64 = "1",
         /// The free-energy prediction: 0 (pure shear changes no membrane's area).
         g_theory: f64 = "F/r0",
+    }
+}
+
+crate::table! {
+    /// `onset`: the onset of wall force per grid point and fraction of `record.onset`, from the
+    /// replicas' `onset_*` columns.
+    pub struct Onset / OnsetRow ("onset", "one row per grid point and onset fraction") {
+        /// Fraction of the final wall force.
+        fraction: f64 = "1",
+        /// Replicas with an onset at this fraction.
+        n_replicas: i32 = "count",
+        /// Replicas without one (no wall force at their last inflation record).
+        n_none: i32 = "count",
+        /// Mean onset P*l0.
+        p_l0_mean: Option<f64> = "F",
+        /// Its standard error (null below two replicas).
+        p_l0_se: Option<f64> = "F",
+        /// The standard deviation over replicas.
+        p_l0_sd: Option<f64> = "F",
+        /// Mean Z at the onset.
+        z_mean: Option<f64> = "contacts/membrane",
+        /// Its standard error.
+        z_se: Option<f64> = "contacts/membrane",
+        /// The standard deviation over replicas.
+        z_sd: Option<f64> = "contacts/membrane",
     }
 }

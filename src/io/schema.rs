@@ -22,7 +22,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, Int32Type, Int64Type, TimestampMicrosecondType};
 use arrow_array::{
     Array, ArrayRef, BooleanArray, DictionaryArray, Float64Array, Int32Array, Int64Array,
-    RecordBatch, StringArray, TimestampMicrosecondArray,
+    ListArray, RecordBatch, StringArray, TimestampMicrosecondArray,
 };
 use arrow_schema::{DataType, Field, Schema, TimeUnit};
 use serde::Serialize;
@@ -187,6 +187,35 @@ impl ColumnType for bool {
     fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
         (a.data_type() == &DataType::Boolean && a.null_count() == 0)
             .then(|| a.as_boolean().iter().map(|b| b.unwrap_or(false)).collect())
+    }
+}
+
+/// The Arrow type of a list of numbers (`list<float64>`, elements nullable).
+fn float_list_type() -> DataType {
+    DataType::List(Arc::new(Field::new("item", DataType::Float64, true)))
+}
+
+/// A list of numbers per row, read as a list column (Polars `List(Float64)`, pandas arrays); a
+/// null element is a value that does not exist (an onset never reached).
+impl ColumnType for Vec<Option<f64>> {
+    fn data_type() -> DataType {
+        float_list_type()
+    }
+    fn to_array(v: &[Self]) -> ArrayRef {
+        Arc::new(ListArray::from_iter_primitive::<Float64Type, _, _>(
+            v.iter().map(|row| Some(row.iter().copied())),
+        ))
+    }
+    fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
+        if a.data_type() != &float_list_type() || a.null_count() != 0 {
+            return None;
+        }
+        let l = a.as_list::<i32>();
+        Some(
+            (0..l.len())
+                .map(|i| l.value(i).as_primitive::<Float64Type>().iter().collect())
+                .collect(),
+        )
     }
 }
 
@@ -507,7 +536,7 @@ crate::table! {
     pub struct Replicas / ReplicasRow ("replicas", "one row per replica") {
         /// `done` or `failed`.
         status: Cat = "category" in ["done", "failed"],
-        /// Stop reason: converged, max_steps, ramped, burst, tangled, diverged, placement.
+        /// Stop reason: converged, max_steps (some relaxation ran out of relax.max_steps), ramped, budget (finite relaxation), burst, tangled, diverged, placement.
         stop: Cat = "category" in replica_stops(),
         /// The stop reason with its message.
         stop_message: String = "text",
@@ -529,6 +558,12 @@ crate::table! {
         bulk_contact_changes: Option<i32> = "count",
         /// `ok`, `rearranged` (contacts changed across the step) or `nonlinear` (the two strains differ by more than 10%); null without compression.
         bulk_flag: Option<Cat> = "category" in crate::protocol::BulkFlag::NAMES,
+        /// The fractions of record.onset, in order (the same list in every row of a sweep).
+        onset_fraction: Vec<Option<f64>> = "1",
+        /// Per fraction: P*l0 where the wall force first reaches that fraction of its value at the last inflation record, interpolated linearly between the two bracketing records (null when the last wall force is zero).
+        onset_p_l0: Vec<Option<f64>> = "F",
+        /// Per fraction: Z at that crossing, interpolated the same way.
+        onset_z: Vec<Option<f64>> = "contacts/membrane",
         /// Shear modulus G = (d(p_y - p_x)/d gamma) / 2 of the pure-shear protocol, at the strain g.
         shear_modulus: Option<f64> = "F/r0",
         /// The same at half the strain (linearity check).
@@ -609,7 +644,7 @@ crate::table! {
         residual: f64 = "F",
         /// Integration steps spent reaching this record.
         relax_steps: i64 = "count",
-        /// Why the relaxation stopped: converged, max_steps or ramped.
+        /// Why the relaxation stopped: converged, max_steps (ran out of relax.max_steps: not relaxed, by accident), ramped, or budget (mode finite: the fixed step budget ended it, by design).
         stop: Cat = "category" in crate::relax::StopReason::RECORD_NAMES,
         /// Total energy (law area only; law l0 has none).
         energy: Option<f64> = "F*r0",
@@ -739,7 +774,7 @@ fn key_type(k: AnyKey) -> (DataType, bool) {
         Kind::OptReal { .. } => (DataType::Float64, true),
         Kind::Choice(_) => (Cat::data_type(), false),
         Kind::Bool => (DataType::Boolean, false),
-        Kind::Schedule => (DataType::Float64, false),
+        Kind::Schedule | Kind::Fractions => (DataType::Float64, false),
     }
 }
 
@@ -973,6 +1008,7 @@ fn type_name(t: &DataType) -> String {
         DataType::Dictionary(_, _) => "category".into(),
         DataType::Utf8 => "string".into(),
         DataType::Timestamp(_, _) => "timestamp[us, UTC]".into(),
+        DataType::List(f) => format!("list<{}>", type_name(f.data_type())),
         other => other.to_string().to_lowercase(),
     }
 }
@@ -995,7 +1031,7 @@ fn markdown_columns(out: &mut String, cols: &[ColumnDef]) {
 /// meaning, as Markdown.
 pub fn markdown_dictionary() -> String {
     use super::agg_schema::{
-        AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, TailFits,
+        AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, Onset, TailFits,
     };
     let mut s = String::from(
         "### Columns of every replica table\n\nEvery file under `data/` starts with these columns (identity, then every parameter of its replica):\n\n",
@@ -1008,13 +1044,14 @@ pub fn markdown_dictionary() -> String {
     s.push_str("\n### Columns of every aggregate table\n\nEvery file under `agg/` starts with the grid point: `point`, then every parameter but `seed` (as above).\n");
     s.push_str("\n### Columns of the force groups\n\n`force_hist` and `tail_fits` continue with the force group:\n\n");
     markdown_columns(&mut s, &FitGroups::columns());
-    let agg: [(&str, &str, Vec<ColumnDef>); 6] = [
+    let agg: [(&str, &str, Vec<ColumnDef>); 7] = [
         (Curves::NAME, Curves::ROW, Curves::columns()),
         (ForceHist::NAME, ForceHist::ROW, ForceHist::columns()),
         (TailFits::NAME, TailFits::ROW, TailFits::columns()),
         (AreaDist::NAME, AreaDist::ROW, AreaDist::columns()),
         (AreaHist::NAME, AreaHist::ROW, AreaHist::columns()),
         (BulkModulus::NAME, BulkModulus::ROW, BulkModulus::columns()),
+        (Onset::NAME, Onset::ROW, Onset::columns()),
     ];
     for (name, row, cols) in agg {
         s.push_str(&format!("\n### `agg/{name}.parquet` ({row})\n\n"));

@@ -279,6 +279,25 @@ pub fn content_hash(b: &RecordBatch, range: std::ops::Range<usize>) -> String {
                     }
                 }
             }
+            DataType::List(f) if f.data_type() == &DataType::Float64 => {
+                let a = c.as_list::<i32>();
+                for i in 0..a.len() {
+                    if !null(&mut h, i) {
+                        let v = a.value(i);
+                        let v = v.as_primitive::<Float64Type>();
+                        h.update((v.len() as u64).to_le_bytes());
+                        for x in v.iter() {
+                            match x {
+                                None => h.update([0u8]),
+                                Some(x) => {
+                                    h.update([1u8]);
+                                    h.update(x.to_bits().to_le_bytes());
+                                }
+                            }
+                        }
+                    }
+                }
+            }
             other => h.update(format!("unhashed type {other}").as_bytes()),
         }
     }

@@ -12,7 +12,6 @@ use super::schema::{
 };
 use crate::Vec2;
 use crate::protocol::{ReplicaSummary, StepRecord};
-use crate::relax::StopReason;
 use crate::sweep::ReplicaJob;
 use arrow_array::RecordBatch;
 use parquet::arrow::ArrowWriter;
@@ -32,6 +31,8 @@ pub struct ReplicaOutput {
     pub records: Vec<StepRecord>,
     /// Point positions at chosen records: (record step, P*l0, positions).
     pub snapshots: Vec<(u32, f64, Vec<Vec2>)>,
+    /// The onset of wall force at each fraction of `record.onset`, in its order.
+    pub onsets: Vec<(f64, Option<crate::observables::Onset>)>,
     /// How it ended, or why it could not start.
     pub summary: Result<ReplicaSummary, String>,
     /// Wall-clock seconds of the simulation (timing).
@@ -136,6 +137,9 @@ pub fn replicas_table(o: &ReplicaOutput) -> Replicas {
         bulk_modulus_half: sum.and_then(|s| s.bulk_modulus_half),
         bulk_contact_changes: sum.and_then(|s| s.bulk_contact_changes).map(|c| c as i32),
         bulk_flag: sum.and_then(|s| s.bulk_flag).map(|f| Cat::from(f.name())),
+        onset_fraction: o.onsets.iter().map(|(f, _)| Some(*f)).collect(),
+        onset_p_l0: o.onsets.iter().map(|(_, x)| x.map(|x| x.p_l0)).collect(),
+        onset_z: o.onsets.iter().map(|(_, x)| x.map(|x| x.z)).collect(),
         shear_modulus: sum.and_then(|s| s.shear_modulus),
         shear_modulus_half: sum.and_then(|s| s.shear_modulus_half),
         shear_contact_changes: sum.and_then(|s| s.shear_contact_changes).map(|c| c as i32),
@@ -289,13 +293,4 @@ pub fn batch(table: DataTable, o: &ReplicaOutput) -> RecordBatch {
         DataTable::Contacts => replica_batch(j, s, &contacts_table(o)),
         DataTable::Snapshots => replica_batch(j, s, &snapshots_table(o)),
     }
-}
-
-/// Stop reasons that a step record can carry.
-pub fn step_stop_names() -> [&'static str; 3] {
-    [
-        StopReason::Converged.name(),
-        StopReason::MaxSteps.name(),
-        StopReason::Ramped.name(),
-    ]
 }

@@ -108,6 +108,9 @@ choice! {
         Quasistatic = "quasistatic",
         /// Damped dynamics with P*l0 rising continuously at `rate`, recorded at the schedule.
         Ramped = "ramped",
+        /// Finite relaxation: at every pressure of the schedule, at most `budget` steps of the
+        /// relaxer (`relax.method`), recorded with stop `budget` when they end it.
+        Finite = "finite",
     }
 }
 
@@ -358,6 +361,9 @@ pub struct ProtocolParams {
     pub compress: Option<Real>,
     /// Pure-shear strain g of the shear protocol, or `None` (`protocol.shear`).
     pub shear: Option<Real>,
+    /// Mode `finite`: relaxer steps per pressure (`protocol.budget`); `None` for the other modes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub budget: Option<u64>,
 }
 
 impl Default for ProtocolParams {
@@ -368,14 +374,29 @@ impl Default for ProtocolParams {
             rate: 1.0,
             compress: None,
             shear: None,
+            budget: None,
         }
     }
 }
 
 impl ProtocolParams {
-    /// Checks every key's range; the error names the key.
+    /// Checks every key's range and the combined limits; the error names the key.
     pub fn validate(&self) -> Result<(), ParamError> {
-        registry::validate(registry::PROTOCOL, self)
+        registry::validate(registry::PROTOCOL, self)?;
+        match (self.mode, self.budget) {
+            (Mode::Finite, None) => Err(ParamError {
+                key: "protocol.budget",
+                message: "mode \"finite\" needs the relaxer steps per pressure, an integer in [1, 1e12]".into(),
+            }),
+            (Mode::Quasistatic | Mode::Ramped, Some(b)) => Err(ParamError {
+                key: "protocol.budget",
+                message: format!(
+                    "{b} given, but it is only for mode \"finite\" (mode is \"{}\"): leave it out, or set it to \"none\" in an axis",
+                    self.mode
+                ),
+            }),
+            _ => Ok(()),
+        }
     }
 }
 
@@ -440,6 +461,14 @@ pub struct RecordParams {
     /// Contacts below this fraction of the record's mean contact force count as open
     /// (`record.open_force`).
     pub open_force: Real,
+    /// Fractions of the final wall force that define the onsets of each replica
+    /// (`record.onset`).
+    #[serde(default = "default_onset")]
+    pub onset: Arc<[Real]>,
+}
+
+fn default_onset() -> Arc<[Real]> {
+    vec![0.01, 0.1, 0.5].into()
 }
 
 impl Default for RecordParams {
@@ -452,6 +481,7 @@ impl Default for RecordParams {
             channels: false,
             channel_probe: 0.05,
             open_force: 0.05,
+            onset: default_onset(),
         }
     }
 }

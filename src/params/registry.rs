@@ -90,6 +90,8 @@ pub enum Kind {
     /// A pressure schedule: `{ start, stop, step }` or a list of numbers, non-decreasing, each
     /// in `[0, 1e9]`, 1 to 100000 entries.
     Schedule,
+    /// A list of 1 to 16 increasing fractions, each in `(0, 1)`.
+    Fractions,
 }
 
 /// A key's value (what [`Key::parse`] returns and [`Key::get`] reads).
@@ -107,7 +109,7 @@ pub enum Value {
     Choice(&'static str),
     /// [`Kind::Bool`].
     Bool(bool),
-    /// [`Kind::Schedule`].
+    /// [`Kind::Schedule`] and [`Kind::Fractions`].
     Schedule(Arc<[Real]>),
 }
 
@@ -529,7 +531,20 @@ pub static PROTOCOL: &[Key<ProtocolParams>] = &[
         "category",
         Axis::Yes,
         true,
-        "\"quasistatic\": relax at every pressure; \"ramped\": damped dynamics with P*l0 rising at `rate`."
+        "\"quasistatic\": relax at every pressure; \"ramped\": damped dynamics with P*l0 rising at `rate`; \"finite\": at most `budget` relaxer steps at every pressure."
+    ),
+    key!(
+        Protocol,
+        "budget",
+        budget,
+        Kind::OptInt {
+            lo: 1,
+            hi: 1_000_000_000_000
+        },
+        "count",
+        Axis::Yes,
+        true,
+        "Finite only (and required there): relaxer steps per pressure; a relaxation they end is recorded as budget, not as a failure. In an axis, \"none\" for the other modes."
     ),
     key!(
         Protocol,
@@ -728,6 +743,16 @@ pub static RECORD: &[Key<RecordParams>] = &[
         false,
         "Channel analysis: a contact carrying less than this fraction of the record's mean contact force counts as open (steps open_contact_fraction)."
     ),
+    key!(
+        Record,
+        "onset",
+        onset,
+        Kind::Fractions,
+        "1",
+        NOT_AN_AXIS,
+        false,
+        "Fractions of the final wall force whose first crossing during inflation gives the onset P*l0 and Z of each replica (replicas onset_*, agg/onset)."
+    ),
 ];
 
 impl<T: 'static> Key<T> {
@@ -768,6 +793,8 @@ impl Kind {
         };
         Ok(match self {
             Kind::Int { .. } => Value::Int(integer()?),
+            Kind::OptInt { .. } if v.as_str() == Some("none") => Value::OptInt(None),
+            Kind::OptReal { .. } if v.as_str() == Some("none") => Value::OptReal(None),
             Kind::OptInt { .. } => Value::OptInt(Some(integer()?)),
             Kind::Real { .. } => Value::Real(number()?),
             Kind::OptReal { .. } => Value::OptReal(Some(number()?)),
@@ -780,6 +807,10 @@ impl Kind {
                 None => return Err(format!("must be one of {}, got {v}", quoted(names))),
             },
             Kind::Schedule => Value::Schedule(parse_schedule(v)?.into()),
+            Kind::Fractions => match v {
+                toml::Value::Array(_) => Value::Schedule(parse_schedule(v)?.into()),
+                _ => return Err(format!("must be a list of fractions, got {v}")),
+            },
         })
     }
 
@@ -811,6 +842,7 @@ impl Kind {
             }
             (Kind::Bool, Value::Bool(_)) => {}
             (Kind::Schedule, Value::Schedule(s)) => check_schedule(s)?,
+            (Kind::Fractions, Value::Schedule(s)) => check_fractions(s)?,
             (kind, v) => return Err(format!("a {v:?} is not a value of kind {kind:?}")),
         }
         Ok(())
@@ -832,6 +864,9 @@ impl Kind {
             }
             Kind::Choice(names) => quoted(names).replace(", ", " \\| "),
             Kind::Bool => "true \\| false".into(),
+            Kind::Fractions => format!(
+                "a list of 1 to {MAX_FRACTIONS} increasing numbers in (0, 1)"
+            ),
             Kind::Schedule => format!(
                 "{{ start, stop, step }} or a list, 1 to {MAX_PRESSURES} pressures in [0, 1e9]"
             ),
@@ -900,6 +935,37 @@ fn parse_schedule(v: &toml::Value) -> Result<Vec<Real>, String> {
             "must be {{ start, stop, step }} or a list of numbers, got {other}"
         )),
     }
+}
+
+/// Most entries of a [`Kind::Fractions`] list.
+pub const MAX_FRACTIONS: usize = 16;
+
+fn check_fractions(s: &[Real]) -> Result<(), String> {
+    if s.is_empty() || s.len() > MAX_FRACTIONS {
+        return Err(format!(
+            "needs 1 to {MAX_FRACTIONS} fractions, got {}",
+            s.len()
+        ));
+    }
+    if let Some((k, f)) = s
+        .iter()
+        .enumerate()
+        .find(|(_, f)| !(f.is_finite() && **f > 0.0 && **f < 1.0))
+    {
+        return Err(format!(
+            "fractions must be numbers in (0, 1), got {} (entry {k})",
+            fmt_real(*f)
+        ));
+    }
+    if let Some(k) = s.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(format!(
+            "fractions must be increasing, got {} after {} (entry {})",
+            fmt_real(s[k + 1]),
+            fmt_real(s[k]),
+            k + 1
+        ));
+    }
+    Ok(())
 }
 
 fn check_schedule(s: &[Real]) -> Result<(), String> {

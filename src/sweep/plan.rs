@@ -484,6 +484,10 @@ pub fn estimated_point_steps(j: &ReplicaJob) -> f64 {
             let dt = crate::relax::md_step(j.relax.dt_frac, j.scene.mass, j.scene.k_max());
             1.0 + (sch[sch.len() - 1] - sch[0]) / (j.protocol.rate * dt) / STEPS_PER_RELAXATION
         }
+        Mode::Finite => {
+            let b = j.protocol.budget.unwrap_or(1) as f64;
+            1.0 + sch.len() as f64 * b.min(STEPS_PER_RELAXATION) / STEPS_PER_RELAXATION
+        }
     };
     let moduli = 4.0
         * (u8::from(j.protocol.compress.is_some()) + u8::from(j.protocol.shear.is_some())) as f64;
