@@ -106,7 +106,7 @@ fn aggregation_is_reproducible_and_shard_independent() {
     assert_eq!(first, agg_bytes(&a), "one thread and many must agree");
     aggregate(&b, &opts()).unwrap();
     let sharded = agg_bytes(&b);
-    assert_eq!(first.len(), 6);
+    assert_eq!(first.len(), softgrain::io::agg_schema::AggTable::ALL.len());
     for ((na, ba), (nb, bb)) in first.iter().zip(&sharded) {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na}: sharded and unsharded aggregates differ");

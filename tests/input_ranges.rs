@@ -55,6 +55,7 @@ fn draw(kind: Kind, u: [f64; 3]) -> Value {
             let v: Vec<Real> = (0..n).map(|k| top * k as Real / n.max(2) as Real).collect();
             Value::Schedule(v.into())
         }
+        Kind::Fractions => Value::Schedule(vec![0.5 * u[1].max(1e-3), 0.5 + 0.4 * u[2]].into()),
     }
 }
 
@@ -76,6 +77,13 @@ fn scenario(u: &[f64]) -> Scenario {
         } else {
             sc.high_fraction = None;
             sc.mixed_rule = MixedRule::Both;
+        }
+        // and the budget with mode finite
+        let p = &mut s.protocol;
+        if p.mode == softgrain::params::Mode::Finite {
+            p.budget.get_or_insert(1 + (u[2] * 1e4) as u64);
+        } else {
+            p.budget = None;
         }
     }
     s
@@ -136,6 +144,7 @@ fn one_case(u: &[f64], small: f64, t: &mut Tally) {
     ff.compute(&pack.pos, &mut f);
     // a bounded run: few steps per relaxation, short ramps only
     s.relax.max_steps = s.relax.max_steps.min(2000);
+    s.protocol.budget = s.protocol.budget.map(|b| b.min(2000));
     let dt = softgrain::relax::md_step(s.relax.dt_frac, s.scene.mass, s.scene.k_max());
     let sch = &s.protocol.schedule;
     if s.scene.n_total() > 600

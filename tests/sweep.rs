@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "c30c29a5b6e64009");
+    assert_eq!(p.hash, "aa0572728658465c");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))
