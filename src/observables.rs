@@ -273,23 +273,37 @@ mod onset_tests {
     #[test]
     fn onset_interpolates_between_the_bracketing_records() {
         // F_w = 0, 0, 2, 10 at P = 0, 1, 2, 3 and Z = 1, 2, 3, 4
-        let c = [(0.0, 0.0, 1.0), (1.0, 0.0, 2.0), (2.0, 2.0, 3.0), (3.0, 10.0, 4.0)];
+        let c = [
+            (0.0, 0.0, 1.0),
+            (1.0, 0.0, 2.0),
+            (2.0, 2.0, 3.0),
+            (3.0, 10.0, 4.0),
+        ];
         // 10% of 10 = 1: halfway from P = 1 to 2
         let o = wall_force_onset(&c, 0.1).unwrap();
-        assert!((o.p_l0 - 1.5).abs() < 1e-12 && (o.z - 2.5).abs() < 1e-12, "{o:?}");
+        assert!(
+            (o.p_l0 - 1.5).abs() < 1e-12 && (o.z - 2.5).abs() < 1e-12,
+            "{o:?}"
+        );
         // 20% = 2: exactly the third record
         let o = wall_force_onset(&c, 0.2).unwrap();
         assert_eq!((o.p_l0, o.z), (2.0, 3.0));
         // 60% = 6: halfway from P = 2 to 3
         let o = wall_force_onset(&c, 0.6).unwrap();
-        assert!((o.p_l0 - 2.5).abs() < 1e-12 && (o.z - 3.5).abs() < 1e-12, "{o:?}");
+        assert!(
+            (o.p_l0 - 2.5).abs() < 1e-12 && (o.z - 3.5).abs() < 1e-12,
+            "{o:?}"
+        );
         // a later dip does not matter: the first crossing counts
         let c2 = [(0.0, 5.0, 1.0), (1.0, 0.0, 2.0), (2.0, 10.0, 3.0)];
         assert_eq!(
             wall_force_onset(&c2, 0.1),
             Some(Onset { p_l0: 0.0, z: 1.0 })
         );
-        assert_eq!(wall_force_onset(&[(0.0, 0.0, 0.0), (1.0, 0.0, 1.0)], 0.1), None);
+        assert_eq!(
+            wall_force_onset(&[(0.0, 0.0, 0.0), (1.0, 0.0, 1.0)], 0.1),
+            None
+        );
         assert_eq!(wall_force_onset(&[], 0.1), None);
     }
 }

@@ -58,7 +58,8 @@ impl StopReason {
         }
     }
     /// The names a record can carry (relaxations that did not end the run).
-    pub const RECORD_NAMES: &'static [&'static str] = &["converged", "max_steps", "ramped", "budget"];
+    pub const RECORD_NAMES: &'static [&'static str] =
+        &["converged", "max_steps", "ramped", "budget"];
     /// The record stops that are data of their protocol: relaxed, ramped or ended by the
     /// finite-relaxation budget by design. `max_steps` is not among them: `relax.max_steps` ran
     /// out by accident, short of the tolerance the protocol asked for.

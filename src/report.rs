@@ -344,6 +344,7 @@ pub fn render(dir: &Path) -> Result<String, ReportError> {
                 "frustration",
                 "bulk_modulus",
                 "shear_modulus",
+                "onset",
             ] {
                 if let Some(s) = svg(extra) {
                     figure(&mut h, &s, &format!("{extra}."), &cmd(extra));

@@ -84,8 +84,7 @@ fn a_small_budget_ends_every_relaxation_and_is_not_a_failure() {
         let (recs, sum) = records(&s, &p, &rp);
         assert_eq!(sum.stop, StopReason::Budget);
         assert_eq!(sum.n_unconverged, 0);
-        let inflate: Vec<&StepRecord> =
-            recs.iter().filter(|r| r.stage == Stage::Inflate).collect();
+        let inflate: Vec<&StepRecord> = recs.iter().filter(|r| r.stage == Stage::Inflate).collect();
         assert_eq!(inflate.len(), p.schedule.len());
         let mut ended = 0;
         for r in &inflate {
@@ -103,10 +102,8 @@ fn a_small_budget_ends_every_relaxation_and_is_not_a_failure() {
         }
         assert!(ended >= 3, "{ended} relaxations ended at the budget");
         // the compression is measured on a packing relaxed at the last pressure
-        let compress: Vec<&StepRecord> = recs
-            .iter()
-            .filter(|r| r.stage == Stage::Compress)
-            .collect();
+        let compress: Vec<&StepRecord> =
+            recs.iter().filter(|r| r.stage == Stage::Compress).collect();
         assert_eq!(compress.len(), 4);
         assert!(compress.iter().all(|r| r.stop == StopReason::Converged));
         // and it is deterministic
@@ -118,9 +115,7 @@ fn a_small_budget_ends_every_relaxation_and_is_not_a_failure() {
 #[test]
 fn the_budget_goes_with_mode_finite_only() {
     let text = |protocol: &str| {
-        format!(
-            "[scene]\nn_membranes = 4\nbox = 6\n[protocol]\np_l0 = [0, 1]\n{protocol}\n"
-        )
+        format!("[scene]\nn_membranes = 4\nbox = 6\n[protocol]\np_l0 = [0, 1]\n{protocol}\n")
     };
     let e = softgrain::Scenario::from_str(&text("mode = \"finite\""), Path::new("s.toml"))
         .unwrap_err()
@@ -129,16 +124,20 @@ fn the_budget_goes_with_mode_finite_only() {
     let e = softgrain::Scenario::from_str(&text("budget = 100"), Path::new("s.toml"))
         .unwrap_err()
         .to_string();
-    assert!(e.contains("protocol.budget") && e.contains("quasistatic"), "{e}");
-    let e = softgrain::Scenario::from_str(
-        &text("mode = \"finite\"\nbudget = 0"),
+    assert!(
+        e.contains("protocol.budget") && e.contains("quasistatic"),
+        "{e}"
+    );
+    let e =
+        softgrain::Scenario::from_str(&text("mode = \"finite\"\nbudget = 0"), Path::new("s.toml"))
+            .unwrap_err()
+            .to_string();
+    assert!(e.contains("protocol.budget") && e.contains("[1, "), "{e}");
+    let ok = softgrain::Scenario::from_str(
+        &text("mode = \"finite\"\nbudget = 100"),
         Path::new("s.toml"),
     )
-    .unwrap_err()
-    .to_string();
-    assert!(e.contains("protocol.budget") && e.contains("[1, "), "{e}");
-    let ok = softgrain::Scenario::from_str(&text("mode = \"finite\"\nbudget = 100"), Path::new("s.toml"))
-        .unwrap();
+    .unwrap();
     assert_eq!(ok.protocol.budget, Some(100));
     // in a sweep: a zip group pairs modes and budgets, "none" for the modes without one
     let sweep = |zip: &str| {
@@ -160,18 +159,31 @@ fn the_budget_goes_with_mode_finite_only() {
     )
     .unwrap_err()
     .to_string();
-    assert!(e.contains("b.toml:") && e.contains("protocol.budget"), "{e}");
+    assert!(
+        e.contains("b.toml:") && e.contains("protocol.budget"),
+        "{e}"
+    );
     let e = Plan::from_str(
         &sweep("mode = [\"finite\"]\nbudget = [\"many\"]"),
         Path::new("b.toml"),
     )
     .unwrap_err()
     .to_string();
-    assert!(e.contains("protocol.budget") && e.contains("integer"), "{e}");
+    assert!(
+        e.contains("protocol.budget") && e.contains("integer"),
+        "{e}"
+    );
     // onset fractions: increasing, in (0, 1)
-    for (bad, says) in [("[0.5, 0.1]", "increasing"), ("[0.0]", "(0, 1)"), ("[]", "1 to 16")] {
+    for (bad, says) in [
+        ("[0.5, 0.1]", "increasing"),
+        ("[0.0]", "(0, 1)"),
+        ("[]", "1 to 16"),
+    ] {
         let e = Plan::from_str(
-            &format!("{}[record]\nonset = {bad}\n", sweep("mode = [\"quasistatic\"]")),
+            &format!(
+                "{}[record]\nonset = {bad}\n",
+                sweep("mode = [\"quasistatic\"]")
+            ),
             Path::new("b.toml"),
         )
         .unwrap_err()
@@ -277,7 +289,10 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
             // the onset lies between the two records that bracket the first crossing
             let c = curve.iter().position(|x| x.1 >= frac * f_end).unwrap();
             let b = c.saturating_sub(1);
-            assert!(curve[b].0 <= p && p <= curve[c].0, "P*l0 {p} outside record {b}..{c}");
+            assert!(
+                curve[b].0 <= p && p <= curve[c].0,
+                "P*l0 {p} outside record {b}..{c}"
+            );
             let (z0, z1) = (curve[b].2.min(curve[c].2), curve[b].2.max(curve[c].2));
             assert!(z0 <= z && z <= z1, "Z {z} outside [{z0}, {z1}]");
             onset_z
@@ -286,13 +301,19 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
                 .push(z);
         }
     }
-    assert!(max_steps_records >= 4, "{max_steps_records} records ran out of max_steps");
+    assert!(
+        max_steps_records >= 4,
+        "{max_steps_records} records ran out of max_steps"
+    );
     for include in [false, true] {
         let rep = aggregate(&dir, &opts(include)).unwrap();
         assert_eq!(rep.unconverged_records, max_steps_records);
         let p = dir.join("agg").join("curves.parquet");
         let c = read_table(&p).unwrap();
-        let (pt, pl0) = (f64s(&c, "point", &p).unwrap(), f64s(&c, "p_l0", &p).unwrap());
+        let (pt, pl0) = (
+            f64s(&c, "point", &p).unwrap(),
+            f64s(&c, "p_l0", &p).unwrap(),
+        );
         let (n, nu) = (
             f64s(&c, "n_replicas", &p).unwrap(),
             f64s(&c, "n_unconverged", &p).unwrap(),
@@ -310,7 +331,11 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
             assert_eq!(nu[i] as usize, all.len() - used.len());
             let mean = v.iter().sum::<f64>() / v.len() as f64;
             let max = v.iter().cloned().fold(0.0, f64::max);
-            assert!((rm[i] - mean).abs() <= 1e-12 * mean.abs().max(1e-300), "{} vs {mean}", rm[i]);
+            assert!(
+                (rm[i] - mean).abs() <= 1e-12 * mean.abs().max(1e-300),
+                "{} vs {mean}",
+                rm[i]
+            );
             assert_eq!(rx[i], max);
         }
         // every (point, P*l0) with a usable record has a row, and no other
@@ -352,6 +377,24 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
             let m = v.iter().sum::<f64>() / v.len() as f64;
             assert!((oz[i] - m).abs() < 1e-12, "{} vs {m}", oz[i]);
         }
+    }
+    // the onset figure: against the budget, with the quasi-static limit
+    let files = softgrain::plot::charts::plot_dataset(
+        &dir,
+        &softgrain::plot::charts::PlotOptions::default(),
+    )
+    .unwrap();
+    let svg = files
+        .iter()
+        .find(|f| f.file_name().is_some_and(|n| n == "onset.svg"))
+        .expect("an onset figure");
+    let text = std::fs::read_to_string(svg).unwrap();
+    for label in [
+        "budget (steps per pressure)",
+        "quasi-static limit",
+        "5% of the final F_w",
+    ] {
+        assert!(text.contains(label), "{label} missing");
     }
     let _ = std::fs::remove_dir_all(dir);
 }

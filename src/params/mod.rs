@@ -386,7 +386,9 @@ impl ProtocolParams {
         match (self.mode, self.budget) {
             (Mode::Finite, None) => Err(ParamError {
                 key: "protocol.budget",
-                message: "mode \"finite\" needs the relaxer steps per pressure, an integer in [1, 1e12]".into(),
+                message:
+                    "mode \"finite\" needs the relaxer steps per pressure, an integer in [1, 1e12]"
+                        .into(),
             }),
             (Mode::Quasistatic | Mode::Ramped, Some(b)) => Err(ParamError {
                 key: "protocol.budget",

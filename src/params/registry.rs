@@ -864,9 +864,9 @@ impl Kind {
             }
             Kind::Choice(names) => quoted(names).replace(", ", " \\| "),
             Kind::Bool => "true \\| false".into(),
-            Kind::Fractions => format!(
-                "a list of 1 to {MAX_FRACTIONS} increasing numbers in (0, 1)"
-            ),
+            Kind::Fractions => {
+                format!("a list of 1 to {MAX_FRACTIONS} increasing numbers in (0, 1)")
+            }
             Kind::Schedule => format!(
                 "{{ start, stop, step }} or a list, 1 to {MAX_PRESSURES} pressures in [0, 1e9]"
             ),

@@ -54,6 +54,8 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
     let n = f64s(b, "n_membranes", p)?;
     let hf = f64s(b, "high_fraction", p)?;
     let rule = strings(b, "mixed_rule", p)?;
+    let mode = strings(b, "mode", p)?;
+    let budget = f64s(b, "budget", p)?;
     let mut seen = BTreeMap::new();
     for i in 0..pt.len() {
         seen.entry(pt[i] as u32).or_insert_with(|| {
@@ -62,7 +64,12 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
             } else {
                 String::new()
             };
-            format!("{}{f} E={} N={}", fr[i], e[i], n[i])
+            let m = match mode[i].as_str() {
+                "finite" => format!(" budget={}", budget[i]),
+                "ramped" => " ramped".into(),
+                _ => String::new(),
+            };
+            format!("{}{f} E={} N={}{m}", fr[i], e[i], n[i])
         });
     }
     Ok(seen.into_iter().collect())
@@ -74,7 +81,7 @@ const P_AXIS: &str = "P*l0 (F)";
 fn theory_key(label: &str) -> String {
     label
         .split(' ')
-        .filter(|w| w.contains('='))
+        .filter(|w| w.contains('=') && !w.starts_with("budget="))
         .collect::<Vec<_>>()
         .join(" ")
 }
@@ -239,7 +246,110 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
     files.extend(force_plots(dir, &labels, &out, o)?);
     files.extend(area_plot(dir, &labels, opts.area_p_l0, &out, o)?);
     files.extend(moduli(dir, &out, o)?);
+    files.extend(onset_plot(dir, &out, o)?);
     Ok(files)
+}
+
+/// `onset`: the Z and P*l0 at which the wall force first reaches each fraction of its final
+/// value, against the finite-relaxation budget (log axis), one colour per grid point without
+/// its budget and one marker per fraction; the quasi-static points of the same parameters are
+/// horizontal dashed lines (the limit of an infinite budget). Only for sweeps with mode finite.
+fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError> {
+    let p = dir.join("agg").join("onset.parquet");
+    if !p.exists() {
+        return Ok(Vec::new());
+    }
+    let (t, tp) = table(dir, "onset")?;
+    let labels = point_labels(&t, &tp)?;
+    let col = |n: &str| f64s(&t, n, &tp);
+    let (pt, fr, budget) = (col("point")?, col("fraction")?, col("budget")?);
+    let mode = strings(&t, "mode", &tp)?;
+    let (zm, zse, pm, pse) = (
+        col("z_mean")?,
+        col("z_se")?,
+        col("p_l0_mean")?,
+        col("p_l0_se")?,
+    );
+    let finite: Vec<usize> = (0..pt.len())
+        .filter(|&i| mode[i] == "finite" && budget[i].is_finite())
+        .collect();
+    if finite.is_empty() {
+        return Ok(Vec::new());
+    }
+    let label_of: BTreeMap<u32, &str> = labels.iter().map(|(k, l)| (*k, l.as_str())).collect();
+    // a point's family: its label without the budget (quasi-static points keep theirs whole)
+    let family = |i: usize| -> String {
+        label_of[&(pt[i] as u32)]
+            .split(' ')
+            .filter(|w| !w.starts_with("budget="))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut families: Vec<String> = finite.iter().map(|&i| family(i)).collect();
+    families.sort();
+    families.dedup();
+    let mut fractions: Vec<f64> = finite.iter().map(|&i| fr[i]).collect();
+    fractions.sort_by(f64::total_cmp);
+    fractions.dedup();
+    let (b_lo, b_hi) = finite.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &i| {
+        (lo.min(budget[i]), hi.max(budget[i]))
+    });
+    let mut panels = Vec::new();
+    for (title, ylabel, mean, se) in [
+        ("Z at the onset", "Z (contacts/membrane)", &zm, &zse),
+        ("P*l0 at the onset", P_AXIS, &pm, &pse),
+    ] {
+        let mut series = Vec::new();
+        for (c, fam) in families.iter().enumerate() {
+            for (m, &f) in fractions.iter().enumerate() {
+                let mut rows: Vec<usize> = finite
+                    .iter()
+                    .copied()
+                    .filter(|&i| fr[i] == f && family(i) == *fam && mean[i].is_finite())
+                    .collect();
+                rows.sort_by(|&a, &b| budget[a].total_cmp(&budget[b]));
+                series.push(Series {
+                    label: format!("{fam}: {}% of the final F_w", f * 100.0),
+                    xy: rows.iter().map(|&i| (budget[i], mean[i])).collect(),
+                    err: Some(rows.iter().map(|&i| se[i].max(0.0)).collect()),
+                    mark: Mark::marker(m),
+                    color: c,
+                });
+                // the quasi-static limit of the same parameters
+                let limit = (0..pt.len()).find(|&i| {
+                    mode[i] == "quasistatic"
+                        && fr[i] == f
+                        && family(i) == *fam
+                        && mean[i].is_finite()
+                });
+                if let Some(i) = limit {
+                    series.push(Series {
+                        label: format!("{fam}: quasi-static limit"),
+                        xy: vec![(b_lo, mean[i]), (b_hi, mean[i])],
+                        err: None,
+                        mark: Mark::Line(Dash::Dashed),
+                        color: c,
+                    });
+                }
+            }
+        }
+        panels.push(Panel {
+            title: title.into(),
+            x: Axis::log("budget (steps per pressure)"),
+            y: Axis::linear(ylabel),
+            series,
+        });
+    }
+    Figure {
+        title: "Onset of wall force against the relaxation budget".into(),
+        panels,
+        cols: 2,
+        notes: vec![
+            "markers: mean +- SE over replicas of the first crossing of each fraction of the final wall force".into(),
+            "dashed: the quasi-static points (relaxed at every pressure)".into(),
+        ],
+    }
+    .save(&out.join("onset"), o)
 }
 
 fn open_channels(
