@@ -378,6 +378,18 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
             assert!((oz[i] - m).abs() < 1e-12, "{} vs {m}", oz[i]);
         }
     }
+    // other fractions from the same files, without a rerun
+    let mut o = opts(false);
+    o.onset = Some(vec![0.2]);
+    aggregate(&dir, &o).unwrap();
+    let p = dir.join("agg").join("onset.parquet");
+    let t = read_table(&p).unwrap();
+    assert_eq!(t.num_rows(), 6);
+    assert!(f64s(&t, "fraction", &p).unwrap().iter().all(|f| *f == 0.2));
+    o.onset = Some(vec![0.2, 0.1]);
+    let e = aggregate(&dir, &o).unwrap_err().to_string();
+    assert!(e.contains("onset") && e.contains("increasing"), "{e}");
+    aggregate(&dir, &opts(false)).unwrap();
     // the onset figure: against the budget, with the quasi-static limit
     let files = softgrain::plot::charts::plot_dataset(
         &dir,

@@ -51,6 +51,9 @@ pub struct AggregateOptions {
     /// Use inflation records that ran out of `relax.max_steps` too (left out and counted by
     /// default).
     pub include_unconverged: bool,
+    /// The fractions of the final wall force of `agg/onset` (`None`: the sweep's
+    /// `record.onset`).
+    pub onset: Option<Vec<f64>>,
     /// Progress display.
     pub progress: Progress,
     /// Seconds between progress log lines when not on a terminal.
@@ -68,6 +71,7 @@ impl Default for AggregateOptions {
             skip_damaged: false,
             include_flagged_k: false,
             include_unconverged: false,
+            onset: None,
             progress: Progress::Quiet,
             log_interval: Duration::from_secs(30),
         }
@@ -421,6 +425,13 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         path: dir.to_path_buf(),
         message: e.to_string(),
     })?;
+    let onset: &[f64] = opts.onset.as_deref().unwrap_or(&plan.record.onset);
+    if let Err(m) = crate::params::registry::check_fractions(onset) {
+        return Err(IoError::Format {
+            path: dir.to_path_buf(),
+            message: format!("onset fractions: {m}"),
+        });
+    }
     let mut report = AggregateReport::default();
     let mut job_of_point: BTreeMap<usize, &ReplicaJob> = BTreeMap::new();
     for job in &plan.replicas {
@@ -477,7 +488,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         if ds.state(job).status() != Some("done") {
             return Ok(());
         }
-        let c = contribution(dir, job, batches, opts)?;
+        let c = contribution(dir, job, batches, opts, onset)?;
         used.insert(job.index);
         totals.0 += c.unconverged;
         totals.1 += c.contacts;
@@ -539,7 +550,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         "plan_hash": plan.hash,
         "fit": { "cuts": opts.fit.cuts, "ks_min_cut": opts.fit.ks_min_cut, "min_tail": opts.fit.min_tail, "n_boot": opts.fit.n_boot, "boot_exceed": opts.fit.boot_exceed, "n_cluster_boot": opts.fit.n_cluster_boot, "seed": opts.fit.seed },
         "p_bins": opts.p_bins, "z_bin_width": opts.z_bin_width,
-        "include_unconverged": opts.include_unconverged, "unconverged_records": report.unconverged_records,
+        "include_unconverged": opts.include_unconverged, "onset": onset, "unconverged_records": report.unconverged_records,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
     })
     .to_string();
@@ -593,6 +604,7 @@ fn contribution(
     job: &ReplicaJob,
     batches: &BTreeMap<DataTable, arrow_array::RecordBatch>,
     opts: &AggregateOptions,
+    onset: &[f64],
 ) -> Result<Contribution, IoError> {
     let mut out = Contribution::default();
     let missing = |t: DataTable| IoError::Format {
@@ -677,17 +689,15 @@ fn contribution(
         .cloned()
         .flatten()
         .is_some_and(|f| f == "ok");
-    if let (Some(fr), Some(p), Some(z)) = (
-        reps.onset_fraction.first(),
-        reps.onset_p_l0.first(),
-        reps.onset_z.first(),
-    ) {
-        for (k, f) in fr.iter().enumerate() {
-            let at = p.get(k).copied().flatten().zip(z.get(k).copied().flatten());
-            if let Some(f) = f {
-                out.onsets.push((*f, at));
-            }
-        }
+    // the onsets, from every inflation record as the runner computes them for the replicas
+    // table (so that other fractions need no rerun, and older datasets have them too)
+    let curve: Vec<(f64, f64, f64)> = (0..st.len())
+        .filter(|&i| st.stage[i] == "inflate")
+        .map(|i| (st.p_l0[i], st.f_wall[i], st.z[i]))
+        .collect();
+    for &f in onset {
+        let at = crate::observables::wall_force_onset(&curve, f).map(|o| (o.p_l0, o.z));
+        out.onsets.push((f, at));
     }
     // F_a per (step, membrane), areas per pressure
     let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();

@@ -307,6 +307,10 @@ pub struct AggregateArgs {
     /// default; records of mode finite, stop budget, are always used).
     #[arg(long)]
     pub include_unconverged: bool,
+    /// Fractions of the final wall force for agg/onset, e.g. 0.01,0.1 (default: the sweep's
+    /// record.onset).
+    #[arg(long, value_delimiter = ',', value_name = "F,F,...")]
+    pub onset: Option<Vec<f64>>,
     /// Progress display.
     #[command(flatten)]
     pub progress: ProgressArgs,

@@ -516,6 +516,10 @@ pub fn scene(a: SceneArgs) -> Result<()> {
 
 /// `softgrain aggregate`.
 pub fn aggregate(a: AggregateArgs) -> Result<()> {
+    if let Some(f) = &a.onset {
+        crate::params::registry::check_fractions(f)
+            .map_err(|m| anyhow::anyhow!("'--onset': {m}"))?;
+    }
     let opts = crate::aggregate::AggregateOptions {
         fit: a.fit.spec()?.spec().clone(),
         p_bins: a.p_bins,
@@ -523,6 +527,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         skip_damaged: a.skip_damaged,
         include_flagged_k: a.include_flagged_k,
         include_unconverged: a.include_unconverged,
+        onset: a.onset.clone(),
         progress: a.progress.mode().0,
         log_interval: a.progress.mode().1,
         ..Default::default()

@@ -5,7 +5,7 @@
 //! `point` and every parameter but the seed). The force tables then carry the [`FitGroups`]
 //! columns (which pressure or Z bin, which normalisation), followed by their own.
 
-use super::schema::Cat;
+use super::schema::{Cat, Table};
 use crate::aggregate::fit;
 
 /// The aggregate tables.
@@ -50,6 +50,43 @@ impl AggTable {
             AggTable::BulkModulus => "bulk_modulus",
             AggTable::Onset => "onset",
         }
+    }
+
+    /// What one row is.
+    pub fn row(self) -> &'static str {
+        match self {
+            AggTable::Curves => Curves::ROW,
+            AggTable::ForceHist => ForceHist::ROW,
+            AggTable::TailFits => TailFits::ROW,
+            AggTable::AreaDist => AreaDist::ROW,
+            AggTable::AreaHist => AreaHist::ROW,
+            AggTable::BulkModulus => BulkModulus::ROW,
+            AggTable::Onset => Onset::ROW,
+        }
+    }
+
+    /// The columns after the grid point's: the force tables' start with the [`FitGroups`]
+    /// columns.
+    pub fn columns(self) -> Vec<super::schema::ColumnDef> {
+        let group = |mut own: Vec<super::schema::ColumnDef>| {
+            let mut v = FitGroups::columns();
+            v.append(&mut own);
+            v
+        };
+        match self {
+            AggTable::Curves => Curves::columns(),
+            AggTable::ForceHist => group(ForceHist::columns()),
+            AggTable::TailFits => group(TailFits::columns()),
+            AggTable::AreaDist => AreaDist::columns(),
+            AggTable::AreaHist => AreaHist::columns(),
+            AggTable::BulkModulus => BulkModulus::columns(),
+            AggTable::Onset => Onset::columns(),
+        }
+    }
+
+    /// Whether its rows carry the [`FitGroups`] columns.
+    pub fn has_groups(self) -> bool {
+        matches!(self, AggTable::ForceHist | AggTable::TailFits)
     }
 
     /// The file of this table in the dataset `dir`.

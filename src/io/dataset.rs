@@ -106,9 +106,6 @@ fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
 /// The data dictionary of a dataset (`_schema.json`): every table with every column's type,
 /// unit and meaning, and the dataset's provenance.
 pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
-    use super::agg_schema::{
-        AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, TailFits,
-    };
     let mut tables = serde_json::Map::new();
     for t in DataTable::ALL {
         tables.insert(
@@ -122,37 +119,10 @@ pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
         v.extend(own.into_iter().flatten());
         columns_json(&v)
     };
-    for (name, row, cols) in [
-        (Curves::NAME, Curves::ROW, agg(vec![Curves::columns()])),
-        (
-            ForceHist::NAME,
-            ForceHist::ROW,
-            agg(vec![FitGroups::columns(), ForceHist::columns()]),
-        ),
-        (
-            TailFits::NAME,
-            TailFits::ROW,
-            agg(vec![FitGroups::columns(), TailFits::columns()]),
-        ),
-        (
-            AreaDist::NAME,
-            AreaDist::ROW,
-            agg(vec![AreaDist::columns()]),
-        ),
-        (
-            AreaHist::NAME,
-            AreaHist::ROW,
-            agg(vec![AreaHist::columns()]),
-        ),
-        (
-            BulkModulus::NAME,
-            BulkModulus::ROW,
-            agg(vec![BulkModulus::columns()]),
-        ),
-    ] {
+    for t in super::agg_schema::AggTable::ALL {
         tables.insert(
-            format!("agg/{name}"),
-            json!({ "row": row, "columns": cols }),
+            format!("agg/{}", t.name()),
+            json!({ "row": t.row(), "columns": agg(vec![t.columns()]) }),
         );
     }
     json!({

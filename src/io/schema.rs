@@ -80,6 +80,11 @@ pub trait ColumnType: Sized + Clone {
     /// The column from an Arrow array; `None` when the array has another type (or nulls where
     /// the type has none).
     fn from_array(a: &dyn Array) -> Option<Vec<Self>>;
+    /// The column of `rows` rows for a file written before the column existed, where the type
+    /// has a value meaning "not recorded" (`None`: a missing column is an error).
+    fn absent(_rows: usize) -> Option<Vec<Self>> {
+        None
+    }
 }
 
 macro_rules! primitive {
@@ -196,7 +201,8 @@ fn float_list_type() -> DataType {
 }
 
 /// A list of numbers per row, read as a list column (Polars `List(Float64)`, pandas arrays); a
-/// null element is a value that does not exist (an onset never reached).
+/// null element is a value that does not exist (an onset never reached). A file written before
+/// such a column existed reads as empty lists (nothing recorded).
 impl ColumnType for Vec<Option<f64>> {
     fn data_type() -> DataType {
         float_list_type()
@@ -216,6 +222,9 @@ impl ColumnType for Vec<Option<f64>> {
                 .map(|i| l.value(i).as_primitive::<Float64Type>().iter().collect())
                 .collect(),
         )
+    }
+    fn absent(rows: usize) -> Option<Vec<Self>> {
+        Some(vec![Vec::new(); rows])
     }
 }
 
@@ -369,10 +378,12 @@ pub trait Table: Sized + Default {
 
 /// One typed column of a batch.
 pub fn column<T: ColumnType>(b: &RecordBatch, name: &str, path: &Path) -> Result<Vec<T>, IoError> {
-    let c = b.column_by_name(name).ok_or_else(|| IoError::Format {
-        path: path.to_path_buf(),
-        message: format!("no column '{name}'"),
-    })?;
+    let Some(c) = b.column_by_name(name) else {
+        return T::absent(b.num_rows()).ok_or_else(|| IoError::Format {
+            path: path.to_path_buf(),
+            message: format!("no column '{name}'"),
+        });
+    };
     T::from_array(c.as_ref()).ok_or_else(|| IoError::Format {
         path: path.to_path_buf(),
         message: format!(
@@ -1030,9 +1041,7 @@ fn markdown_columns(out: &mut String, cols: &[ColumnDef]) {
 /// The data dictionary (`softgrain schema`): every table with every column's type, unit and
 /// meaning, as Markdown.
 pub fn markdown_dictionary() -> String {
-    use super::agg_schema::{
-        AreaDist, AreaHist, BulkModulus, Curves, FitGroups, ForceHist, Onset, TailFits,
-    };
+    use super::agg_schema::FitGroups;
     let mut s = String::from(
         "### Columns of every replica table\n\nEvery file under `data/` starts with these columns (identity, then every parameter of its replica):\n\n",
     );
@@ -1044,18 +1053,20 @@ pub fn markdown_dictionary() -> String {
     s.push_str("\n### Columns of every aggregate table\n\nEvery file under `agg/` starts with the grid point: `point`, then every parameter but `seed` (as above).\n");
     s.push_str("\n### Columns of the force groups\n\n`force_hist` and `tail_fits` continue with the force group:\n\n");
     markdown_columns(&mut s, &FitGroups::columns());
-    let agg: [(&str, &str, Vec<ColumnDef>); 7] = [
-        (Curves::NAME, Curves::ROW, Curves::columns()),
-        (ForceHist::NAME, ForceHist::ROW, ForceHist::columns()),
-        (TailFits::NAME, TailFits::ROW, TailFits::columns()),
-        (AreaDist::NAME, AreaDist::ROW, AreaDist::columns()),
-        (AreaHist::NAME, AreaHist::ROW, AreaHist::columns()),
-        (BulkModulus::NAME, BulkModulus::ROW, BulkModulus::columns()),
-        (Onset::NAME, Onset::ROW, Onset::columns()),
-    ];
-    for (name, row, cols) in agg {
-        s.push_str(&format!("\n### `agg/{name}.parquet` ({row})\n\n"));
-        markdown_columns(&mut s, &cols);
+    for t in super::agg_schema::AggTable::ALL {
+        s.push_str(&format!(
+            "\n### `agg/{}.parquet` ({})\n\n",
+            t.name(),
+            t.row()
+        ));
+        let own = t.columns();
+        // the force groups' columns are listed once, above
+        let skip = if t.has_groups() {
+            FitGroups::columns().len()
+        } else {
+            0
+        };
+        markdown_columns(&mut s, &own[skip..]);
     }
     s
 }
@@ -1063,6 +1074,57 @@ pub fn markdown_dictionary() -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn list_columns_read_back_and_are_empty_in_files_written_before_them() {
+        let mut t = Replicas::default();
+        let mut row = ReplicasRow {
+            status: Cat::from("done"),
+            stop: Cat::from("budget"),
+            stop_message: "budget".into(),
+            n_records: 3,
+            n_unconverged: 0,
+            total_steps: 30,
+            point_steps: 300,
+            failed_at_p_l0: None,
+            bulk_modulus: None,
+            bulk_modulus_half: None,
+            bulk_contact_changes: None,
+            bulk_flag: None,
+            onset_fraction: vec![Some(0.01), Some(0.5)],
+            onset_p_l0: vec![Some(3.5), None],
+            onset_z: vec![Some(2.25), None],
+            shear_modulus: None,
+            shear_modulus_half: None,
+            shear_contact_changes: None,
+            shear_flag: None,
+            physics_version: 8,
+            wall_time_s: 1.0,
+            finished_at: Utc(0),
+        };
+        t.push(row.clone());
+        row.onset_fraction.clear();
+        row.onset_p_l0.clear();
+        row.onset_z.clear();
+        t.push(row);
+        let b = plain_batch(&t);
+        let back = Replicas::from_batch(&b, Path::new("r")).unwrap();
+        assert_eq!(back, t);
+        // a file without the onset columns
+        let keep: Vec<usize> = (0..b.num_columns())
+            .filter(|&i| !b.schema().field(i).name().starts_with("onset_"))
+            .collect();
+        let old = b.project(&keep).unwrap();
+        let back = Replicas::from_batch(&old, Path::new("r")).unwrap();
+        assert_eq!(back.onset_z, vec![Vec::<Option<f64>>::new(); 2]);
+        assert_eq!(back.bulk_modulus, t.bulk_modulus);
+        // other missing columns stay errors
+        let keep: Vec<usize> = (0..b.num_columns())
+            .filter(|&i| b.schema().field(i).name() != "total_steps")
+            .collect();
+        let e = Replicas::from_batch(&b.project(&keep).unwrap(), Path::new("r")).unwrap_err();
+        assert!(e.to_string().contains("no column 'total_steps'"), "{e}");
+    }
 
     /// Column names are unique within every table as written (identity, parameters, own).
     #[test]

@@ -940,7 +940,8 @@ fn parse_schedule(v: &toml::Value) -> Result<Vec<Real>, String> {
 /// Most entries of a [`Kind::Fractions`] list.
 pub const MAX_FRACTIONS: usize = 16;
 
-fn check_fractions(s: &[Real]) -> Result<(), String> {
+/// Checks a list of fractions as [`Kind::Fractions`] does (1 to 16, increasing, in (0, 1)).
+pub fn check_fractions(s: &[Real]) -> Result<(), String> {
     if s.is_empty() || s.len() > MAX_FRACTIONS {
         return Err(format!(
             "needs 1 to {MAX_FRACTIONS} fractions, got {}",
