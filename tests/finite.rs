@@ -389,7 +389,18 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
     o.onset = Some(vec![0.2, 0.1]);
     let e = aggregate(&dir, &o).unwrap_err().to_string();
     assert!(e.contains("onset") && e.contains("increasing"), "{e}");
+    // a dataset whose _schema.json predates a table gets the aggregate tables described
+    let sp = dir.join("_schema.json");
+    let mut doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sp).unwrap()).unwrap();
+    let entry = doc["tables"]["agg/onset"].clone();
+    assert!(entry["columns"].as_array().unwrap().len() > 5);
+    doc["tables"].as_object_mut().unwrap().remove("agg/onset");
+    std::fs::write(&sp, serde_json::to_string(&doc).unwrap()).unwrap();
     aggregate(&dir, &opts(false)).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sp).unwrap()).unwrap();
+    assert_eq!(doc["tables"]["agg/onset"], entry);
     // the onset figure: against the budget, with the quasi-static limit
     let files = softgrain::plot::charts::plot_dataset(
         &dir,

@@ -53,7 +53,9 @@ def read_everywhere(name, path, glob, dictionary):
     t = ds.to_table()
     check(t.num_rows == n, f"{name}: pyarrow.dataset {t.num_rows} rows, pandas {n}")
     if n and "friction" in t.column_names:
-        g = t.group_by("friction").aggregate([([], "count_all")])
+        # each row group carries the dictionary of the values it holds: pyarrow's group_by
+        # needs them unified (pandas, Polars and DuckDB unify on their own)
+        g = t.unify_dictionaries().group_by("friction").aggregate([([], "count_all")])
         check(sum(g.column("count_all").to_pylist()) == n, f"{name}: pyarrow group_by counts")
     con = duckdb.connect()
     dn = con.execute(f"select count(*) from read_parquet('{glob}')").fetchone()[0]

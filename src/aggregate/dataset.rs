@@ -577,6 +577,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
     write(AggTable::BulkModulus, concat(|t| &t.bulk))?;
     write(AggTable::Onset, concat(|t| &t.onset))?;
     staged.commit()?;
+    crate::io::dataset::refresh_agg_schema(dir)?;
     Ok(report)
 }
 

@@ -103,6 +103,50 @@ fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
         .collect()
 }
 
+/// After `aggregate`: `_schema.json` describes the aggregate tables as this build writes them
+/// (a dataset run by an earlier build may lack a table or a column); the data tables and the
+/// provenance stay as the run wrote them. A missing or unreadable `_schema.json` is left alone.
+pub fn refresh_agg_schema(out: &Path) -> Result<(), IoError> {
+    let p = out.join("_schema.json");
+    let Some(mut doc) = std::fs::read_to_string(&p)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return Ok(());
+    };
+    let Some(tables) = doc.get_mut("tables").and_then(|t| t.as_object_mut()) else {
+        return Ok(());
+    };
+    let fresh = agg_schema_entries();
+    if fresh.iter().all(|(k, v)| tables.get(k) == Some(v)) {
+        return Ok(());
+    }
+    for (k, v) in fresh {
+        tables.insert(k, v);
+    }
+    store::write_file(
+        &p,
+        serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
+        false,
+    )
+}
+
+/// The `_schema.json` entries of the aggregate tables.
+fn agg_schema_entries() -> Vec<(String, serde_json::Value)> {
+    let point = super::schema::point_column_defs();
+    super::agg_schema::AggTable::ALL
+        .into_iter()
+        .map(|t| {
+            let mut v = point.clone();
+            v.extend(t.columns());
+            (
+                format!("agg/{}", t.name()),
+                json!({ "row": t.row(), "columns": columns_json(&v) }),
+            )
+        })
+        .collect()
+}
+
 /// The data dictionary of a dataset (`_schema.json`): every table with every column's type,
 /// unit and meaning, and the dataset's provenance.
 pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
@@ -113,18 +157,7 @@ pub fn schema_json(plan: &Plan, git: &str) -> serde_json::Value {
             json!({ "row": t.row(), "columns": columns_json(&replica_table_columns(t.columns())) }),
         );
     }
-    let point = super::schema::point_column_defs();
-    let agg = |own: Vec<Vec<ColumnDef>>| {
-        let mut v = point.clone();
-        v.extend(own.into_iter().flatten());
-        columns_json(&v)
-    };
-    for t in super::agg_schema::AggTable::ALL {
-        tables.insert(
-            format!("agg/{}", t.name()),
-            json!({ "row": t.row(), "columns": agg(vec![t.columns()]) }),
-        );
-    }
+    tables.extend(agg_schema_entries());
     json!({
         "sweep": plan.name,
         "plan_hash": plan.hash,

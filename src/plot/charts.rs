@@ -305,7 +305,9 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
                 let mut rows: Vec<usize> = finite
                     .iter()
                     .copied()
-                    .filter(|&i| fr[i] == f && family(i) == *fam && mean[i].is_finite())
+                    .filter(|&i| {
+                        fr[i].to_bits() == f.to_bits() && family(i) == *fam && mean[i].is_finite()
+                    })
                     .collect();
                 rows.sort_by(|&a, &b| budget[a].total_cmp(&budget[b]));
                 series.push(Series {
@@ -318,7 +320,7 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
                 // the quasi-static limit of the same parameters
                 let limit = (0..pt.len()).find(|&i| {
                     mode[i] == "quasistatic"
-                        && fr[i] == f
+                        && fr[i].to_bits() == f.to_bits()
                         && family(i) == *fam
                         && mean[i].is_finite()
                 });
