@@ -5,6 +5,8 @@
 //! ran out of `relax.max_steps` unless told otherwise, and reports residuals and onsets that
 //! agree with the steps and replicas tables.
 
+mod common;
+
 use softgrain::aggregate::columns::{f64s, strings};
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};
@@ -16,10 +18,9 @@ use softgrain::io::store::Verify;
 use softgrain::params::Mode;
 use softgrain::protocol::{ProtocolParams, Stage, StepRecord, run_replica};
 use softgrain::relax::{Method, RelaxParams, StopReason};
-use softgrain::runner::{Progress, RunOptions, run_plan};
 use softgrain::sweep::Plan;
 use softgrain::{Friction, SceneParams};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 fn scene(friction: Friction) -> SceneParams {
     SceneParams {
@@ -152,6 +153,14 @@ fn the_budget_goes_with_mode_finite_only() {
     .unwrap();
     let b: Vec<Option<u64>> = plan.replicas.iter().map(|j| j.protocol.budget).collect();
     assert_eq!(b, vec![None, Some(300)]);
+    // "none" is the absent value of every optional key
+    let plan = Plan::from_str(
+        &sweep("mode = [\"quasistatic\", \"quasistatic\"]\ncompress = [\"none\", 0.01]"),
+        Path::new("b.toml"),
+    )
+    .unwrap();
+    let c: Vec<Option<f64>> = plan.replicas.iter().map(|j| j.protocol.compress).collect();
+    assert_eq!(c, vec![None, Some(0.01)]);
     // a budget without mode finite is named with its position in the file
     let e = Plan::from_str(
         &sweep("mode = [\"quasistatic\", \"ramped\"]\nbudget = [300, \"none\"]"),
@@ -218,12 +227,6 @@ friction = ["high", "zero"]
 onset = [0.05, 0.5]
 "#;
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-finite-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
 fn opts(include_unconverged: bool) -> AggregateOptions {
     AggregateOptions {
         fit: FitSpec {
@@ -240,11 +243,8 @@ fn opts(include_unconverged: bool) -> AggregateOptions {
 
 #[test]
 fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_onsets() {
-    let dir = tmp("agg");
+    let dir = common::run_sweep(SWEEP, "finite", "agg");
     let plan = Plan::from_str(SWEEP, Path::new("finite.toml")).unwrap();
-    let mut o = RunOptions::new(&dir);
-    o.progress = Progress::Quiet;
-    run_plan(&plan, &o).unwrap();
     // what the steps and replicas tables say, per replica
     let ds = Dataset::open(&dir, Verify::Quick).unwrap();
     let mut max_steps_records = 0u64;

@@ -10,8 +10,6 @@ use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::plot::charts::{PlotOptions, plot_dataset};
 use softgrain::plot::figure::Output;
 use softgrain::plot::render::{Scales, Shade, draw_frame, load_frames, movie, pick, render};
-use softgrain::runner::{Progress, RunOptions, run_plan};
-use softgrain::sweep::Plan;
 use std::path::{Path, PathBuf};
 
 const SWEEP: &str = r#"
@@ -33,19 +31,8 @@ snapshots_every = 1
 snapshot_seeds = 1
 "#;
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-plots-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
 fn dataset(text: &str, tag: &str) -> PathBuf {
-    let out = tmp(tag);
-    let plan = Plan::from_str(text, Path::new("pics.toml")).unwrap();
-    let mut o = RunOptions::new(&out);
-    o.progress = Progress::Quiet;
-    run_plan(&plan, &o).unwrap();
-    out
+    common::run_sweep(text, "plots", tag)
 }
 
 /// The texts of an SVG.

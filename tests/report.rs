@@ -9,8 +9,6 @@ mod common;
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::report::report;
-use softgrain::runner::{Progress, RunOptions, run_plan};
-use softgrain::sweep::Plan;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -36,13 +34,7 @@ snapshot_seeds = 1
 "#;
 
 fn dataset(tag: &str) -> PathBuf {
-    let out = std::env::temp_dir().join(format!("softgrain-report-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let plan = Plan::from_str(SWEEP, Path::new("morning.toml")).unwrap();
-    let mut o = RunOptions::new(&out);
-    o.progress = Progress::Quiet;
-    run_plan(&plan, &o).unwrap();
-    out
+    common::run_sweep(SWEEP, "report", tag)
 }
 
 /// The parse errors of the WHATWG HTML parser.

@@ -48,3 +48,23 @@ pub fn png_stats(p: &std::path::Path) -> (u32, u32, usize) {
         buf[..info.buffer_size()].chunks(bpp).collect();
     (info.width, info.height, distinct.len())
 }
+
+/// A fresh directory under the system's temporary directory, named by the test file, a tag and
+/// the process (removed first if a crashed run left it).
+pub fn tmp_dir(file: &str, tag: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("softgrain-{file}-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Plans the sweep `text` and runs it quietly into [`tmp_dir`]`(file, tag)`; returns the
+/// dataset directory.
+pub fn run_sweep(text: &str, file: &str, tag: &str) -> std::path::PathBuf {
+    use softgrain::runner::{Progress, RunOptions, run_plan};
+    let out = tmp_dir(file, tag);
+    let plan = softgrain::sweep::Plan::from_str(text, std::path::Path::new("sweep.toml")).unwrap();
+    let mut o = RunOptions::new(&out);
+    o.progress = Progress::Quiet;
+    run_plan(&plan, &o).unwrap();
+    out
+}
