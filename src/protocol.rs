@@ -221,12 +221,21 @@ impl Runner<'_> {
 
     /// Before the compression or shear protocol: a ramped or finite inflation ends out of
     /// balance, and the moduli are the linear response of a relaxed packing, so relax fully at
-    /// the last pressure first (a quasi-static inflation is relaxed already).
-    fn settle(&mut self, mode: Mode, p_l0: Real) -> Option<StopReason> {
+    /// the last pressure first (a quasi-static inflation is relaxed already). Returns a fatal
+    /// stop; a relaxation that runs out of `relax.max_steps` counts as unconverged.
+    fn settle(
+        &mut self,
+        mode: Mode,
+        p_l0: Real,
+        summary: &mut ReplicaSummary,
+    ) -> Option<StopReason> {
         if mode == Mode::Quasistatic {
             return None;
         }
         let (stop, _) = self.relax_here(p_l0);
+        if stop == StopReason::MaxSteps {
+            summary.n_unconverged += 1;
+        }
         stop.is_fatal().then_some(stop)
     }
 
@@ -441,7 +450,7 @@ pub fn run_replica(
     if let Some(dl) = protocol.compress {
         let p_l0 = *protocol.schedule.last().expect("validated non-empty");
         r.set_pressure(p_l0);
-        if let Some(stop) = r.settle(protocol.mode, p_l0) {
+        if let Some(stop) = r.settle(protocol.mode, p_l0, &mut summary) {
             summary.stop = stop;
             summary.failed_at_p_l0 = Some(p_l0);
             return Ok(finish(&r, summary));
@@ -486,7 +495,7 @@ pub fn run_replica(
         let p_l0 = *protocol.schedule.last().expect("validated non-empty");
         r.set_pressure(p_l0);
         if protocol.compress.is_none()
-            && let Some(stop) = r.settle(protocol.mode, p_l0)
+            && let Some(stop) = r.settle(protocol.mode, p_l0, &mut summary)
         {
             summary.stop = stop;
             summary.failed_at_p_l0 = Some(p_l0);
