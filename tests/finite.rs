@@ -13,7 +13,7 @@ use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::io::DataTable;
 use softgrain::io::dataset::Dataset;
 use softgrain::io::read::read_table;
-use softgrain::io::schema::{Replicas, Steps, Table};
+use softgrain::io::schema::{Contacts, Replicas, Steps, Table};
 use softgrain::io::store::Verify;
 use softgrain::params::Mode;
 use softgrain::protocol::{ProtocolParams, Stage, StepRecord, run_replica};
@@ -251,6 +251,8 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
     // (point, P*l0 bits) -> residuals of its usable records, with and without max_steps ones
     let mut res: std::collections::BTreeMap<(usize, u64), (Vec<f64>, Vec<f64>)> =
         Default::default();
+    // (point, P*l0 bits) -> weak-force fractions of the usable records
+    let mut weak: std::collections::BTreeMap<(usize, u64), Vec<f64>> = Default::default();
     // (point, fraction bits) -> onset Z of each replica
     let mut onset_z: std::collections::BTreeMap<(usize, u64), Vec<f64>> = Default::default();
     for job in &plan.replicas {
@@ -279,6 +281,26 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
                     e.1.push(st.residual[i]);
                 }
                 other => panic!("stop {other}"),
+            }
+        }
+        // the weak-force fraction of each usable record: contacts below the record's mean force
+        // (zero-force contacts, below the tolerance, left out)
+        let ct: Contacts = ds.read(job, DataTable::Contacts).unwrap().unwrap();
+        for i in 0..st.len() {
+            if st.stage[i] != "inflate" || st.stop[i] == "max_steps" {
+                continue;
+            }
+            let zero = job.relax.tol * st.p_l0[i].max(1e-3 * job.scene.eps_l0);
+            let f: Vec<f64> = (0..ct.len())
+                .filter(|&k| ct.step[k] == st.step[i] && ct.f[k] > zero)
+                .map(|k| ct.f[k])
+                .collect();
+            if !f.is_empty() {
+                let mean = f.iter().sum::<f64>() / f.len() as f64;
+                let w = f.iter().filter(|x| **x < mean).count() as f64 / f.len() as f64;
+                weak.entry((job.point, st.p_l0[i].to_bits()))
+                    .or_default()
+                    .push(w);
             }
         }
         let r: Replicas = ds.read(job, DataTable::Replicas).unwrap().unwrap();
@@ -322,8 +344,19 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
             f64s(&c, "residual_mean", &p).unwrap(),
             f64s(&c, "residual_max", &p).unwrap(),
         );
+        let wm = f64s(&c, "weak_fraction_mean", &p).unwrap();
         let mut rows = 0;
         for i in 0..c.num_rows() {
+            if !include {
+                match weak.get(&(pt[i] as usize, pl0[i].to_bits())) {
+                    Some(w) => {
+                        let m = w.iter().sum::<f64>() / w.len() as f64;
+                        assert!((wm[i] - m).abs() < 1e-12, "weak fraction {} vs {m}", wm[i]);
+                        assert!((0.0..1.0).contains(&m), "{m}");
+                    }
+                    None => assert!(wm[i].is_nan(), "no contacts, weak fraction {}", wm[i]),
+                }
+            }
             let (used, all) = &res[&(pt[i] as usize, pl0[i].to_bits())];
             let v = if include { all } else { used };
             rows += 1;

@@ -122,6 +122,9 @@ struct CurveSample {
     p_wall: f64,
     /// Largest point force of the record.
     residual: f64,
+    /// Fraction of its (non-zero) contacts carrying less than their mean force, where the
+    /// contacts were recorded.
+    weak: Option<f64>,
     /// Open-channel analysis, where the sweep recorded it.
     pore: Option<PoreSample>,
 }
@@ -587,6 +590,8 @@ struct Usable {
     p_l0: f64,
     z: f64,
     residual: f64,
+    /// Its sample in the contribution's curves.
+    curve: usize,
 }
 
 fn table<T: Table>(
@@ -638,6 +643,7 @@ fn contribution(
                 p_l0,
                 z: st.z[i],
                 residual: st.residual[i],
+                curve: out.curves.len(),
             },
         );
         out.curves.push((
@@ -650,6 +656,7 @@ fn contribution(
                 area_mean: st.area_mean[i],
                 p_wall: st.p_wall[i],
                 residual: st.residual[i],
+                weak: None,
                 pore: st.pore_open_fraction[i].map(|open| {
                     let spans = |c: &Option<crate::io::schema::Cat>| {
                         c.as_ref().is_some_and(|s| s.0.as_str() != "none")
@@ -726,6 +733,8 @@ fn contribution(
             out.zero_contacts += ((i1 - i0) - live.len()) as u64;
             if !live.is_empty() {
                 let mean = live.iter().map(|&k| c.f[k]).sum::<f64>() / live.len() as f64;
+                let weak = live.iter().filter(|&&k| c.f[k] < mean).count();
+                out.curves[u.curve].1.weak = Some(weak as f64 / live.len() as f64);
                 let p_bin = bin_of(&edges, u.p_l0);
                 let z_bin = (u.z / opts.z_bin_width).floor().max(0.0) as u16;
                 out.residuals.push(RecordResidual {
@@ -795,7 +804,11 @@ fn curves_table(
             let oc: Vec<f64> = pores.iter().filter_map(|x| x.open_contacts).collect();
             let open_contacts = (!oc.is_empty()).then(|| mean_se(&oc));
             let residual_max = v.iter().map(|c| c.residual).fold(0.0, f64::max);
+            let weak: Vec<f64> = v.iter().filter_map(|c| c.weak).collect();
+            let weak = (!weak.is_empty()).then(|| mean_se(&weak));
             t.push(CurvesRow {
+                weak_fraction_mean: weak.map(|m| m.0),
+                weak_fraction_se: weak.and_then(|m| m.1),
                 n_unconverged: acc.unconverged.get(&p.to_bits()).copied().unwrap_or(0) as i32,
                 residual_mean: ms(|c| c.residual).0,
                 residual_max,

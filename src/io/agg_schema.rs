@@ -124,6 +124,10 @@ crate::table! {
         f_contact_mean_mean: f64 = "F",
         /// Its standard error.
         f_contact_mean_se: Option<f64> = "F",
+        /// Mean over replicas of the weak-force fraction: the share of a packing's contacts carrying less than its mean contact force (null without the contacts table).
+        weak_fraction_mean: Option<f64> = "1",
+        /// Its standard error.
+        weak_fraction_se: Option<f64> = "1",
         /// Mean membrane area.
         area_mean_mean: f64 = "r0^2",
         /// Its standard error.
