@@ -327,7 +327,6 @@ struct Contribution {
     shear: Option<f64>,
     /// Its shear modulus flag is `ok`.
     shear_trusted: bool,
-    unconverged: u64,
     /// P*l0 (bits) of each inflation record that ran out of `relax.max_steps`.
     unconverged_at: Vec<u64>,
     residuals: Vec<RecordResidual>,
@@ -493,7 +492,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         }
         let c = contribution(dir, job, batches, opts, onset)?;
         used.insert(job.index);
-        totals.0 += c.unconverged;
+        totals.0 += c.unconverged_at.len() as u64;
         totals.1 += c.contacts;
         totals.2 += c.zero_contacts;
         let mine = pending.entry(job.point).or_default();
@@ -628,7 +627,6 @@ fn contribution(
         }
         let stop = st.stop[i].as_str();
         if stop == crate::relax::StopReason::MaxSteps.name() {
-            out.unconverged += 1;
             out.unconverged_at.push(st.p_l0[i].to_bits());
             if !opts.include_unconverged {
                 continue;
