@@ -266,6 +266,17 @@ pub fn wall_force_onset(curve: &[(Real, Real, Real)], fraction: Real) -> Option<
     })
 }
 
+/// [`wall_force_onset`] at each of `fractions`, in order, each with its fraction.
+pub fn wall_force_onsets(
+    curve: &[(Real, Real, Real)],
+    fractions: &[Real],
+) -> Vec<(Real, Option<Onset>)> {
+    fractions
+        .iter()
+        .map(|&f| (f, wall_force_onset(curve, f)))
+        .collect()
+}
+
 #[cfg(test)]
 mod onset_tests {
     use super::*;

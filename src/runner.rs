@@ -221,11 +221,7 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
         .filter(|r| r.stage == crate::protocol::Stage::Inflate)
         .map(|r| (r.p_l0, r.obs.f_wall, r.obs.z))
         .collect();
-    let onsets = record
-        .onset
-        .iter()
-        .map(|&f| (f, crate::observables::wall_force_onset(&curve, f)))
-        .collect();
+    let onsets = crate::observables::wall_force_onsets(&curve, &record.onset);
     ReplicaOutput {
         job: job.clone(),
         sweep: sweep.to_string(),

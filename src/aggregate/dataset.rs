@@ -163,8 +163,8 @@ struct PointAcc {
     residuals: Vec<RecordResidual>,
     /// P*l0 (bits) -> inflation records there that ran out of `relax.max_steps`.
     unconverged: BTreeMap<u64, u32>,
-    /// Onset fraction (bits) -> each replica's onset (P*l0, Z), or none.
-    onsets: BTreeMap<u64, Vec<Option<(f64, f64)>>>,
+    /// Onset fraction (bits) -> each replica's onset, or none.
+    onsets: BTreeMap<u64, Vec<Option<crate::observables::Onset>>>,
 }
 
 /// How far from balance one record that gave force samples was, and which bins it fed.
@@ -331,7 +331,7 @@ struct Contribution {
     unconverged_at: Vec<u64>,
     residuals: Vec<RecordResidual>,
     /// (fraction, onset) of the replica.
-    onsets: Vec<(f64, Option<(f64, f64)>)>,
+    onsets: Vec<(f64, Option<crate::observables::Onset>)>,
     contacts: u64,
     zero_contacts: u64,
 }
@@ -701,10 +701,7 @@ fn contribution(
         .filter(|&i| st.stage[i] == "inflate")
         .map(|i| (st.p_l0[i], st.f_wall[i], st.z[i]))
         .collect();
-    for &f in onset {
-        let at = crate::observables::wall_force_onset(&curve, f).map(|o| (o.p_l0, o.z));
-        out.onsets.push((f, at));
-    }
+    out.onsets = crate::observables::wall_force_onsets(&curve, onset);
     // F_a per (step, membrane), areas per pressure
     let mut fa: BTreeMap<(i32, i32), f64> = BTreeMap::new();
     if let Some(m) = table::<Membranes>(dir, batches, DataTable::Membranes)? {
@@ -1096,9 +1093,9 @@ fn onset_table(
     let (mut t, mut js) = (Onset::default(), Vec::new());
     for (pt, acc) in points {
         for (f, v) in &acc.onsets {
-            let found: Vec<(f64, f64)> = v.iter().flatten().copied().collect();
-            let p: Vec<f64> = found.iter().map(|x| x.0).collect();
-            let z: Vec<f64> = found.iter().map(|x| x.1).collect();
+            let found: Vec<crate::observables::Onset> = v.iter().flatten().copied().collect();
+            let p: Vec<f64> = found.iter().map(|x| x.p_l0).collect();
+            let z: Vec<f64> = found.iter().map(|x| x.z).collect();
             let (pm, pse) = mean_se(&p);
             let (zm, zse) = mean_se(&z);
             let sd = |se: Option<f64>| se.map(|s| s * (found.len() as f64).sqrt());
