@@ -142,12 +142,13 @@ figcaption{font-size:.9em;color:#444}.missing{color:#a33}code{font-size:.95em}\
 pub fn report(dir: &Path) -> Result<PathBuf, ReportError> {
     let html = render(dir)?;
     let path = dir.join("report.html");
-    crate::io::store::write_file(&path, html.as_bytes(), false)?;
+    crate::io::store::write_output(&path, html.as_bytes())?;
     Ok(path)
 }
 
 /// The report of `dir` as HTML text (deterministic).
 pub fn render(dir: &Path) -> Result<String, ReportError> {
+    crate::io::dataset::require_agg(dir)?;
     let plan = load_plan(dir)?;
     let st = status(dir, Verify::Quick)?;
     let d = dir.display().to_string();

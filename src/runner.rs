@@ -247,6 +247,7 @@ pub fn write_replica(out: &Path, o: &ReplicaOutput, record: &RecordParams) -> Re
         o.status(),
         o.stop_name(),
         &tables,
+        false,
     )
 }
 
@@ -282,6 +283,9 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         return Err(RunError::Shard { i, n });
     }
     let out = &opts.out;
+    for d in store::layout_dirs(out) {
+        store::check_dir(&d)?;
+    }
     for d in ["_staging", "_commits", "_locks"]
         .iter()
         .map(|d| out.join(d))
@@ -303,12 +307,13 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     write_plan(out, plan, &git)?;
     let selected: Vec<&ReplicaJob> = plan.shard(si, sn).collect();
     let mine: BTreeSet<&str> = selected.iter().map(|j| j.id.as_str()).collect();
-    let recovered = store::recover(out, &mine)?;
+    // this writer's own lock is one of the live writers
+    let others_live = store::live_writers(out).len() > 1;
+    let recovered = store::recover(out, &mine, !others_live)?;
     let mut state = store::scan(out, plan, Verify::Full)?;
     // Damaged replicas of this selection run again: a damaged staged copy is dropped; the
     // intact replicas of a damaged commit are re-staged and the commit removed (when no other
     // writer could be reading its replicas).
-    let others_live = store::live_writers(out).len() > 1;
     let mut damaged = 0;
     let mut kept_damaged: BTreeSet<String> = BTreeSet::new();
     for stem in state.damaged_commits.clone() {
@@ -468,7 +473,6 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                 std::thread::sleep(Duration::from_millis(200));
                 if last.elapsed() >= store::HEARTBEAT {
                     last = Instant::now();
-                    lock.heartbeat();
                     if let Ok(st) = store::scan(out, plan, Verify::Quick) {
                         let _ = write_manifest(out, plan, &st, &git);
                     }
@@ -619,15 +623,19 @@ fn compact_selection(
     if staged.is_empty() {
         return Ok(0);
     }
-    let prov = serde_json::json!({
+    Ok(store::compact(out, plan, &staged, &provenance(plan, git))?.len())
+}
+
+/// What every compacted file says of where it comes from.
+fn provenance(plan: &Plan, git: &str) -> serde_json::Value {
+    serde_json::json!({
         "engine": "softgrain",
         "engine_version": env!("CARGO_PKG_VERSION"),
         "physics_version": crate::PHYSICS_VERSION,
         "git_commit": git,
         "sweep": plan.name,
         "plan_hash": plan.hash,
-    });
-    Ok(store::compact(out, plan, &staged, &prov)?.len())
+    })
 }
 
 /// What `softgrain compact` did.
@@ -635,8 +643,10 @@ fn compact_selection(
 pub struct CompactReport {
     /// What it repaired after interrupted writers.
     pub recovered: Vec<String>,
-    /// Replicas taken out of their commits to be merged.
+    /// Replicas rewritten by a merge.
     pub merged: usize,
+    /// Files under `data/` that no commit lists, moved to `_quarantine/`.
+    pub quarantined: Vec<std::path::PathBuf>,
     /// Commits written.
     pub commits: usize,
     /// Seconds.
@@ -652,23 +662,28 @@ pub fn compact_dataset(out: &Path, merge: bool) -> Result<CompactReport, RunErro
     let plan = crate::io::dataset::load_plan(out)?;
     let _lock = Lock::acquire(out, &plan, (0, 1))?;
     let everyone: BTreeSet<&str> = plan.replicas.iter().map(|j| j.id.as_str()).collect();
+    // the lock on the whole plan overlaps every shard: no other writer runs
     let mut report = CompactReport {
-        recovered: store::recover(out, &everyone)?,
+        recovered: store::recover(out, &everyone, true)?,
         ..Default::default()
     };
     let state = store::scan(out, &plan, Verify::Full)?;
     for stem in &state.damaged_commits {
         store::salvage(out, &state.commits[stem])?;
     }
-    if merge {
-        for (stem, c) in &state.commits {
-            if !state.damaged_commits.contains(stem) {
-                report.merged += store::salvage(out, c)?.len();
-            }
-        }
-    }
+    report.quarantined = store::quarantine(out, &state.foreign)?;
     let all: Vec<&ReplicaJob> = plan.replicas.iter().collect();
     report.commits = compact_selection(out, &plan, &all, &git_commit())?;
+    // a replica in two commits is read once by the store's readers, twice by others: a merge
+    // keeps one copy
+    if merge || !state.duplicates.is_empty() {
+        let before = store::commits(out)?;
+        let n = store::merge(out, &plan, &provenance(&plan, &git_commit()))?;
+        if n > 0 {
+            report.merged = before.iter().map(|c| c.replicas.len()).sum();
+            report.commits += n;
+        }
+    }
     let st = store::scan(out, &plan, Verify::Quick)?;
     write_manifest(out, &plan, &st, &git_commit())?;
     report.wall_s = t0.elapsed().as_secs_f64();

@@ -45,6 +45,9 @@ pub struct AggregateOptions {
     pub hist_per_decade: usize,
     /// Leave damaged replicas out (counted) instead of refusing to aggregate.
     pub skip_damaged: bool,
+    /// Aggregate while a writer runs (the replicas committed when it starts); refused by
+    /// default.
+    pub allow_partial: bool,
     /// Use bulk and shear moduli flagged `rearranged` or `nonlinear` too (left out and counted by
     /// default).
     pub include_flagged_k: bool,
@@ -69,6 +72,7 @@ impl Default for AggregateOptions {
             hist_width: 0.1,
             hist_per_decade: 10,
             skip_damaged: false,
+            allow_partial: false,
             include_flagged_k: false,
             include_unconverged: false,
             onset: None,
@@ -421,6 +425,20 @@ const PROGRESS_PER_REPLICA: u64 = 1000;
 /// `agg/` as a whole ([`StagedDir`]): a failed or interrupted aggregate leaves the old `agg/`
 /// (or none). A plan none of whose replicas has data is an error.
 pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport, IoError> {
+    let writers = crate::io::store::live_writers(dir);
+    if !writers.is_empty() && !opts.allow_partial {
+        return Err(IoError::Format {
+            path: dir.to_path_buf(),
+            message: format!(
+                "a writer is running ({}): wait for it, or pass --allow-partial to aggregate the replicas committed so far",
+                writers
+                    .iter()
+                    .map(|w| format!("{} pid {} on {}", w.writer, w.pid, w.host))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        });
+    }
     let ds = Dataset::open(dir, Verify::Quick)?;
     let plan = &ds.plan;
     let spec: ValidFitSpec = opts.fit.clone().check().map_err(|e| IoError::Format {
@@ -564,10 +582,19 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         arrow_select::concat::concat_batches(&f(&e).schema(), parts)
             .expect("every grid point's table has the same schema")
     };
+    let mut sums = crate::io::dataset::AggSums {
+        files: BTreeMap::new(),
+    };
     let mut write = |t: AggTable, b: arrow_array::RecordBatch| -> Result<(), IoError> {
         let p = t.path(dir);
-        let tmp = staged.path().join(p.file_name().expect("a file name"));
-        write_atomic(&tmp, &encode(&b, &prov, &p)?)?;
+        let name = p.file_name().expect("a file name");
+        let tmp = staged.path().join(name);
+        let bytes = encode(&b, &prov, &p)?;
+        write_atomic(&tmp, &bytes)?;
+        sums.files.insert(
+            name.to_string_lossy().to_string(),
+            (bytes.len() as u64, crate::io::store::hash::sha256(&bytes)),
+        );
         report.files.push(p);
         Ok(())
     };
@@ -578,6 +605,10 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
     write(AggTable::AreaHist, concat(|t| &t.area_hist))?;
     write(AggTable::BulkModulus, concat(|t| &t.bulk))?;
     write(AggTable::Onset, concat(|t| &t.onset))?;
+    write_atomic(
+        &staged.path().join(crate::io::dataset::AGG_CHECKSUMS),
+        &crate::io::store::seal::seal_json(&sums),
+    )?;
     staged.commit()?;
     crate::io::dataset::refresh_agg_schema(dir)?;
     Ok(report)

@@ -300,6 +300,9 @@ pub struct AggregateArgs {
     /// Leave damaged replicas out (and count them) instead of refusing.
     #[arg(long)]
     pub skip_damaged: bool,
+    /// Aggregate while a writer runs: the replicas committed so far (refused by default).
+    #[arg(long)]
+    pub allow_partial: bool,
     /// Average bulk and shear moduli flagged rearranged or nonlinear too (left out by default).
     #[arg(long)]
     pub include_flagged_k: bool,

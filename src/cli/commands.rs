@@ -248,7 +248,7 @@ pub fn run(a: RunArgs) -> Result<u8> {
 /// The exit code of a dataset's status: damaged, then failed, then pending (the most urgent
 /// first), else complete.
 fn status_code(s: &crate::io::dataset::StatusReport) -> u8 {
-    if !s.damaged.is_empty() {
+    if s.needs_repair() {
         exit::DAMAGED
     } else if s.failed > 0 {
         exit::FAILED
@@ -285,6 +285,10 @@ pub fn status(a: StatusArgs) -> Result<u8> {
             "orphans": s.orphans,
             "foreign_files": s.foreign.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
             "temporaries": s.temporaries,
+            "damaged_metadata": s.metadata.iter().map(|d| serde_json::json!({"file": d.file.display().to_string(), "reason": d.reason, "repairable": d.repairable})).collect::<Vec<_>>(),
+            "damaged_aggregates": s.agg.iter().map(|d| serde_json::json!({"file": d.file.display().to_string(), "reason": d.reason})).collect::<Vec<_>>(),
+            "duplicates": s.duplicates.iter().map(|(id, stem)| serde_json::json!({"id": id, "commit": stem})).collect::<Vec<_>>(),
+            "unfinished_commits": s.unfinished,
         });
         println!("{v}");
         return Ok(code);
@@ -332,8 +336,38 @@ pub fn status(a: StatusArgs) -> Result<u8> {
     }
     for f in &s.foreign {
         println!(
-            "  {} is not part of this dataset's records (readers of data/ will see it)",
+            "  foreign {}: no commit lists it, but readers of data/ count its rows; `softgrain compact` moves it to _quarantine/",
             escape_controls(&f.display().to_string())
+        );
+    }
+    for d in &s.metadata {
+        println!(
+            "  damaged {}: {}; {}",
+            escape_controls(&d.file.display().to_string()),
+            escape_controls(&d.reason),
+            if d.repairable {
+                "an intact copy holds it: `softgrain compact` (or `run`) repairs it"
+            } else {
+                "no intact copy: `softgrain run` redoes what it held"
+            }
+        );
+    }
+    for d in &s.agg {
+        println!(
+            "  damaged {}: {}; `softgrain aggregate` writes it again",
+            escape_controls(&d.file.display().to_string()),
+            escape_controls(&d.reason)
+        );
+    }
+    for (id, stem) in &s.duplicates {
+        println!(
+            "  duplicate {id} in commit {stem}: read once here, twice by readers of data/; `softgrain compact` keeps one"
+        );
+    }
+    if s.unfinished > 0 {
+        println!(
+            "  {} commits of a killed writer are not finished (readers of data/ do not see all of their replicas yet); `softgrain compact` finishes them",
+            s.unfinished
         );
     }
     if s.temporaries > 0 {
@@ -525,6 +559,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         p_bins: a.p_bins,
         z_bin_width: a.z_bin_width,
         skip_damaged: a.skip_damaged,
+        allow_partial: a.allow_partial,
         include_flagged_k: a.include_flagged_k,
         include_unconverged: a.include_unconverged,
         onset: a.onset.clone(),
@@ -796,6 +831,12 @@ pub fn compact(a: CompactArgs) -> Result<()> {
     let r = crate::runner::compact_dataset(&a.dir, a.merge)?;
     for n in &r.recovered {
         eprintln!("[softgrain] {n}");
+    }
+    for q in &r.quarantined {
+        eprintln!(
+            "[softgrain] moved {} (no commit lists it) out of data/",
+            q.display()
+        );
     }
     eprintln!(
         "[softgrain] {}: {} file sets written ({} replicas merged) in {:.1} s",

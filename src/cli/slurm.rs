@@ -169,7 +169,8 @@ impl SlurmJob {
         };
         let finish_cmds = if self.allow_partial {
             format!(
-                "{bin} status {q_out} --quick || echo \"softgrain: aggregating a partial dataset (status exit $?)\" >&2\n\
+                "{bin} compact {q_out}\n\
+                 {bin} status {q_out} --quick || echo \"softgrain: aggregating a partial dataset (status exit $?)\" >&2\n\
                  {bin} compact {q_out} --merge\n{}",
                 last(format!(
                     "{bin} aggregate {q_out} --skip-damaged --log-every 60"
@@ -177,7 +178,8 @@ impl SlurmJob {
             )
         } else {
             format!(
-                "code=0\n\
+                "{bin} compact {q_out}\n\
+                 code=0\n\
                  {bin} status {q_out} || code=$?\n\
                  if [ \"$code\" -ne 0 ]; then\n\
                  \x20 echo \"softgrain: the dataset is incomplete (status exit $code, listed above); nothing aggregated. Submit again to finish it: bash\" {submit} >&2\n\
@@ -191,8 +193,9 @@ impl SlurmJob {
         let finish = format!(
             "#!/usr/bin/env bash\n\
              # The final job of sweep '{name}': runs after every array task (afterany), checks\n\
-             # the dataset, merges its files and aggregates.{partial}\n\
-             set -uo pipefail\n\
+             # the dataset, merges its files and aggregates, stopping at the first step that fails.\n\
+             # `compact` first finishes what killed shards left and repairs damaged metadata.{partial}\n\
+             set -euo pipefail\n\
              {finish_cmds}",
             name = self.name,
             partial = if self.allow_partial {

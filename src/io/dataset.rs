@@ -24,31 +24,90 @@ pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
         .collect()
 }
 
-/// Reads the plan of `out` back (written by `run`).
-pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
-    let p = out.join("_plan.json");
-    let text = std::fs::read_to_string(&p).map_err(|source| IoError::Read {
+/// The plan's second copy (sealed like `_plan.json`): either repairs the other.
+pub const PLAN_COPY: &str = "_plan.copy.json";
+
+/// What is wrong with one copy of the plan.
+fn plan_copy(out: &Path, name: &str) -> Result<Plan, IoError> {
+    let p = out.join(name);
+    let bytes = std::fs::read(&p).map_err(|source| IoError::Read {
         path: p.clone(),
         source,
     })?;
+    let body = match store::seal::unseal(&bytes) {
+        Ok(b) => b,
+        // a plan written without a checksum is read as it is (it names its version)
+        Err(store::seal::SealError::Unsealed) => &bytes[..],
+        Err(e) => {
+            return Err(IoError::Format {
+                path: p,
+                message: format!("damaged plan: {e}"),
+            });
+        }
+    };
     // a dataset of another physics version is named as such, before its plan is decoded (its
     // parameters may not be this version's)
-    let version = serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
-        .map(|v| {
-            v.get("physics_version")
-                .and_then(|x| x.as_u64())
-                .unwrap_or(0)
+    let doc = serde_json::from_slice::<serde_json::Value>(body).map_err(|e| IoError::Format {
+        path: p.clone(),
+        message: format!("damaged plan: it does not decode ({e})"),
+    })?;
+    if doc.get("replicas").is_none() || doc.get("hash").is_none() {
+        return Err(IoError::Format {
+            path: p,
+            message: "damaged plan: it has no replicas or hash".into(),
         });
-    if let Some(v) = version
-        && v != crate::PHYSICS_VERSION as u64
-    {
+    }
+    let v = doc
+        .get("physics_version")
+        .and_then(|x| x.as_u64())
+        .unwrap_or(0);
+    if v != crate::PHYSICS_VERSION as u64 {
         return Err(IoError::OtherVersion { path: p, found: v });
     }
-    serde_json::from_str(&text).map_err(|e| IoError::Format {
+    serde_json::from_value(doc).map_err(|e| IoError::Format {
         path: p,
-        message: e.to_string(),
+        message: format!("damaged plan: {e}"),
     })
+}
+
+/// Reads the plan of `out` back (written by `run`): `_plan.json`, or its copy when it is
+/// damaged or missing.
+pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
+    load_plan_noting(out).map(|(p, _)| p)
+}
+
+/// The plan and, when one of its two copies is damaged or missing, what is wrong with it.
+pub fn load_plan_noting(out: &Path) -> Result<(Plan, Option<store::MetaDamage>), IoError> {
+    match plan_copy(out, "_plan.json") {
+        Ok(p) => {
+            let copy = plan_copy(out, PLAN_COPY);
+            let note = match copy {
+                Ok(c) if c.hash == p.hash => None,
+                Ok(_) => Some("differs from _plan.json".to_string()),
+                Err(e) => Some(e.to_string()),
+            };
+            Ok((
+                p,
+                note.map(|reason| store::MetaDamage {
+                    file: out.join(PLAN_COPY),
+                    reason,
+                    repairable: true,
+                }),
+            ))
+        }
+        Err(e @ IoError::OtherVersion { .. }) => Err(e),
+        Err(e) => match plan_copy(out, PLAN_COPY) {
+            Ok(p) => Ok((
+                p,
+                Some(store::MetaDamage {
+                    file: out.join("_plan.json"),
+                    reason: e.to_string(),
+                    repairable: true,
+                }),
+            )),
+            Err(_) => Err(e),
+        },
+    }
 }
 
 /// Checks that `out` may hold `plan`: a directory belongs to one sweep (its name); the same
@@ -74,18 +133,34 @@ pub fn check_owner(out: &Path, plan: &Plan) -> Result<(), IoError> {
     }
 }
 
-/// Writes `_plan.json` (durably) and `_schema.json`.
+/// Writes `_plan.json` and its copy (durably, one after the other) and `_schema.json`.
 pub fn write_plan(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
-    let plan_json = serde_json::to_vec_pretty(plan).expect("plan serialises");
+    let plan_json = store::seal::seal_json(plan);
     write_atomic(&out.join("_plan.json"), &plan_json)?;
+    write_atomic(&out.join(PLAN_COPY), &plan_json)?;
     let schema = schema_json(plan, git);
     store::write_file(
         &out.join("_schema.json"),
-        serde_json::to_string_pretty(&schema)
-            .expect("json")
-            .as_bytes(),
+        &store::seal::seal_json(&schema),
         false,
     )
+}
+
+/// Whether a sealed derived file (`_manifest.json`, `_schema.json`) is intact (`None`) or what
+/// is wrong (a missing file is not damage: it is written again).
+pub fn check_sealed(p: &Path) -> Option<store::MetaDamage> {
+    let bytes = std::fs::read(p).ok()?;
+    let problem = match store::seal::unseal(&bytes) {
+        Ok(b) => serde_json::from_slice::<serde_json::Value>(b)
+            .err()
+            .map(|e| format!("it does not decode ({e})")),
+        Err(e) => Some(e.to_string()),
+    };
+    problem.map(|reason| store::MetaDamage {
+        file: p.to_path_buf(),
+        reason,
+        repairable: true,
+    })
 }
 
 fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
@@ -108,10 +183,9 @@ fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
 /// provenance stay as the run wrote them. A missing or unreadable `_schema.json` is left alone.
 pub fn refresh_agg_schema(out: &Path) -> Result<(), IoError> {
     let p = out.join("_schema.json");
-    let Some(mut doc) = std::fs::read_to_string(&p)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let Some(mut doc) = std::fs::read(&p).ok().and_then(|t| {
+        serde_json::from_slice::<serde_json::Value>(store::seal::unseal(&t).ok()?).ok()
+    }) else {
         return Ok(());
     };
     let Some(tables) = doc.get_mut("tables").and_then(|t| t.as_object_mut()) else {
@@ -124,11 +198,10 @@ pub fn refresh_agg_schema(out: &Path) -> Result<(), IoError> {
     for (k, v) in fresh {
         tables.insert(k, v);
     }
-    store::write_file(
-        &p,
-        serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
-        false,
-    )
+    if let Some(o) = doc.as_object_mut() {
+        o.remove("checksum");
+    }
+    store::write_file(&p, &store::seal::seal_json(&doc), false)
 }
 
 /// The `_schema.json` entries of the aggregate tables.
@@ -204,7 +277,7 @@ pub fn write_manifest(
     });
     store::write_file(
         &out.join("_manifest.json"),
-        serde_json::to_string_pretty(&doc).expect("json").as_bytes(),
+        &store::seal::seal_json(&doc),
         false,
     )
 }
@@ -240,12 +313,122 @@ pub struct StatusReport {
     pub temporaries: usize,
     /// Writers running now: `writer (pid on host)`.
     pub writers: Vec<String>,
+    /// Damaged, missing or foreign metadata (commit records, staged records, plan, manifest,
+    /// schema): `run` or `compact` repairs what an intact copy holds.
+    pub metadata: Vec<store::MetaDamage>,
+    /// Damaged or missing aggregate tables (`softgrain aggregate` writes them again).
+    pub agg: Vec<store::MetaDamage>,
+    /// Replicas held by two commits: the replica and the commit whose copy is not read
+    /// (`softgrain compact` keeps one).
+    pub duplicates: Vec<(String, String)>,
+    /// Commits or merges of killed writers not yet finished (readers of `data/` do not see all
+    /// of them yet; `softgrain compact` or `run` finishes them).
+    pub unfinished: usize,
+}
+
+impl StatusReport {
+    /// Whether anything needs a repair: damaged replicas, metadata or aggregate tables, foreign
+    /// or duplicated files, unfinished commits.
+    pub fn needs_repair(&self) -> bool {
+        !self.damaged.is_empty()
+            || !self.metadata.is_empty()
+            || !self.agg.is_empty()
+            || !self.foreign.is_empty()
+            || !self.duplicates.is_empty()
+            || self.unfinished > 0
+    }
+}
+
+/// The aggregate tables' checksums, `agg/_checksums.json` (sealed): every table's file, its
+/// size and SHA-256.
+pub const AGG_CHECKSUMS: &str = "_checksums.json";
+
+/// Checks `agg/` against its checksums: every table of this build present, every file's bytes
+/// as written. Empty when the dataset was not aggregated.
+pub fn check_agg(out: &Path) -> Vec<store::MetaDamage> {
+    let dir = out.join("agg");
+    let mut v = Vec::new();
+    let bad = |file: PathBuf, reason: String| store::MetaDamage {
+        file,
+        reason,
+        repairable: false,
+    };
+    if let Err(e) = store::check_dir(&dir) {
+        return vec![bad(dir, e.to_string())];
+    }
+    if !dir.exists() {
+        return v;
+    }
+    let sums = dir.join(AGG_CHECKSUMS);
+    let recorded: std::collections::BTreeMap<String, (u64, String)> = match std::fs::read(&sums)
+    {
+        Err(_) => {
+            return vec![bad(sums, "missing: the aggregate tables cannot be checked".into())];
+        }
+        Ok(b) => match store::seal::open_json(&b) {
+            Ok(AggSums { files }) => files,
+            Err(e) => return vec![bad(sums, e)],
+        },
+    };
+    for t in super::agg_schema::AggTable::ALL {
+        let p = t.path(out);
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let Some((bytes, sha)) = recorded.get(&name) else {
+            v.push(bad(p, "not recorded in agg/_checksums.json".into()));
+            continue;
+        };
+        match std::fs::read(&p) {
+            Err(_) => v.push(bad(p, "missing".into())),
+            Ok(b) if b.len() as u64 != *bytes => v.push(bad(
+                p,
+                format!("{} bytes, {bytes} recorded", b.len()),
+            )),
+            Ok(b) if store::hash::sha256(&b) != *sha => {
+                v.push(bad(p, "its checksum does not match its contents".into()))
+            }
+            Ok(_) => {}
+        }
+    }
+    v
+}
+
+/// What `agg/_checksums.json` holds.
+#[derive(serde::Serialize, serde::Deserialize)]
+pub struct AggSums {
+    /// File name -> (bytes, SHA-256).
+    pub files: std::collections::BTreeMap<String, (u64, String)>,
+}
+
+/// Refuses to read `agg/` when it is damaged: the error names every damaged table.
+pub fn require_agg(out: &Path) -> Result<(), IoError> {
+    let bad = check_agg(out);
+    if bad.is_empty() {
+        return Ok(());
+    }
+    Err(IoError::Format {
+        path: out.join("agg"),
+        message: format!(
+            "damaged aggregate tables ({}); `softgrain aggregate` writes them again",
+            bad.iter()
+                .map(|d| format!("{}: {}", d.file.display(), d.reason))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+    })
 }
 
 /// The status of the dataset in `out` (reads only; `verify` says how thoroughly).
 pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
-    let plan = load_plan(out)?;
+    let (plan, plan_damage) = load_plan_noting(out)?;
     let st = store::scan(out, &plan, verify)?;
+    let mut metadata = st.metadata.clone();
+    metadata.extend(plan_damage);
+    for f in ["_manifest.json", "_schema.json"] {
+        metadata.extend(check_sealed(&out.join(f)));
+    }
     let mut r = StatusReport {
         sweep: plan.name.clone(),
         planned: plan.replicas.len(),
@@ -264,6 +447,10 @@ pub fn status(out: &Path, verify: Verify) -> Result<StatusReport, IoError> {
             .into_iter()
             .map(|w| format!("{} (pid {} on {})", w.writer, w.pid, w.host))
             .collect(),
+        metadata,
+        agg: check_agg(out),
+        duplicates: st.duplicates.clone(),
+        unfinished: st.unfinished,
     };
     for j in &plan.replicas {
         match &st.replicas[&j.id] {
@@ -376,10 +563,11 @@ impl Dataset {
             }
         }
         'commits: for c in self.state.commits.values() {
+            // a replica's rows are read from the commit that holds it (a duplicate is not)
             let live = |r: &&super::store::CommitReplica| {
                 matches!(
                     self.state.replicas.get(&r.replica_id),
-                    Some(ReplicaState::Committed { .. })
+                    Some(ReplicaState::Committed { stem, .. }) if *stem == c.stem
                 )
             };
             if !c.replicas.iter().any(|r| live(&r)) {
@@ -389,7 +577,7 @@ impl Dataset {
                 BTreeMap::new();
             for t in tables {
                 if let Some(cf) = c.files.get(t.name()) {
-                    let p = self.dir.join("data").join(t.name()).join(&cf.file);
+                    let p = store::locate(&self.dir, c, t.name());
                     let read = super::read::read_table(&p)
                         .map_err(|e| format!("its file does not decode ({e})"))
                         .and_then(|b| store::check_schema(&p, cf).map(|()| b));
@@ -411,10 +599,7 @@ impl Dataset {
                 let Some(job) = jobs.get(r.replica_id.as_str()) else {
                     continue;
                 };
-                if !matches!(
-                    self.state.replicas.get(&r.replica_id),
-                    Some(ReplicaState::Committed { .. })
-                ) {
+                if !live(&r) {
                     continue;
                 }
                 let mut mine = BTreeMap::new();

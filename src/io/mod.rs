@@ -84,8 +84,21 @@ pub fn check_writable(dir: &Path) -> Result<(), IoError> {
         path: dir.to_path_buf(),
         source,
     })?;
-    let probe = dir.join(".write-probe");
-    let r = store::write_file(&probe, &[0u8; 4096], true);
+    // a probe under the tool's own temporary name, created exclusively (nobody else's file)
+    let probe = store::tmp_path(&dir.join("write-probe"));
+    let r = (|| {
+        use std::io::Write;
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&probe)?;
+        f.write_all(&[0u8; 4096])?;
+        f.sync_all()
+    })()
+    .map_err(|source| IoError::Write {
+        path: probe.clone(),
+        source,
+    });
     let _ = fs::remove_file(&probe);
     r.map_err(|e| match e {
         IoError::Write { source, .. } => IoError::Write {
@@ -119,21 +132,9 @@ impl StagedDir {
     /// removing those that processes of this machine which no longer run left behind.
     pub fn new(dest: &Path) -> Result<StagedDir, IoError> {
         let parent = dest.parent().unwrap_or(Path::new("."));
-        let name = dest.file_name().and_then(|n| n.to_str()).unwrap_or("dir");
-        let prefix = format!(".{name}.{}.", store::host());
-        if let Ok(rd) = fs::read_dir(parent) {
-            for e in rd.flatten() {
-                let f = e.file_name();
-                let Some(rest) = f.to_str().and_then(|f| f.strip_prefix(&prefix)) else {
-                    continue;
-                };
-                let pid = rest.split('.').next().and_then(|p| p.parse::<u32>().ok());
-                if rest.ends_with(".tmp") && pid.is_some_and(|p| store::pid_alive(p) == Some(false))
-                {
-                    let _ = fs::remove_dir_all(e.path());
-                }
-            }
-        }
+        store::check_dir(dest)?;
+        // the tool's own temporaries of dead writers only ([`store::clean_temps`])
+        store::clean_temps(parent);
         let tmp = store::tmp_path(dest);
         fs::create_dir(&tmp).map_err(|source| IoError::Write {
             path: tmp.clone(),

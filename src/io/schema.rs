@@ -499,6 +499,11 @@ impl DataTable {
         DataTable::Replicas,
     ];
 
+    /// The table of a directory name under `data/` (`None`: no such table).
+    pub fn from_name(name: &str) -> Option<DataTable> {
+        DataTable::ALL.into_iter().find(|t| t.name() == name)
+    }
+
     /// The directory name under `data/`.
     pub fn name(self) -> &'static str {
         match self {

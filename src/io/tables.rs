@@ -250,6 +250,7 @@ pub fn snapshots_table(o: &ReplicaOutput) -> Snapshots {
 
 /// Writes a batch to `path` as Parquet ([`encode`]), atomically.
 pub fn write_parquet(path: &Path, batch: &RecordBatch, provenance: &str) -> Result<(), IoError> {
+    super::store::check_output(path)?;
     let bytes = encode(batch, provenance, path)?;
     super::write_atomic(path, &bytes)
 }

@@ -88,6 +88,7 @@ fn theory_key(label: &str) -> String {
 
 /// Makes every plot into `<dir>/plots/` (or `opts.out_dir`); returns the files written.
 pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, PlotError> {
+    crate::io::dataset::require_agg(dir)?;
     let out = opts.out_dir.clone().unwrap_or_else(|| dir.join("plots"));
     std::fs::create_dir_all(&out).map_err(|source| crate::io::IoError::Write {
         path: out.clone(),

@@ -230,25 +230,37 @@ pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<Pat
             ((out.size.0 as f64 * k).round() as u32).max(1),
             ((out.size.1 as f64 * k).round() as u32).max(1),
         );
-        {
-            let root = BitMapBackend::new(&png, px).into_drawing_area();
+        // drawn to a fresh temporary beside it, then renamed: never through a link, and a full
+        // disk leaves the old picture
+        crate::io::store::check_output(&png).map_err(PlotError::Io)?;
+        let tmp = crate::io::store::tmp_path(&png);
+        let drawn = (|| {
+            let root = BitMapBackend::new(&tmp, px).into_drawing_area();
             drawing.draw_on(&root, k).map_err(derr(&png))?;
             root.present()
                 .map_err(|e| e.to_string())
-                .map_err(derr(&png))?;
+                .map_err(derr(&png))
+        })();
+        let renamed = drawn.and_then(|()| {
+            std::fs::rename(&tmp, &png).map_err(|source| {
+                PlotError::Io(crate::io::IoError::Write {
+                    path: png.clone(),
+                    source,
+                })
+            })
+        });
+        if renamed.is_err() {
+            let _ = std::fs::remove_file(&tmp);
         }
+        renamed?;
         files.push(png);
     }
     Ok(files)
 }
 
+/// Writes a picture through a fresh temporary beside it ([`crate::io::store::write_output`]).
 fn write(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    std::fs::write(path, bytes).map_err(|source| {
-        PlotError::Io(crate::io::IoError::Write {
-            path: path.to_path_buf(),
-            source,
-        })
-    })
+    crate::io::store::write_output(path, bytes).map_err(PlotError::Io)
 }
 
 /// A PDF of an SVG document, text set in the embedded DejaVu Sans (no system font).
