@@ -230,6 +230,43 @@ fn flipped_bytes_anywhere_in_the_file() {
     }
 }
 
+/// Rewrites a compacted file with the rows of `b`, keeping its schema and key-value metadata.
+fn rewrite_parquet(p: &Path, b: &RecordBatch) {
+    use parquet::file::metadata::KeyValue;
+    let schema = read::read_schema(p).unwrap();
+    let kv: Vec<KeyValue> = schema
+        .metadata()
+        .iter()
+        .filter(|(k, _)| k.as_str() != "ARROW:schema")
+        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+        .collect();
+    let props = parquet::file::properties::WriterProperties::builder()
+        .set_compression(parquet::basic::Compression::ZSTD(Default::default()))
+        .set_key_value_metadata(Some(kv))
+        .build();
+    let mut bytes = Vec::new();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, b.schema(), Some(props)).unwrap();
+    w.write(b).unwrap();
+    w.close().unwrap();
+    std::fs::write(p, bytes).unwrap();
+}
+
+#[test]
+fn a_file_rewritten_with_the_same_values_is_intact() {
+    let out = tmp("same-values");
+    run(&out);
+    let p = &files(&out, DataTable::Contacts)[0];
+    let before = std::fs::metadata(p).unwrap().len();
+    let b = read::read_table(p).unwrap();
+    rewrite_parquet(p, &b);
+    assert_ne!(std::fs::metadata(p).unwrap().len(), before, "another encoding");
+    let s = status(&out, Verify::Full).unwrap();
+    assert!(s.damaged.is_empty(), "{:?}", s.damaged);
+    let r = run(&out);
+    assert_eq!((r.done + r.failed, r.damaged), (0, 0), "nothing is run again");
+    let _ = std::fs::remove_dir_all(out);
+}
+
 #[test]
 fn one_edited_value_damages_exactly_its_replica() {
     // a file that decodes, with one number changed: only the replica that owns the row is
@@ -248,28 +285,9 @@ fn one_edited_value_damages_exactly_its_replica() {
             v[0] *= 1.0 + 1e-12;
             cols[k] = std::sync::Arc::new(arrow_array::Float64Array::from(v));
             let b = RecordBatch::try_new(b.schema(), cols).unwrap();
-            // the same provenance and schema: only the value differs
-            let schema = read::read_schema(p).unwrap();
-            let prov = schema.metadata().get("softgrain.provenance").unwrap();
-            let bytes = softgrain::io::tables::encode(&b, prov, p).unwrap();
-            std::fs::write(p, bytes).unwrap();
-            // keep the recorded size, so that only the content hash can tell
-            let c =
-                store::commits(p.parent().unwrap().parent().unwrap().parent().unwrap()).unwrap();
-            let stem = &c[0].stem;
-            let rec = p
-                .parent()
-                .unwrap()
-                .parent()
-                .unwrap()
-                .parent()
-                .unwrap()
-                .join("_commits")
-                .join(format!("{stem}.json"));
-            let mut j: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(&rec).unwrap()).unwrap();
-            j["files"]["contacts"]["bytes"] = std::fs::metadata(p).unwrap().len().into();
-            std::fs::write(&rec, serde_json::to_vec(&j).unwrap()).unwrap();
+            // the same schema and key-value metadata (provenance, commit): only the value
+            // differs (the file's size may change: its content hashes tell)
+            rewrite_parquet(p, &b);
         },
         Hit::One,
     );
@@ -328,23 +346,39 @@ fn damaged_staged_replicas_are_found_and_redone() {
         .map(|(id, _)| id)
         .collect();
     assert_eq!(staged.len(), 3);
-    // flip a byte of one staged file, truncate another replica's done.json
+    // flip a byte of one staged file's tables; truncate another replica's done.json (its
+    // copy in the data file repairs it); garble both records of a third (truly lost)
     let f = out.join("_staging").join(format!("{}.data", staged[0]));
     let mut b = std::fs::read(&f).unwrap();
-    let k = b.len() / 2;
+    let k = b.len() / 4;
     b[k] ^= 1;
     std::fs::write(&f, b).unwrap();
+    let done1 = out
+        .join("_staging")
+        .join(format!("{}.done.json", staged[1]));
+    std::fs::write(&done1, b"{").unwrap();
+    let f2 = out.join("_staging").join(format!("{}.data", staged[2]));
+    let mut b = std::fs::read(&f2).unwrap();
+    let n = b.len();
+    b[n - 20] ^= 1;
+    std::fs::write(&f2, b).unwrap();
     std::fs::write(
         out.join("_staging")
-            .join(format!("{}.done.json", staged[1])),
-        b"{",
+            .join(format!("{}.done.json", staged[2])),
+        b"",
     )
     .unwrap();
-    let bad = damaged(&out);
-    assert_eq!(bad.len(), 2, "{bad:?}");
+    let s = status(&out, Verify::Full).unwrap();
+    assert_eq!(s.damaged.len(), 2, "{:?}", s.damaged);
+    assert!(
+        s.metadata.iter().any(|d| d.file == done1 && d.repairable),
+        "{:?}",
+        s.metadata
+    );
     let r = run(&out);
-    assert_eq!((r.damaged, r.skipped), (2, 1));
-    assert!(damaged(&out).is_empty());
+    assert_eq!((r.damaged, r.skipped), (2, 1), "only what is truly lost runs again");
+    let s = status(&out, Verify::Full).unwrap();
+    assert!(s.damaged.is_empty() && s.metadata.is_empty(), "{s:?}");
     let fresh = dir.join("fresh");
     run(&fresh);
     assert!(contents(&out) == contents(&fresh));
@@ -356,20 +390,31 @@ fn leftovers_of_killed_writes_are_removed_and_never_read() {
     let out = tmp("leftovers");
     run(&out);
     // temporary files a killed writer of this host left (pid 4194303 does not run)
-    let dead = format!("{}.4194303.0123456789abcdef.tmp", store::host());
+    let dead = |p: PathBuf| {
+        let t = store::tmp_path(&p);
+        let name = t.file_name().unwrap().to_str().unwrap();
+        t.with_file_name(name.replace(&format!("-{}-", std::process::id()), "-4194303-"))
+    };
     let planted = [
-        out.join("data")
-            .join("steps")
-            .join(format!(".part-x.parquet.{dead}")),
-        out.join(format!("._manifest.json.{dead}")),
-        out.join("_commits").join(format!(".x.json.{dead}")),
+        dead(out.join("data").join("steps").join("part-x.parquet")),
+        dead(out.join("_manifest.json")),
+        dead(out.join("_commits").join("x.json")),
     ];
     for p in &planted {
         std::fs::write(p, b"partial").unwrap();
     }
-    // a replica killed mid-staging (data without its record)
+    // files of other programs that look temporary are never touched
+    let others = [
+        out.join("data").join("steps").join(".part-x.parquet.host.4194303.0123456789abcdef.tmp"),
+        out.join(".notes.tmp"),
+    ];
+    for p in &others {
+        std::fs::write(p, b"someone else's").unwrap();
+    }
+    // a replica's data file that is not whole (written by something else)
     let j = &plan().replicas[0];
     let half = out.join("_staging").join(format!("{}.data", j.id));
+    std::fs::create_dir_all(half.parent().unwrap()).unwrap();
     std::fs::write(&half, b"partial").unwrap();
     assert_eq!(status(&out, Verify::Full).unwrap().temporaries, 1);
     let r = run(&out);
@@ -377,6 +422,10 @@ fn leftovers_of_killed_writes_are_removed_and_never_read() {
     for p in &planted {
         assert!(!p.exists(), "{} survives", p.display());
     }
+    for p in &others {
+        assert!(p.exists(), "{} was deleted", p.display());
+    }
+    std::fs::remove_file(&others[0]).unwrap();
     assert!(!half.exists());
     let s = status(&out, Verify::Full).unwrap();
     assert_eq!((s.temporaries, s.pending, s.damaged.len()), (0, 0, 0));

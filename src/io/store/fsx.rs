@@ -70,7 +70,7 @@ fn random_u64() -> u64 {
 
 /// A temporary name beside `path` that nobody can guess or plant in advance, in the tool's own
 /// pattern (see [`own_temp`]).
-pub(crate) fn tmp_path(path: &Path) -> PathBuf {
+pub fn tmp_path(path: &Path) -> PathBuf {
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
     dir.join(format!(

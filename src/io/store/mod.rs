@@ -107,7 +107,8 @@ pub use commit::{
 pub use fsx::{
     STALE_AFTER, check_dir, check_output, clean_temps, ensure_dir, host, write_file, write_output,
 };
-pub(crate) use fsx::{sync_dir, tmp_path};
+pub(crate) use fsx::sync_dir;
+pub use fsx::tmp_path;
 pub use hash::{check_schema, content_hash, schema_hash};
 pub use lock::{Lock, LockError, LockInfo, live_writers};
 pub use scan::{MetaDamage, ReplicaState, StoreState, Verify, read_replica_batch, scan};
