@@ -598,9 +598,8 @@ fn write_pending(
 fn write_record(out: &Path, c: &Commit) -> Result<(), IoError> {
     let dir = commits_dir(out);
     ensure_dir(&dir)?;
-    write_file(&record_path(out, &c.stem), &seal::seal_json(c), true)?;
-    crash::point("commit: record written (commit point)");
-    Ok(())
+    // the rename inside is the commit point
+    write_file(&record_path(out, &c.stem), &seal::seal_json(c), true)
 }
 
 /// Renames a committed file set from `_pending/` into `data/` (what is already there is left);

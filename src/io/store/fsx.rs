@@ -130,6 +130,7 @@ pub fn write_file(path: &Path, bytes: &[u8], durable: bool) -> Result<(), IoErro
         if durable {
             sync_dir(path);
         }
+        crash::point("write_file: renamed into place");
         Ok(())
     })();
     if res.is_err() {

@@ -208,10 +208,8 @@ pub fn stage(
     data.extend_from_slice(&(trailer.len() as u64).to_le_bytes());
     data.extend_from_slice(MAGIC);
     write_file(&data_path, &data, durable)?;
-    crash::point("stage: data file");
-    write_file(&staged_done(out, id), &seal::seal_json(&done), durable)?;
-    crash::point("stage: record copy");
-    Ok(())
+    write_file(&staged_done(out, id), &seal::seal_json(&done), durable)
+
 }
 
 /// The record in a data file's trailer.
@@ -282,7 +280,6 @@ pub(crate) fn repair_staged(out: &Path, id: &str) -> Result<Option<String>, IoEr
     };
     if bad == staged_done(out, id) {
         write_file(&bad, &seal::seal_json(&rec), false)?;
-        crash::point("repair: staged record copy");
         return Ok(Some(format!(
             "rewrote {} from its data file ({why})",
             bad.display()
@@ -303,7 +300,6 @@ pub(crate) fn repair_staged(out: &Path, id: &str) -> Result<Option<String>, IoEr
     data.extend_from_slice(&(trailer.len() as u64).to_le_bytes());
     data.extend_from_slice(MAGIC);
     write_file(&bad, &data, false)?;
-    crash::point("repair: staged data record");
     Ok(Some(format!(
         "rewrote the record of {} from its copy ({why})",
         bad.display()
