@@ -667,6 +667,9 @@ pub fn compact_dataset(out: &Path, merge: bool) -> Result<CompactReport, RunErro
         recovered: store::recover(out, &everyone, true)?,
         ..Default::default()
     };
+    report
+        .recovered
+        .extend(crate::io::dataset::repair_metadata(out, &git_commit())?);
     let state = store::scan(out, &plan, Verify::Full)?;
     for stem in &state.damaged_commits {
         store::salvage(out, &state.commits[stem])?;

@@ -595,6 +595,10 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
 /// `softgrain fit`.
 pub fn fit(a: FitFileArgs) -> Result<()> {
     use crate::aggregate::query::{Clusters, FitQuery};
+    if let Some(out) = &a.out {
+        // a FIFO, a device or a link is refused before any work
+        crate::io::store::check_output(out)?;
+    }
     let spec = a.fit.spec()?;
     let sources = crate::aggregate::query::resolve(&a.sources)?;
     let q = FitQuery {

@@ -27,17 +27,22 @@ pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
 /// The plan's second copy (sealed like `_plan.json`): either repairs the other.
 pub const PLAN_COPY: &str = "_plan.copy.json";
 
-/// What is wrong with one copy of the plan.
-fn plan_copy(out: &Path, name: &str) -> Result<Plan, IoError> {
+/// One copy of the plan, and whether it lacks its checksum.
+fn plan_copy(out: &Path, name: &str) -> Result<(Plan, bool), IoError> {
     let p = out.join(name);
     let bytes = std::fs::read(&p).map_err(|source| IoError::Read {
         path: p.clone(),
         source,
     })?;
+    let mut unsealed = false;
     let body = match store::seal::unseal(&bytes) {
         Ok(b) => b,
-        // a plan written without a checksum is read as it is (it names its version)
-        Err(store::seal::SealError::Unsealed) => &bytes[..],
+        // a plan written without a checksum is read as it is (it names its version), and
+        // reported
+        Err(store::seal::SealError::Unsealed) => {
+            unsealed = true;
+            &bytes[..]
+        }
         Err(e) => {
             return Err(IoError::Format {
                 path: p,
@@ -64,10 +69,12 @@ fn plan_copy(out: &Path, name: &str) -> Result<Plan, IoError> {
     if v != crate::PHYSICS_VERSION as u64 {
         return Err(IoError::OtherVersion { path: p, found: v });
     }
-    serde_json::from_value(doc).map_err(|e| IoError::Format {
-        path: p,
-        message: format!("damaged plan: {e}"),
-    })
+    serde_json::from_value(doc)
+        .map(|plan| (plan, unsealed))
+        .map_err(|e| IoError::Format {
+            path: p,
+            message: format!("damaged plan: {e}"),
+        })
 }
 
 /// Reads the plan of `out` back (written by `run`): `_plan.json`, or its copy when it is
@@ -78,26 +85,29 @@ pub fn load_plan(out: &Path) -> Result<Plan, IoError> {
 
 /// The plan and, when one of its two copies is damaged or missing, what is wrong with it.
 pub fn load_plan_noting(out: &Path) -> Result<(Plan, Option<store::MetaDamage>), IoError> {
+    let damage = |file: &str, reason: String| {
+        Some(store::MetaDamage {
+            file: out.join(file),
+            reason,
+            repairable: true,
+        })
+    };
+    let no_sum = store::seal::SealError::Unsealed.to_string();
     match plan_copy(out, "_plan.json") {
-        Ok(p) => {
+        Ok((p, unsealed)) => {
             let copy = plan_copy(out, PLAN_COPY);
             let note = match copy {
-                Ok(c) if c.hash == p.hash => None,
-                Ok(_) => Some("differs from _plan.json".to_string()),
-                Err(e) => Some(e.to_string()),
+                _ if unsealed => damage("_plan.json", no_sum),
+                Ok((c, false)) if c.hash == p.hash => None,
+                Ok((_, true)) => damage(PLAN_COPY, no_sum),
+                Ok(_) => damage(PLAN_COPY, "differs from _plan.json".into()),
+                Err(e) => damage(PLAN_COPY, e.to_string()),
             };
-            Ok((
-                p,
-                note.map(|reason| store::MetaDamage {
-                    file: out.join(PLAN_COPY),
-                    reason,
-                    repairable: true,
-                }),
-            ))
+            Ok((p, note))
         }
         Err(e @ IoError::OtherVersion { .. }) => Err(e),
         Err(e) => match plan_copy(out, PLAN_COPY) {
-            Ok(p) => Ok((
+            Ok((p, _)) => Ok((
                 p,
                 Some(store::MetaDamage {
                     file: out.join("_plan.json"),
@@ -144,6 +154,26 @@ pub fn write_plan(out: &Path, plan: &Plan, git: &str) -> Result<(), IoError> {
         &store::seal::seal_json(&schema),
         false,
     )
+}
+
+/// Rewrites the plan's damaged copy from the intact one, and a damaged `_schema.json` (its
+/// provenance then names this build). Returns a note per file rewritten.
+pub fn repair_metadata(out: &Path, git: &str) -> Result<Vec<String>, IoError> {
+    let (plan, damage) = load_plan_noting(out)?;
+    let mut notes = Vec::new();
+    if let Some(d) = damage {
+        let bytes = store::seal::seal_json(&plan);
+        write_atomic(&out.join("_plan.json"), &bytes)?;
+        write_atomic(&out.join(PLAN_COPY), &bytes)?;
+        notes.push(format!("rewrote {} from its copy ({})", d.file.display(), d.reason));
+    }
+    let schema = out.join("_schema.json");
+    if let Some(d) = check_sealed(&schema) {
+        store::write_file(&schema, &store::seal::seal_json(&schema_json(&plan, git)), false)?;
+        refresh_agg_schema(out)?;
+        notes.push(format!("rewrote {} ({})", schema.display(), d.reason));
+    }
+    Ok(notes)
 }
 
 /// Whether a sealed derived file (`_manifest.json`, `_schema.json`) is intact (`None`) or what

@@ -232,7 +232,7 @@ pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<Pat
         );
         // drawn to a fresh temporary beside it, then renamed: never through a link, and a full
         // disk leaves the old picture
-        crate::io::store::check_output(&png).map_err(PlotError::Io)?;
+        crate::io::store::check_replaceable(&png).map_err(PlotError::Io)?;
         let tmp = crate::io::store::tmp_path(&png);
         let drawn = (|| {
             let root = BitMapBackend::new(&tmp, px).into_drawing_area();

@@ -551,7 +551,7 @@ pub fn movie(
     };
     // drawn to a fresh temporary beside it, then renamed: never through a link, and a full disk
     // leaves the old movie
-    crate::io::store::check_output(path).map_err(PlotError::Io)?;
+    crate::io::store::check_replaceable(path).map_err(PlotError::Io)?;
     let tmp = crate::io::store::tmp_path(path);
     let drawn = (|| {
         let root = BitMapBackend::gif(&tmp, (760, 620), delay_ms)

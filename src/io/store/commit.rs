@@ -375,10 +375,13 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
         let parsed = match seal::unseal(&bytes) {
             Ok(b) => serde_json::from_slice::<Commit>(b)
                 .map_err(|e| format!("it does not decode ({e})")),
+            // a record without a checksum (or whose checksum key was hit) is read as it is,
+            // reported and sealed again by the next writer
             Err(seal::SealError::Unsealed) => serde_json::from_slice::<Commit>(&bytes)
                 .map_err(|e| format!("{} ({e})", seal::SealError::Unsealed))
                 .inspect(|_| {
                     log.rewrite.insert(stem.to_string());
+                    log.damage.push((p.clone(), seal::SealError::Unsealed.to_string(), true));
                 }),
             Err(e) => Err(e.to_string()),
         };

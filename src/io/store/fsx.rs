@@ -139,16 +139,25 @@ pub fn write_file(path: &Path, bytes: &[u8], durable: bool) -> Result<(), IoErro
     res
 }
 
-/// Writes an output file that is not part of a dataset's store (a picture, a report, a fit
-/// table): refuses a destination that exists and is not a regular file (a link, a FIFO, a
-/// device, a directory), then writes it through a fresh temporary beside it and renames it, so
-/// that a full disk leaves the old file as it was.
+/// Writes a picture or a report: through a fresh temporary beside it, renamed into place (a
+/// link there is replaced, never written through; a full disk leaves the old file as it was);
+/// refuses a destination that is a FIFO, a device or a directory ([`check_replaceable`]).
 pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
-    check_output(path)?;
+    check_replaceable(path)?;
     write_file(path, bytes, false)
 }
 
-/// Refuses an output path that exists and is not a regular file (never followed).
+/// Refuses an output path that exists and is neither a regular file nor a symbolic link (which
+/// is replaced by the new file, never followed).
+pub fn check_replaceable(path: &Path) -> Result<(), IoError> {
+    match fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_symlink() => Ok(()),
+        _ => check_output(path),
+    }
+}
+
+/// Refuses an output path that exists and is not a regular file (a link, a FIFO, a device, a
+/// directory): for outputs named on the command line (`fit --out`).
 pub fn check_output(path: &Path) -> Result<(), IoError> {
     match fs::symlink_metadata(path) {
         Ok(m) if !m.file_type().is_file() => Err(IoError::Format {

@@ -105,7 +105,7 @@ pub use commit::{
     quarantine, read_log, recover, remove_commit, salvage,
 };
 pub use fsx::{
-    STALE_AFTER, check_dir, check_output, clean_temps, ensure_dir, host, write_file, write_output,
+    STALE_AFTER, check_dir, check_output, check_replaceable, clean_temps, ensure_dir, host, write_file, write_output,
 };
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;
