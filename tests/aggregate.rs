@@ -94,7 +94,7 @@ fn aggregation_is_reproducible_and_shard_independent() {
     let leftovers: Vec<_> = std::fs::read_dir(&a)
         .unwrap()
         .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(".agg"))
+        .filter(|e| e.file_name().to_string_lossy().starts_with(".sgtmp-"))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     // the same bits on one thread as on several
@@ -106,7 +106,8 @@ fn aggregation_is_reproducible_and_shard_independent() {
     assert_eq!(first, agg_bytes(&a), "one thread and many must agree");
     aggregate(&b, &opts()).unwrap();
     let sharded = agg_bytes(&b);
-    assert_eq!(first.len(), softgrain::io::agg_schema::AggTable::ALL.len());
+    // every table and the checksums of agg/
+    assert_eq!(first.len(), softgrain::io::agg_schema::AggTable::ALL.len() + 1);
     for ((na, ba), (nb, bb)) in first.iter().zip(&sharded) {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na}: sharded and unsharded aggregates differ");

@@ -366,6 +366,54 @@ mod tests {
     }
 
     #[test]
+    fn the_final_job_stops_at_the_first_failing_step() {
+        // a stand-in binary that logs its command and fails at `compact --merge`
+        let d = std::env::temp_dir().join(format!("softgrain-finish-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(d.join("slurm")).unwrap();
+        let log = d.join("log");
+        let fake = d.join("fake");
+        std::fs::write(
+            &fake,
+            format!(
+                "#!/bin/sh\necho \"$1 $3\" >> {}\n[ \"$1 $3\" = \"compact --merge\" ] && exit 1\nexit 0\n",
+                quote(log.to_str().unwrap())
+            ),
+        )
+        .unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+        for partial in [false, true] {
+            let job = SlurmJob {
+                out: d.clone(),
+                bin: fake.clone(),
+                shards: 2,
+                cpus_per_task: 1,
+                time: None,
+                mem: None,
+                partition: None,
+                account: None,
+                allow_partial: partial,
+                report: false,
+                name: "t".into(),
+            };
+            let scripts = job.scripts().unwrap();
+            let finish = &scripts.iter().find(|(n, _)| n == "finish.sh").unwrap().1;
+            let _ = std::fs::remove_file(&log);
+            let st = std::process::Command::new("bash")
+                .arg("-c")
+                .arg(finish)
+                .status()
+                .unwrap();
+            assert!(!st.success(), "partial {partial}: a failed merge must fail the job");
+            let ran = std::fs::read_to_string(&log).unwrap();
+            let steps: Vec<&str> = ran.lines().map(|l| l.split(' ').next().unwrap()).collect();
+            assert_eq!(steps, ["compact", "status", "compact"], "partial {partial}: {ran}");
+        }
+        let _ = std::fs::remove_dir_all(d);
+    }
+
+    #[test]
     fn quoting_survives_the_shell() {
         for s in [
             "plain",

@@ -213,8 +213,15 @@ fn columns_json(cols: &[ColumnDef]) -> serde_json::Value {
 /// provenance stay as the run wrote them. A missing or unreadable `_schema.json` is left alone.
 pub fn refresh_agg_schema(out: &Path) -> Result<(), IoError> {
     let p = out.join("_schema.json");
+    // a schema written without a checksum (by an earlier build) is refreshed too; a damaged one
+    // is left to `compact`, which rewrites it from the plan
     let Some(mut doc) = std::fs::read(&p).ok().and_then(|t| {
-        serde_json::from_slice::<serde_json::Value>(store::seal::unseal(&t).ok()?).ok()
+        let body = match store::seal::unseal(&t) {
+            Ok(b) => b,
+            Err(store::seal::SealError::Unsealed) => &t[..],
+            Err(_) => return None,
+        };
+        serde_json::from_slice::<serde_json::Value>(body).ok()
     }) else {
         return Ok(());
     };
@@ -222,7 +229,7 @@ pub fn refresh_agg_schema(out: &Path) -> Result<(), IoError> {
         return Ok(());
     };
     let fresh = agg_schema_entries();
-    if fresh.iter().all(|(k, v)| tables.get(k) == Some(v)) {
+    if fresh.iter().all(|(k, v)| tables.get(k) == Some(v)) && check_sealed(&p).is_none() {
         return Ok(());
     }
     for (k, v) in fresh {

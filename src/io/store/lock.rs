@@ -141,9 +141,15 @@ impl Lock {
             holder: describe(info),
         };
         let mut file = open_lock(&path).map_err(werr(&path))?;
-        if flock(&file, FlockOperation::NonBlockingLockExclusive).is_err() {
-            let info = holder(&path).flatten();
-            return Err(busy(format!("{writer} is being written"), &info));
+        // a reader (`status`) may hold a shared lock for an instant while it asks
+        let mut tries = 0;
+        while flock(&file, FlockOperation::NonBlockingLockExclusive).is_err() {
+            tries += 1;
+            if tries == 5 {
+                let info = holder(&path).flatten();
+                return Err(busy(format!("{writer} is being written"), &info));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
         }
         // others: a held lock of an overlapping selection or another plan refuses this one
         // (two writers that lock at once both see each other and both refuse: never both run)

@@ -190,6 +190,10 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
         if !bad.is_empty() {
             st.damaged_commits.insert(c.stem.clone());
         }
+        // committed, but not all its files renamed into data/ yet
+        if c.files.keys().any(|t| locate(out, c, t).starts_with(out.join("_pending"))) {
+            st.unfinished += 1;
+        }
         for r in &c.replicas {
             if let Some(first) = owner.get(&r.replica_id) {
                 if first != &c.stem {
