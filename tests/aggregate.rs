@@ -107,7 +107,10 @@ fn aggregation_is_reproducible_and_shard_independent() {
     aggregate(&b, &opts()).unwrap();
     let sharded = agg_bytes(&b);
     // every table and the checksums of agg/
-    assert_eq!(first.len(), softgrain::io::agg_schema::AggTable::ALL.len() + 1);
+    assert_eq!(
+        first.len(),
+        softgrain::io::agg_schema::AggTable::ALL.len() + 1
+    );
     for ((na, ba), (nb, bb)) in first.iter().zip(&sharded) {
         assert_eq!(na, nb);
         assert!(ba == bb, "{na}: sharded and unsharded aggregates differ");

@@ -57,7 +57,10 @@ fn softgrain(args: &[&str], crash_at: Option<usize>, trace: bool) -> (Option<i32
         c.env("SOFTGRAIN_CRASH_TRACE", "1");
     }
     let o = c.output().unwrap();
-    (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).to_string(),
+    )
 }
 
 fn run_args<'a>(sweep: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
@@ -70,7 +73,9 @@ fn run_args<'a>(sweep: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str>
 fn points(args: &[&str]) -> usize {
     let (code, err) = softgrain(args, None, true);
     assert!(code.is_some(), "{err}");
-    err.lines().filter(|l| l.starts_with("crash point ")).count()
+    err.lines()
+        .filter(|l| l.starts_with("crash point "))
+        .count()
 }
 
 /// Every replica's rows (timing columns aside) of every table, by replica.
@@ -333,7 +338,8 @@ fn every_crash_point_of_a_repair_keeps_the_intact_replicas() {
             .set_key_value_metadata(Some(kv))
             .build();
         let mut bytes = Vec::new();
-        let mut wr = parquet::arrow::ArrowWriter::try_new(&mut bytes, t2.schema(), Some(props)).unwrap();
+        let mut wr =
+            parquet::arrow::ArrowWriter::try_new(&mut bytes, t2.schema(), Some(props)).unwrap();
         wr.write(&t2).unwrap();
         wr.close().unwrap();
         std::fs::write(p, bytes).unwrap();

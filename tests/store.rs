@@ -259,11 +259,19 @@ fn a_file_rewritten_with_the_same_values_is_intact() {
     let before = std::fs::metadata(p).unwrap().len();
     let b = read::read_table(p).unwrap();
     rewrite_parquet(p, &b);
-    assert_ne!(std::fs::metadata(p).unwrap().len(), before, "another encoding");
+    assert_ne!(
+        std::fs::metadata(p).unwrap().len(),
+        before,
+        "another encoding"
+    );
     let s = status(&out, Verify::Full).unwrap();
     assert!(s.damaged.is_empty(), "{:?}", s.damaged);
     let r = run(&out);
-    assert_eq!((r.done + r.failed, r.damaged), (0, 0), "nothing is run again");
+    assert_eq!(
+        (r.done + r.failed, r.damaged),
+        (0, 0),
+        "nothing is run again"
+    );
     let _ = std::fs::remove_dir_all(out);
 }
 
@@ -376,7 +384,11 @@ fn damaged_staged_replicas_are_found_and_redone() {
         s.metadata
     );
     let r = run(&out);
-    assert_eq!((r.damaged, r.skipped), (2, 1), "only what is truly lost runs again");
+    assert_eq!(
+        (r.damaged, r.skipped),
+        (2, 1),
+        "only what is truly lost runs again"
+    );
     let s = status(&out, Verify::Full).unwrap();
     assert!(s.damaged.is_empty() && s.metadata.is_empty(), "{s:?}");
     let fresh = dir.join("fresh");
@@ -405,7 +417,9 @@ fn leftovers_of_killed_writes_are_removed_and_never_read() {
     }
     // files of other programs that look temporary are never touched
     let others = [
-        out.join("data").join("steps").join(".part-x.parquet.host.4194303.0123456789abcdef.tmp"),
+        out.join("data")
+            .join("steps")
+            .join(".part-x.parquet.host.4194303.0123456789abcdef.tmp"),
         out.join(".notes.tmp"),
     ];
     for p in &others {

@@ -115,7 +115,8 @@ fn every_flip_is_named_and_repaired(base: &Path, rel: &str, spread: usize, tail:
     let mut named = 0;
     let stride = (orig.len() / spread).max(1);
     let tail = orig.len().saturating_sub(tail)..orig.len();
-    let picks: std::collections::BTreeSet<usize> = (0..orig.len()).step_by(stride).chain(tail).collect();
+    let picks: std::collections::BTreeSet<usize> =
+        (0..orig.len()).step_by(stride).chain(tail).collect();
     for i in picks {
         let mut d = orig.clone();
         d[i] ^= 1 << (i % 8);
@@ -125,7 +126,9 @@ fn every_flip_is_named_and_repaired(base: &Path, rel: &str, spread: usize, tail:
         assert!(s.damaged.is_empty(), "{ctx}: {:?}", s.damaged);
         assert!(s.needs_repair(), "{ctx}: not named");
         assert!(
-            s.metadata.iter().any(|m| m.file.ends_with(rel) || m.file == file),
+            s.metadata
+                .iter()
+                .any(|m| m.file.ends_with(rel) || m.file == file),
             "{ctx}: {:?}",
             s.metadata
         );
@@ -163,7 +166,10 @@ fn every_bit_flip_of_a_commit_record_is_named_and_repaired() {
     assert!(contents(&work) == want);
     let r = run(&work);
     assert_eq!(r.done + r.failed, 0, "nothing re-simulated");
-    assert!(work.join("_commits").join(&rec).exists(), "record rewritten");
+    assert!(
+        work.join("_commits").join(&rec).exists(),
+        "record rewritten"
+    );
     for d in [base, work] {
         let _ = std::fs::remove_dir_all(d);
     }
@@ -173,7 +179,12 @@ fn every_bit_flip_of_a_commit_record_is_named_and_repaired() {
 fn every_bit_flip_of_the_plan_and_derived_files_is_named_and_repaired() {
     let base = tmp("flip-plan");
     run(&base);
-    for rel in ["_plan.json", "_plan.copy.json", "_manifest.json", "_schema.json"] {
+    for rel in [
+        "_plan.json",
+        "_plan.copy.json",
+        "_manifest.json",
+        "_schema.json",
+    ] {
         every_flip_is_named_and_repaired(&base, rel, 25, 90);
     }
     // `{}` as the plan is damage, not another physics version
@@ -181,7 +192,12 @@ fn every_bit_flip_of_the_plan_and_derived_files_is_named_and_repaired() {
     copy_dir(&base, &work);
     std::fs::write(work.join("_plan.json"), b"{}").unwrap();
     let s = status(&work, Verify::Full).unwrap();
-    let m = &s.metadata.iter().find(|m| m.file.ends_with("_plan.json")).unwrap().reason;
+    let m = &s
+        .metadata
+        .iter()
+        .find(|m| m.file.ends_with("_plan.json"))
+        .unwrap()
+        .reason;
     assert!(m.contains("damaged plan"), "{m}");
     for d in [base, work] {
         let _ = std::fs::remove_dir_all(d);
@@ -196,7 +212,12 @@ fn every_bit_flip_of_a_staged_record_is_named_and_repaired() {
     std::fs::write(&sweep, SWEEP).unwrap();
     let out = dir.join("out");
     let st = Command::new(bin())
-        .args(["run", sweep.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args([
+            "run",
+            sweep.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .args(["--threads", "1", "--quiet", "--stop-after", "2"])
         .status()
         .unwrap();
@@ -217,7 +238,10 @@ fn every_bit_flip_of_a_staged_record_is_named_and_repaired() {
         std::fs::write(&file, &d).unwrap();
         let s = status(&out, Verify::Full).unwrap();
         assert!(s.damaged.is_empty(), "byte {i}: {:?}", s.damaged);
-        assert!(s.metadata.iter().any(|m| m.file == file), "byte {i}: not named");
+        assert!(
+            s.metadata.iter().any(|m| m.file == file),
+            "byte {i}: not named"
+        );
         assert!(contents(&out) == want, "byte {i}: read differently");
     }
     std::fs::write(&file, &orig).unwrap();
@@ -239,8 +263,7 @@ fn edited_fields_of_a_resealed_record_are_caught_by_the_data_files() {
         .find(|p| p.extension().is_some_and(|x| x == "json"))
         .unwrap();
     let bytes = std::fs::read(&rec_path).unwrap();
-    let mut rec: serde_json::Value =
-        serde_json::from_slice(seal::unseal(&bytes).unwrap()).unwrap();
+    let mut rec: serde_json::Value = serde_json::from_slice(seal::unseal(&bytes).unwrap()).unwrap();
     rec.as_object_mut().unwrap().remove("checksum");
     let rel = outside.join("pwned");
     let id = format!("../../{}", rel.display());
@@ -249,7 +272,11 @@ fn edited_fields_of_a_resealed_record_are_caught_by_the_data_files() {
     let s = status(&out, Verify::Full).unwrap();
     assert!(s.damaged.is_empty() && s.needs_repair(), "{s:?}");
     compact_dataset(&out, true).unwrap();
-    assert_eq!(std::fs::read_dir(&outside).unwrap().count(), 0, "wrote outside");
+    assert_eq!(
+        std::fs::read_dir(&outside).unwrap().count(),
+        0,
+        "wrote outside"
+    );
     assert!(!status(&out, Verify::Full).unwrap().needs_repair());
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_dir_all(&outside);
@@ -333,14 +360,30 @@ fn outputs_replace_links_and_refuse_special_files() {
         .args(["plot", out.to_str().unwrap(), "--format", "svg,png"])
         .output()
         .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
     let st = Command::new(bin())
         .args(["report", out.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
-    assert_eq!(std::fs::read(&victim).unwrap(), b"keep", "written through a link");
-    for p in [plots.join("curves.svg"), plots.join("curves.png"), out.join("report.html")] {
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    assert_eq!(
+        std::fs::read(&victim).unwrap(),
+        b"keep",
+        "written through a link"
+    );
+    for p in [
+        plots.join("curves.svg"),
+        plots.join("curves.png"),
+        out.join("report.html"),
+    ] {
         assert!(
             std::fs::symlink_metadata(&p).unwrap().file_type().is_file(),
             "{} is not a new regular file",
@@ -351,7 +394,13 @@ fn outputs_replace_links_and_refuse_special_files() {
     let table = out.join("data").join("contacts");
     let fifo = out.with_extension("fifo");
     let _ = std::fs::remove_file(&fifo);
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
     let link = out.with_extension("link.parquet");
     let _ = std::fs::remove_file(&link);
     std::os::unix::fs::symlink(&victim, &link).unwrap();
@@ -359,16 +408,34 @@ fn outputs_replace_links_and_refuse_special_files() {
         let st = Command::new(bin())
             .args(["fit"])
             .arg(&table)
-            .args(["--column", "f", "--n-boot", "0", "--n-cluster-boot", "0", "--quiet", "--out"])
+            .args([
+                "--column",
+                "f",
+                "--n-boot",
+                "0",
+                "--n-cluster-boot",
+                "0",
+                "--quiet",
+                "--out",
+            ])
             .arg(dest)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&st.stderr);
         assert!(!st.status.success(), "{}: accepted", dest.display());
-        assert!(err.contains("not a regular file"), "{}: {err}", dest.display());
+        assert!(
+            err.contains("not a regular file"),
+            "{}: {err}",
+            dest.display()
+        );
     }
     assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
-    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo_like());
+    assert!(
+        std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo_like()
+    );
     for p in [victim, fifo, link] {
         let _ = std::fs::remove_file(p);
     }
@@ -402,7 +469,15 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
     std::fs::write(&sweep, SWEEP.replace("seeds = 2", "seeds = 40")).unwrap();
     let o = dir.join("out");
     let mut child = Command::new(bin())
-        .args(["run", sweep.to_str().unwrap(), "--out", o.to_str().unwrap(), "--threads", "1", "--quiet"])
+        .args([
+            "run",
+            sweep.to_str().unwrap(),
+            "--out",
+            o.to_str().unwrap(),
+            "--threads",
+            "1",
+            "--quiet",
+        ])
         .spawn()
         .unwrap();
     let t0 = std::time::Instant::now();
@@ -410,7 +485,10 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     let p = Plan::from_file(&sweep).unwrap();
-    assert!(Lock::acquire(&o, &p, (0, 1)).is_err(), "a live writer's lock held");
+    assert!(
+        Lock::acquire(&o, &p, (0, 1)).is_err(),
+        "a live writer's lock held"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
     let _l = Lock::acquire(&o, &p, (0, 1)).expect("released by the kernel");
@@ -441,12 +519,21 @@ fn damaged_aggregates_and_foreign_files_are_named() {
         }
         let s = status(&out, Verify::Full).unwrap();
         assert!(s.agg.iter().any(|m| m.file == curves), "{:?}", s.agg);
-        let st = Command::new(bin()).args(["status", out.to_str().unwrap()]).output().unwrap();
+        let st = Command::new(bin())
+            .args(["status", out.to_str().unwrap()])
+            .output()
+            .unwrap();
         assert_eq!(st.status.code(), Some(12));
         for cmd in ["plot", "report"] {
-            let st = Command::new(bin()).args([cmd, out.to_str().unwrap()]).output().unwrap();
+            let st = Command::new(bin())
+                .args([cmd, out.to_str().unwrap()])
+                .output()
+                .unwrap();
             let err = String::from_utf8_lossy(&st.stderr);
-            assert!(!st.status.success() && err.contains("curves.parquet"), "{cmd}: {err}");
+            assert!(
+                !st.status.success() && err.contains("curves.parquet"),
+                "{cmd}: {err}"
+            );
         }
     }
     aggregate(&out, &o).unwrap();
@@ -457,11 +544,17 @@ fn damaged_aggregates_and_foreign_files_are_named() {
     std::fs::copy(f, &copy).unwrap();
     let s = status(&out, Verify::Full).unwrap();
     assert_eq!(s.foreign, vec![copy.clone()]);
-    let st = Command::new(bin()).args(["status", out.to_str().unwrap()]).output().unwrap();
+    let st = Command::new(bin())
+        .args(["status", out.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(st.status.code(), Some(12));
     let r = compact_dataset(&out, false).unwrap();
     assert_eq!(r.quarantined.len(), 1);
-    assert!(!copy.exists() && r.quarantined[0].exists(), "moved, not deleted");
+    assert!(
+        !copy.exists() && r.quarantined[0].exists(),
+        "moved, not deleted"
+    );
     assert_eq!(read::part_files(&out, DataTable::Steps).unwrap().len(), 1);
     assert!(!status(&out, Verify::Full).unwrap().needs_repair());
     let _ = std::fs::remove_dir_all(out);
@@ -477,7 +570,10 @@ fn aggregate_refuses_while_a_writer_runs() {
     o.fit.n_cluster_boot = 0;
     o.fit.min_tail = 5;
     let e = aggregate(&out, &o).unwrap_err().to_string();
-    assert!(e.contains("a writer is running") && e.contains("--allow-partial"), "{e}");
+    assert!(
+        e.contains("a writer is running") && e.contains("--allow-partial"),
+        "{e}"
+    );
     o.allow_partial = true;
     aggregate(&out, &o).unwrap();
     let _ = std::fs::remove_dir_all(out);

@@ -405,10 +405,17 @@ mod tests {
                 .arg(finish)
                 .status()
                 .unwrap();
-            assert!(!st.success(), "partial {partial}: a failed merge must fail the job");
+            assert!(
+                !st.success(),
+                "partial {partial}: a failed merge must fail the job"
+            );
             let ran = std::fs::read_to_string(&log).unwrap();
             let steps: Vec<&str> = ran.lines().map(|l| l.split(' ').next().unwrap()).collect();
-            assert_eq!(steps, ["compact", "status", "compact"], "partial {partial}: {ran}");
+            assert_eq!(
+                steps,
+                ["compact", "status", "compact"],
+                "partial {partial}: {ran}"
+            );
         }
         let _ = std::fs::remove_dir_all(d);
     }

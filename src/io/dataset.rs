@@ -165,11 +165,19 @@ pub fn repair_metadata(out: &Path, git: &str) -> Result<Vec<String>, IoError> {
         let bytes = store::seal::seal_json(&plan);
         write_atomic(&out.join("_plan.json"), &bytes)?;
         write_atomic(&out.join(PLAN_COPY), &bytes)?;
-        notes.push(format!("rewrote {} from its copy ({})", d.file.display(), d.reason));
+        notes.push(format!(
+            "rewrote {} from its copy ({})",
+            d.file.display(),
+            d.reason
+        ));
     }
     let schema = out.join("_schema.json");
     if let Some(d) = check_sealed(&schema) {
-        store::write_file(&schema, &store::seal::seal_json(&schema_json(&plan, git)), false)?;
+        store::write_file(
+            &schema,
+            &store::seal::seal_json(&schema_json(&plan, git)),
+            false,
+        )?;
         refresh_agg_schema(out)?;
         notes.push(format!("rewrote {} ({})", schema.display(), d.reason));
     }
@@ -397,10 +405,12 @@ pub fn check_agg(out: &Path) -> Vec<store::MetaDamage> {
         return v;
     }
     let sums = dir.join(AGG_CHECKSUMS);
-    let recorded: std::collections::BTreeMap<String, (u64, String)> = match std::fs::read(&sums)
-    {
+    let recorded: std::collections::BTreeMap<String, (u64, String)> = match std::fs::read(&sums) {
         Err(_) => {
-            return vec![bad(sums, "missing: the aggregate tables cannot be checked".into())];
+            return vec![bad(
+                sums,
+                "missing: the aggregate tables cannot be checked".into(),
+            )];
         }
         Ok(b) => match store::seal::open_json(&b) {
             Ok(AggSums { files }) => files,
@@ -419,10 +429,9 @@ pub fn check_agg(out: &Path) -> Vec<store::MetaDamage> {
         };
         match std::fs::read(&p) {
             Err(_) => v.push(bad(p, "missing".into())),
-            Ok(b) if b.len() as u64 != *bytes => v.push(bad(
-                p,
-                format!("{} bytes, {bytes} recorded", b.len()),
-            )),
+            Ok(b) if b.len() as u64 != *bytes => {
+                v.push(bad(p, format!("{} bytes, {bytes} recorded", b.len())))
+            }
             Ok(b) if store::hash::sha256(&b) != *sha => {
                 v.push(bad(p, "its checksum does not match its contents".into()))
             }

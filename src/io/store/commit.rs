@@ -111,9 +111,10 @@ impl Commit {
     /// that none can lead outside the dataset.
     fn names_valid(&self) -> bool {
         valid_stem(&self.stem)
-            && self.files.iter().all(|(t, f)| {
-                DataTable::from_name(t).is_some() && f.file == part_name(&self.stem)
-            })
+            && self
+                .files
+                .iter()
+                .all(|(t, f)| DataTable::from_name(t).is_some() && f.file == part_name(&self.stem))
             && self.replicas.iter().all(|r| {
                 valid_id(&r.replica_id)
                     && r.rows.keys().all(|t| self.files.contains_key(t))
@@ -283,7 +284,10 @@ fn rebuild(out: &Path, stem: &str, published_only: bool) -> Option<Commit> {
         c.plan_hash == first.plan_hash
             && c.merge == first.merge
             && c.tables == first.tables
-            && c.replicas.iter().map(|r| r.id.as_str()).eq(ids.iter().copied())
+            && c.replicas
+                .iter()
+                .map(|r| r.id.as_str())
+                .eq(ids.iter().copied())
     });
     if !consistent {
         return None;
@@ -373,15 +377,17 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
         };
         let bytes = fs::read(&p).map_err(rerr(&p))?;
         let parsed = match seal::unseal(&bytes) {
-            Ok(b) => serde_json::from_slice::<Commit>(b)
-                .map_err(|e| format!("it does not decode ({e})")),
+            Ok(b) => {
+                serde_json::from_slice::<Commit>(b).map_err(|e| format!("it does not decode ({e})"))
+            }
             // a record without a checksum (or whose checksum key was hit) is read as it is,
             // reported and sealed again by the next writer
             Err(seal::SealError::Unsealed) => serde_json::from_slice::<Commit>(&bytes)
                 .map_err(|e| format!("{} ({e})", seal::SealError::Unsealed))
                 .inspect(|_| {
                     log.rewrite.insert(stem.to_string());
-                    log.damage.push((p.clone(), seal::SealError::Unsealed.to_string(), true));
+                    log.damage
+                        .push((p.clone(), seal::SealError::Unsealed.to_string(), true));
                 }),
             Err(e) => Err(e.to_string()),
         };
@@ -433,11 +439,8 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
                 continue;
             }
             if let Some(c) = rebuild(out, stem, true) {
-                log.damage.push((
-                    record_path(out, stem),
-                    "missing".into(),
-                    true,
-                ));
+                log.damage
+                    .push((record_path(out, stem), "missing".into(), true));
                 log.rewrite.insert(stem.to_string());
                 all.insert(stem.to_string(), c);
             }
@@ -447,7 +450,9 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
     let mut parts: BTreeMap<String, (usize, BTreeSet<usize>)> = BTreeMap::new();
     for c in all.values() {
         if let Some(m) = &c.merge {
-            let e = parts.entry(m.id.clone()).or_insert((m.parts, BTreeSet::new()));
+            let e = parts
+                .entry(m.id.clone())
+                .or_insert((m.parts, BTreeSet::new()));
             e.1.insert(m.part);
         }
     }
@@ -704,7 +709,12 @@ fn chunks(rows: impl Iterator<Item = BTreeMap<String, u64>>) -> Vec<std::ops::Ra
     out
 }
 
-fn commit_of(stem: String, plan_hash: &str, merge: Option<MergePart>, reps: Vec<CommitReplica>) -> Commit {
+fn commit_of(
+    stem: String,
+    plan_hash: &str,
+    merge: Option<MergePart>,
+    reps: Vec<CommitReplica>,
+) -> Commit {
     let mut files: BTreeMap<String, CommitFile> = BTreeMap::new();
     for r in &reps {
         for (t, n) in &r.rows {
@@ -740,7 +750,8 @@ fn compact_one(
     if record_path(out, &stem).exists() {
         return Err(IoError::Format {
             path: record_path(out, &stem),
-            message: "a commit of these replicas exists already; `softgrain compact` finishes it".into(),
+            message: "a commit of these replicas exists already; `softgrain compact` finishes it"
+                .into(),
         });
     }
     let reps: Vec<CommitReplica> = staged
@@ -788,11 +799,7 @@ fn compact_one(
 /// budget allows, replicas in plan order; returns the commits written (0 when there is one
 /// commit already). Crash-safe: the merge counts once its last part is recorded; before that
 /// the old commits are the data, after it the recovery finishes the switch.
-pub fn merge(
-    out: &Path,
-    plan: &Plan,
-    provenance: &serde_json::Value,
-) -> Result<usize, IoError> {
+pub fn merge(out: &Path, plan: &Plan, provenance: &serde_json::Value) -> Result<usize, IoError> {
     let log = read_log(out)?;
     let old: Vec<&Commit> = log.commits.values().collect();
     if old.len() <= 1 {
@@ -1145,7 +1152,15 @@ pub fn salvage(out: &Path, c: &Commit) -> Result<Vec<String>, IoError> {
                     .is_some_and(|s| check_staged_files(out, &s, true).is_ok());
                 if !staged_ok {
                     unstage(out, &r.replica_id);
-                    stage(out, &r.replica_id, r.index, &r.status, &r.stop, &tables, true)?;
+                    stage(
+                        out,
+                        &r.replica_id,
+                        r.index,
+                        &r.status,
+                        &r.stop,
+                        &tables,
+                        true,
+                    )?;
                 }
                 saved.push(r.replica_id.clone());
             }
@@ -1185,10 +1200,8 @@ pub fn remove_commit(out: &Path, c: &Commit) -> Result<(), IoError> {
 pub fn quarantine(out: &Path, foreign: &[PathBuf]) -> Result<Vec<PathBuf>, IoError> {
     let mut moved = Vec::new();
     for p in foreign {
-        let (Some(table), Some(name)) = (
-            p.parent().and_then(|d| d.file_name()),
-            p.file_name(),
-        ) else {
+        let (Some(table), Some(name)) = (p.parent().and_then(|d| d.file_name()), p.file_name())
+        else {
             continue;
         };
         let dir = out.join("_quarantine").join(table);

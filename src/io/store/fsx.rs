@@ -303,11 +303,21 @@ mod tests {
     #[test]
     fn names_from_metadata_are_validated() {
         assert!(valid_id("0123456789abcdef"));
-        for bad in ["../../outside/x", "0123456789ABCDEF", "0123", "0123456789abcdef0"] {
+        for bad in [
+            "../../outside/x",
+            "0123456789ABCDEF",
+            "0123",
+            "0123456789abcdef0",
+        ] {
             assert!(!valid_id(bad), "{bad}");
         }
         assert!(valid_stem("000012-0123456789ab"));
-        for bad in ["../x", "12-0123456789ab", "000012-0123456789a/", "000012_0123456789ab"] {
+        for bad in [
+            "../x",
+            "12-0123456789ab",
+            "000012-0123456789a/",
+            "000012_0123456789ab",
+        ] {
             assert!(!valid_stem(bad), "{bad}");
         }
     }

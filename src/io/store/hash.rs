@@ -164,4 +164,3 @@ pub fn schema_hash(s: &arrow_schema::Schema) -> String {
     h.update(sorted(s.metadata()).as_bytes());
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
-

@@ -168,7 +168,9 @@ impl Lock {
                     "another plan (hash {}) is being written into this directory",
                     i.plan_hash
                 )),
-                Some(i) if overlap(i.shard, shard) => Some(format!("{} is being written", i.writer)),
+                Some(i) if overlap(i.shard, shard) => {
+                    Some(format!("{} is being written", i.writer))
+                }
                 Some(_) => None,
             };
             if let Some(what) = what {

@@ -101,14 +101,15 @@ pub mod seal;
 pub mod staging;
 
 pub use commit::{
-    Commit, CommitFile, CommitReplica, Log, MergePart, commits, compact, locate, merge,
-    quarantine, read_log, recover, remove_commit, salvage,
-};
-pub use fsx::{
-    STALE_AFTER, check_dir, check_output, check_replaceable, clean_temps, ensure_dir, host, write_file, write_output,
+    Commit, CommitFile, CommitReplica, Log, MergePart, commits, compact, locate, merge, quarantine,
+    read_log, recover, remove_commit, salvage,
 };
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;
+pub use fsx::{
+    STALE_AFTER, check_dir, check_output, check_replaceable, clean_temps, ensure_dir, host,
+    write_file, write_output,
+};
 pub use hash::{check_schema, content_hash, schema_hash};
 pub use lock::{Lock, LockError, LockInfo, live_writers};
 pub use scan::{MetaDamage, ReplicaState, StoreState, Verify, read_replica_batch, scan};

@@ -163,35 +163,35 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
                 Ok(_) if verify == Verify::Full => verify_commit_file(&p, c, t, true).err(),
                 Ok(_) => None,
             };
-            match problem {
-                Some(reason) => {
-                    let hit = reason
-                        .split_once("replica ")
-                        .and_then(|(_, r)| r.split(':').next())
-                        .filter(|id| c.replicas.iter().any(|r| r.replica_id == *id));
-                    match hit {
-                        Some(id) => {
-                            bad.entry(id.to_string()).or_insert((p.clone(), reason));
-                        }
-                        None => {
-                            // a file-level fault damages every replica with rows in it
-                            for r in &c.replicas {
-                                if r.rows.get(t).copied().unwrap_or(0) > 0 || f.rows == 0 {
-                                    bad.entry(r.replica_id.clone())
-                                        .or_insert((p.clone(), reason.clone()));
-                                }
+            if let Some(reason) = problem {
+                let hit = reason
+                    .split_once("replica ")
+                    .and_then(|(_, r)| r.split(':').next())
+                    .filter(|id| c.replicas.iter().any(|r| r.replica_id == *id));
+                match hit {
+                    Some(id) => {
+                        bad.entry(id.to_string()).or_insert((p.clone(), reason));
+                    }
+                    None => {
+                        // a file-level fault damages every replica with rows in it
+                        for r in &c.replicas {
+                            if r.rows.get(t).copied().unwrap_or(0) > 0 || f.rows == 0 {
+                                bad.entry(r.replica_id.clone())
+                                    .or_insert((p.clone(), reason.clone()));
                             }
                         }
                     }
                 }
-                None => {}
             }
         }
         if !bad.is_empty() {
             st.damaged_commits.insert(c.stem.clone());
         }
         // committed, but not all its files renamed into data/ yet
-        if c.files.keys().any(|t| locate(out, c, t).starts_with(out.join("_pending"))) {
+        if c.files
+            .keys()
+            .any(|t| locate(out, c, t).starts_with(out.join("_pending")))
+        {
             st.unfinished += 1;
         }
         for r in &c.replicas {

@@ -42,7 +42,10 @@ pub fn seal(json: &[u8]) -> Vec<u8> {
     while end > 0 && json[end - 1].is_ascii_whitespace() {
         end -= 1;
     }
-    assert!(end > 0 && json[end - 1] == b'}', "a sealed file is an object");
+    assert!(
+        end > 0 && json[end - 1] == b'}',
+        "a sealed file is an object"
+    );
     let mut body = json[..end - 1].to_vec();
     while body.last().is_some_and(|b| b.is_ascii_whitespace()) {
         body.pop();
@@ -128,7 +131,10 @@ mod tests {
             a: u64,
             b: String,
         }
-        let r = R { a: 7, b: "x".into() };
+        let r = R {
+            a: 7,
+            b: "x".into(),
+        };
         assert_eq!(open_json::<R>(&seal_json(&r)).unwrap(), r);
         assert!(open_json::<R>(b"{\"a\": 7, \"b\": \"x\"}").is_err());
     }

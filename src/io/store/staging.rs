@@ -209,7 +209,6 @@ pub fn stage(
     data.extend_from_slice(MAGIC);
     write_file(&data_path, &data, durable)?;
     write_file(&staged_done(out, id), &seal::seal_json(&done), durable)
-
 }
 
 /// The record in a data file's trailer.
@@ -222,7 +221,8 @@ fn trailer_record(out: &Path, id: &str) -> Result<StagedReplica, String> {
         return Err("too short".into());
     }
     let mut tail = [0u8; 16];
-    f.seek(SeekFrom::Start(len - 16)).map_err(|e| e.to_string())?;
+    f.seek(SeekFrom::Start(len - 16))
+        .map_err(|e| e.to_string())?;
     f.read_exact(&mut tail).map_err(|e| e.to_string())?;
     if &tail[8..] != MAGIC {
         return Err("no record at its end".into());
@@ -232,7 +232,8 @@ fn trailer_record(out: &Path, id: &str) -> Result<StagedReplica, String> {
         return Err("impossible record length".into());
     }
     let mut rec = vec![0u8; n as usize];
-    f.seek(SeekFrom::Start(len - 16 - n)).map_err(|e| e.to_string())?;
+    f.seek(SeekFrom::Start(len - 16 - n))
+        .map_err(|e| e.to_string())?;
     f.read_exact(&mut rec).map_err(|e| e.to_string())?;
     let r: StagedReplica = seal::open_json(&rec)?;
     if !r.plausible(id) || r.blob_bytes() + n + 16 != len {
@@ -251,17 +252,20 @@ fn done_record(out: &Path, id: &str) -> Result<StagedReplica, String> {
     Ok(r)
 }
 
+/// A file and what is wrong with it.
+pub(crate) type Fault = (PathBuf, String);
+
 /// A staged replica's record and, when one of its two copies is damaged or missing, what is
 /// wrong with it (`Err`: neither copy is intact).
-pub(crate) fn staged_record(
-    out: &Path,
-    id: &str,
-) -> Result<(StagedReplica, Option<(PathBuf, String)>), (PathBuf, String)> {
+pub(crate) fn staged_record(out: &Path, id: &str) -> Result<(StagedReplica, Option<Fault>), Fault> {
     let data = staged_data(out, id);
     let done = staged_done(out, id);
     match (trailer_record(out, id), done_record(out, id)) {
         (Ok(a), Ok(b)) if a == b => Ok((a, None)),
-        (Ok(a), Ok(_)) => Ok((a, Some((done, "differs from the data file's record".into())))),
+        (Ok(a), Ok(_)) => Ok((
+            a,
+            Some((done, "differs from the data file's record".into())),
+        )),
         (Ok(a), Err(e)) => Ok((a, Some((done, e)))),
         (Err(e), Ok(b)) if data.exists() => Ok((b, Some((data, format!("its record: {e}"))))),
         (Err(e), _) => Err((data, e)),
@@ -361,7 +365,11 @@ pub(crate) fn check_staged_files(
     if m.len() < rec.blob_bytes() + 16 {
         return Err((
             data,
-            format!("{} bytes, at least {} recorded", m.len(), rec.blob_bytes() + 16),
+            format!(
+                "{} bytes, at least {} recorded",
+                m.len(),
+                rec.blob_bytes() + 16
+            ),
         ));
     }
     if full {
