@@ -507,6 +507,22 @@ fn damaged_aggregates_and_foreign_files_are_named() {
     o.fit.min_tail = 5;
     aggregate(&out, &o).unwrap();
     assert!(!status(&out, Verify::Full).unwrap().needs_repair());
+    // every table and the checksums file: flips spread over each are all named
+    for e in std::fs::read_dir(out.join("agg")).unwrap() {
+        let p = e.unwrap().path();
+        let orig = std::fs::read(&p).unwrap();
+        for i in (0..orig.len()).step_by((orig.len() / 150).max(1)) {
+            let mut d = orig.clone();
+            d[i] ^= 1 << (i % 8);
+            std::fs::write(&p, &d).unwrap();
+            assert!(
+                !softgrain::io::dataset::check_agg(&out).is_empty(),
+                "{}: flip at {i} not named",
+                p.display()
+            );
+        }
+        std::fs::write(&p, &orig).unwrap();
+    }
     // a flipped byte, then a deleted table: status names it (exit 12), plot and report refuse
     let curves = out.join("agg").join("curves.parquet");
     let orig = std::fs::read(&curves).unwrap();

@@ -513,14 +513,16 @@ fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterPropert
 /// The rows of replica `k` of a commit being written, in `table` (`None`: it has none there).
 type RowsOf<'a> = dyn FnMut(usize, &str) -> Result<Option<RecordBatch>, IoError> + 'a;
 
-/// Writes a commit's files under `_pending/<stem>/` (each synced, then the directory), every
-/// replica's rows checked against its recorded content hash on the way; returns the commit
-/// with its files' sizes and schema hashes.
+/// Writes a commit's files under `_pending/<stem>/` (each synced, then the directory); with
+/// `check_rows`, every replica's rows are checked against its recorded content hash on the way
+/// (rows decoded from other Parquet files; staged rows come checked by their file checksums);
+/// returns the commit with its files' sizes and schema hashes.
 fn write_pending(
     out: &Path,
     mut c: Commit,
     provenance: &serde_json::Value,
     rows_of: &mut RowsOf<'_>,
+    check_rows: bool,
 ) -> Result<Commit, IoError> {
     let dir = pending_dir(out, &c.stem);
     ensure_dir(&pending_root(out))?;
@@ -561,7 +563,7 @@ fn write_pending(
                 let Some(b) = rows_of(k, t)? else {
                     continue;
                 };
-                if content_hash(&b, 0..b.num_rows()) != want {
+                if check_rows && content_hash(&b, 0..b.num_rows()) != want {
                     return Err(IoError::Format {
                         path: p.clone(),
                         message: format!(
@@ -777,7 +779,7 @@ fn compact_one(
             None => Ok(None),
         }
     };
-    let c = match write_pending(out, c, provenance, &mut rows_of) {
+    let c = match write_pending(out, c, provenance, &mut rows_of, false) {
         Ok(c) => c,
         Err(e) => {
             let _ = fs::remove_dir_all(pending_dir(out, &stem_for(staged[0].0.index, &ids, "")));
@@ -869,7 +871,7 @@ pub fn merge(out: &Path, plan: &Plan, provenance: &serde_json::Value) -> Result<
             }
             Ok(Some(b.slice(r.start, r.len())))
         };
-        let c = write_pending(out, c, provenance, &mut rows_of)?;
+        let c = write_pending(out, c, provenance, &mut rows_of, true)?;
         write_record(out, &c)?;
         written.push(c);
     }
