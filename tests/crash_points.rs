@@ -18,20 +18,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const SWEEP: &str = r#"
-name = "tiny"
-seed = 5
-seeds = 2
-[scene]
-n_membranes = 4
-n_points = 12
-box = 5.2
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 30.0, 60.0]
-[axes]
-friction = ["high", "zero"]
-"#;
+mod common;
+
+use common::{TINY_SWEEP as SWEEP, copy_dir, replica_rows as contents};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_softgrain")
@@ -76,30 +65,6 @@ fn points(args: &[&str]) -> usize {
     err.lines()
         .filter(|l| l.starts_with("crash point "))
         .count()
-}
-
-/// Every replica's rows (timing columns aside) of every table, by replica.
-fn contents(out: &Path) -> BTreeMap<(String, DataTable), Vec<arrow_array::ArrayRef>> {
-    let ds = Dataset::open(out, Verify::Full).unwrap();
-    let mut v = BTreeMap::new();
-    for j in &ds.plan.replicas {
-        for t in DataTable::ALL {
-            if let Some(b) = read_replica_batch(out, &ds.state, j, &ds.plan.name, t).unwrap() {
-                v.insert((j.id.clone(), t), data(&b));
-            }
-        }
-    }
-    v
-}
-
-fn data(b: &RecordBatch) -> Vec<arrow_array::ArrayRef> {
-    b.schema()
-        .fields()
-        .iter()
-        .zip(b.columns())
-        .filter(|(f, _)| f.name() != "wall_time_s" && f.name() != "finished_at")
-        .map(|(_, c)| c.clone())
-        .collect()
 }
 
 /// The finished replicas of the store, with a check that none is damaged.
@@ -228,16 +193,6 @@ fn every_crash_point_of_a_run_loses_no_finished_replica() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// Copies a dataset directory (`cp -a`).
-fn copy_dir(from: &Path, to: &Path) {
-    let _ = std::fs::remove_dir_all(to);
-    let ok = Command::new("cp")
-        .args(["-a", from.to_str().unwrap(), to.to_str().unwrap()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
-}
-
 #[test]
 fn every_crash_point_of_a_merge_keeps_every_replica_visible_once() {
     let dir = tmp("merge");
@@ -325,25 +280,7 @@ fn every_crash_point_of_a_repair_keeps_the_intact_replicas() {
     w[0] += 1.0;
     cols[k] = std::sync::Arc::new(arrow_array::Float64Array::from(w));
     let t2 = RecordBatch::try_new(t.schema(), cols).unwrap();
-    {
-        use parquet::file::metadata::KeyValue;
-        let schema = read::read_schema(p).unwrap();
-        let kv: Vec<KeyValue> = schema
-            .metadata()
-            .iter()
-            .filter(|(k, _)| k.as_str() != "ARROW:schema")
-            .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
-            .collect();
-        let props = parquet::file::properties::WriterProperties::builder()
-            .set_key_value_metadata(Some(kv))
-            .build();
-        let mut bytes = Vec::new();
-        let mut wr =
-            parquet::arrow::ArrowWriter::try_new(&mut bytes, t2.schema(), Some(props)).unwrap();
-        wr.write(&t2).unwrap();
-        wr.close().unwrap();
-        std::fs::write(p, bytes).unwrap();
-    }
+    common::rewrite_parquet(p, &t2);
     let ds = Dataset::open(&base, Verify::Full).unwrap();
     let damaged: Vec<&String> = ds
         .state

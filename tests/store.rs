@@ -5,6 +5,8 @@
 //! locks (busy, stale); a directory of another sweep; a real `kill -9` mid-run; a full disk
 //! during compaction.
 
+mod common;
+
 use arrow_array::RecordBatch;
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::io::dataset::{Dataset, status};
@@ -230,27 +232,6 @@ fn flipped_bytes_anywhere_in_the_file() {
     }
 }
 
-/// Rewrites a compacted file with the rows of `b`, keeping its schema and key-value metadata.
-fn rewrite_parquet(p: &Path, b: &RecordBatch) {
-    use parquet::file::metadata::KeyValue;
-    let schema = read::read_schema(p).unwrap();
-    let kv: Vec<KeyValue> = schema
-        .metadata()
-        .iter()
-        .filter(|(k, _)| k.as_str() != "ARROW:schema")
-        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
-        .collect();
-    let props = parquet::file::properties::WriterProperties::builder()
-        .set_compression(parquet::basic::Compression::ZSTD(Default::default()))
-        .set_key_value_metadata(Some(kv))
-        .build();
-    let mut bytes = Vec::new();
-    let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, b.schema(), Some(props)).unwrap();
-    w.write(b).unwrap();
-    w.close().unwrap();
-    std::fs::write(p, bytes).unwrap();
-}
-
 #[test]
 fn a_file_rewritten_with_the_same_values_is_intact() {
     let out = tmp("same-values");
@@ -258,7 +239,7 @@ fn a_file_rewritten_with_the_same_values_is_intact() {
     let p = &files(&out, DataTable::Contacts)[0];
     let before = std::fs::metadata(p).unwrap().len();
     let b = read::read_table(p).unwrap();
-    rewrite_parquet(p, &b);
+    common::rewrite_parquet(p, &b);
     assert_ne!(
         std::fs::metadata(p).unwrap().len(),
         before,
@@ -295,7 +276,7 @@ fn one_edited_value_damages_exactly_its_replica() {
             let b = RecordBatch::try_new(b.schema(), cols).unwrap();
             // the same schema and key-value metadata (provenance, commit): only the value
             // differs (the file's size may change: its content hashes tell)
-            rewrite_parquet(p, &b);
+            common::rewrite_parquet(p, &b);
         },
         Hit::One,
     );

@@ -15,20 +15,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const SWEEP: &str = r#"
-name = "tiny"
-seed = 5
-seeds = 2
-[scene]
-n_membranes = 4
-n_points = 12
-box = 5.2
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 30.0, 60.0]
-[axes]
-friction = ["high", "zero"]
-"#;
+mod common;
+
+use common::{TINY_SWEEP as SWEEP, copy_dir};
 
 fn tmp(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("softgrain-safety-{tag}-{}", std::process::id()));
@@ -89,17 +78,6 @@ fn contents(out: &Path) -> (BTreeMap<String, ReplicaState>, Contents) {
         })
         .collect();
     (states, v)
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    let _ = std::fs::remove_dir_all(to);
-    assert!(
-        Command::new("cp")
-            .args(["-a", from.to_str().unwrap(), to.to_str().unwrap()])
-            .status()
-            .unwrap()
-            .success()
-    );
 }
 
 /// Flips one bit in about `spread` bytes spread over `file` and in each of its last `tail`

@@ -232,27 +232,13 @@ pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<Pat
         );
         // drawn to a fresh temporary beside it, then renamed: never through a link, and a full
         // disk leaves the old picture
-        crate::io::store::check_replaceable(&png).map_err(PlotError::Io)?;
-        let tmp = crate::io::store::tmp_path(&png);
-        let drawn = (|| {
-            let root = BitMapBackend::new(&tmp, px).into_drawing_area();
+        crate::io::store::draw_output(&png, |tmp| {
+            let root = BitMapBackend::new(tmp, px).into_drawing_area();
             drawing.draw_on(&root, k).map_err(derr(&png))?;
             root.present()
                 .map_err(|e| e.to_string())
                 .map_err(derr(&png))
-        })();
-        let renamed = drawn.and_then(|()| {
-            std::fs::rename(&tmp, &png).map_err(|source| {
-                PlotError::Io(crate::io::IoError::Write {
-                    path: png.clone(),
-                    source,
-                })
-            })
-        });
-        if renamed.is_err() {
-            let _ = std::fs::remove_file(&tmp);
-        }
-        renamed?;
+        })?;
         files.push(png);
     }
     Ok(files)

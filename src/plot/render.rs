@@ -551,29 +551,15 @@ pub fn movie(
     };
     // drawn to a fresh temporary beside it, then renamed: never through a link, and a full disk
     // leaves the old movie
-    crate::io::store::check_replaceable(path).map_err(PlotError::Io)?;
-    let tmp = crate::io::store::tmp_path(path);
-    let drawn = (|| {
-        let root = BitMapBackend::gif(&tmp, (760, 620), delay_ms)
+    crate::io::store::draw_output(path, |tmp| {
+        let root = BitMapBackend::gif(tmp, (760, 620), delay_ms)
             .map_err(|e| derr(e.to_string()))?
             .into_drawing_area();
         for f in frames {
             draw_frame(&root, f, label, shade, &scales).map_err(derr)?;
             root.present().map_err(|e| derr(e.to_string()))?;
         }
-        Ok(())
-    })();
-    let renamed = drawn.and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| {
-            PlotError::Io(crate::io::IoError::Write {
-                path: path.to_path_buf(),
-                source,
-            })
-        })
-    });
-    if renamed.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    renamed?;
+        Ok::<(), PlotError>(())
+    })?;
     Ok(path.to_path_buf())
 }

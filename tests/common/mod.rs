@@ -68,3 +68,82 @@ pub fn run_sweep(text: &str, file: &str, tag: &str) -> std::path::PathBuf {
     run_plan(&plan, &o).unwrap();
     out
 }
+
+/// Four cheap replicas (two seeds of each friction) for the store's tests.
+pub const TINY_SWEEP: &str = r#"
+name = "tiny"
+seed = 5
+seeds = 2
+[scene]
+n_membranes = 4
+n_points = 12
+box = 5.2
+eps_l0 = 300.0
+[protocol]
+p_l0 = [0.0, 30.0, 60.0]
+[axes]
+friction = ["high", "zero"]
+"#;
+
+/// Copies a directory as it is (`cp -a`), replacing `to`.
+pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    let _ = std::fs::remove_dir_all(to);
+    assert!(
+        std::process::Command::new("cp")
+            .arg("-a")
+            .arg(from)
+            .arg(to)
+            .status()
+            .unwrap()
+            .success()
+    );
+}
+
+/// Rewrites a compacted file with the rows of `b`, keeping its schema and key-value metadata
+/// (provenance, commit record).
+pub fn rewrite_parquet(p: &std::path::Path, b: &arrow_array::RecordBatch) {
+    use parquet::file::metadata::KeyValue;
+    let schema = softgrain::io::read::read_schema(p).unwrap();
+    let kv: Vec<KeyValue> = schema
+        .metadata()
+        .iter()
+        .filter(|(k, _)| k.as_str() != "ARROW:schema")
+        .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+        .collect();
+    let props = parquet::file::properties::WriterProperties::builder()
+        .set_compression(parquet::basic::Compression::ZSTD(Default::default()))
+        .set_key_value_metadata(Some(kv))
+        .build();
+    let mut bytes = Vec::new();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut bytes, b.schema(), Some(props)).unwrap();
+    w.write(b).unwrap();
+    w.close().unwrap();
+    std::fs::write(p, bytes).unwrap();
+}
+
+/// Every replica's rows of every table as the store reads them (timing columns aside), by
+/// replica and table.
+pub fn replica_rows(
+    out: &std::path::Path,
+) -> std::collections::BTreeMap<(String, softgrain::io::DataTable), Vec<arrow_array::ArrayRef>> {
+    use softgrain::io::dataset::Dataset;
+    use softgrain::io::store::{Verify, read_replica_batch};
+    let ds = Dataset::open(out, Verify::Full).unwrap();
+    let mut v = std::collections::BTreeMap::new();
+    for j in &ds.plan.replicas {
+        for t in softgrain::io::DataTable::ALL {
+            if let Some(b) = read_replica_batch(out, &ds.state, j, &ds.plan.name, t).unwrap() {
+                let cols = b
+                    .schema()
+                    .fields()
+                    .iter()
+                    .zip(b.columns())
+                    .filter(|(f, _)| f.name() != "wall_time_s" && f.name() != "finished_at")
+                    .map(|(_, c)| c.clone())
+                    .collect();
+                v.insert((j.id.clone(), t), cols);
+            }
+        }
+    }
+    v
+}

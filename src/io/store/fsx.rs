@@ -147,6 +147,22 @@ pub fn write_output(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
     write_file(path, bytes, false)
 }
 
+/// Writes an output that a library draws into a file it opens itself (a PNG, a GIF): `draw`
+/// gets a fresh temporary path beside `path`, which is renamed into place when it succeeds
+/// and removed when it fails, as [`write_output`] does with bytes.
+pub fn draw_output<E: From<IoError>>(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), E> {
+    check_replaceable(path)?;
+    let tmp = tmp_path(path);
+    let res = draw(&tmp).and_then(|()| fs::rename(&tmp, path).map_err(|e| werr(path)(e).into()));
+    if res.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    res
+}
+
 /// Refuses an output path that exists and is neither a regular file nor a symbolic link (which
 /// is replaced by the new file, never followed).
 pub fn check_replaceable(path: &Path) -> Result<(), IoError> {

@@ -107,8 +107,8 @@ pub use commit::{
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;
 pub use fsx::{
-    STALE_AFTER, check_dir, check_output, check_replaceable, clean_temps, ensure_dir, host,
-    write_file, write_output,
+    STALE_AFTER, check_dir, check_output, check_replaceable, clean_temps, draw_output, ensure_dir,
+    host, write_file, write_output,
 };
 pub use hash::{check_schema, content_hash, schema_hash};
 pub use lock::{Lock, LockError, LockInfo, live_writers};
