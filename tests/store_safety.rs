@@ -7,7 +7,7 @@
 
 use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::io::dataset::{Dataset, status};
-use softgrain::io::store::{self, Lock, ReplicaState, Verify, read_replica_batch, seal};
+use softgrain::io::store::{self, Lock, ReplicaState, Verify, seal};
 use softgrain::io::{DataTable, read};
 use softgrain::runner::{Progress, RunOptions, compact_dataset, run_plan};
 use softgrain::sweep::Plan;
@@ -36,6 +36,15 @@ fn run(out: &Path) -> softgrain::runner::RunReport {
     run_plan(&plan(), &o).unwrap()
 }
 
+/// Aggregation without bootstraps (the tails of four replicas are short).
+fn agg_opts() -> AggregateOptions {
+    let mut o = AggregateOptions::default();
+    o.fit.n_boot = 0;
+    o.fit.n_cluster_boot = 0;
+    o.fit.min_tail = 5;
+    o
+}
+
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_softgrain")
 }
@@ -45,22 +54,7 @@ type Contents = BTreeMap<(String, DataTable), Vec<arrow_array::ArrayRef>>;
 /// Every replica's state and rows (timing columns aside).
 fn contents(out: &Path) -> (BTreeMap<String, ReplicaState>, Contents) {
     let ds = Dataset::open(out, Verify::Full).unwrap();
-    let mut v = BTreeMap::new();
-    for j in &ds.plan.replicas {
-        for t in DataTable::ALL {
-            if let Some(b) = read_replica_batch(out, &ds.state, j, &ds.plan.name, t).unwrap() {
-                let cols = b
-                    .schema()
-                    .fields()
-                    .iter()
-                    .zip(b.columns())
-                    .filter(|(f, _)| f.name() != "wall_time_s" && f.name() != "finished_at")
-                    .map(|(_, c)| c.clone())
-                    .collect();
-                v.insert((j.id.clone(), t), cols);
-            }
-        }
-    }
+    let v = common::replica_rows(out);
     let states = ds
         .state
         .replicas
@@ -321,10 +315,7 @@ fn walk(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 fn outputs_replace_links_and_refuse_special_files() {
     let out = tmp("outputs");
     run(&out);
-    let mut o = AggregateOptions::default();
-    o.fit.n_boot = 0;
-    o.fit.n_cluster_boot = 0;
-    o.fit.min_tail = 5;
+    let o = agg_opts();
     aggregate(&out, &o).unwrap();
     let victim = out.with_extension("victim");
     std::fs::write(&victim, b"keep").unwrap();
@@ -479,10 +470,7 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
 fn damaged_aggregates_and_foreign_files_are_named() {
     let out = tmp("agg");
     run(&out);
-    let mut o = AggregateOptions::default();
-    o.fit.n_boot = 0;
-    o.fit.n_cluster_boot = 0;
-    o.fit.min_tail = 5;
+    let o = agg_opts();
     aggregate(&out, &o).unwrap();
     assert!(!status(&out, Verify::Full).unwrap().needs_repair());
     // every table and the checksums file: flips spread over each are all named
@@ -559,10 +547,7 @@ fn aggregate_refuses_while_a_writer_runs() {
     let out = tmp("writer");
     run(&out);
     let _held = Lock::acquire(&out, &plan(), (1, 2)).unwrap();
-    let mut o = AggregateOptions::default();
-    o.fit.n_boot = 0;
-    o.fit.n_cluster_boot = 0;
-    o.fit.min_tail = 5;
+    let mut o = agg_opts();
     let e = aggregate(&out, &o).unwrap_err().to_string();
     assert!(
         e.contains("a writer is running") && e.contains("--allow-partial"),
