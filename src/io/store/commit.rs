@@ -1,17 +1,14 @@
-//! Commits: compacted files, their records, the log readers snapshot, and the three writes that
-//! change it (a commit of staged replicas, a merge, the removal of a damaged commit), with the
-//! recovery that finishes or undoes each. The order of writes is in the module docs of
-//! [`super`].
+//! Commits: compacted files and their records, and the write of a commit of staged replicas
+//! (pending files, the record: the commit point, the renames into `data/`). The order of writes
+//! is in the module docs of [`super`]; the log readers snapshot is [`super::log`], merges
+//! [`super::merge`], recovery and repair [`super::recover`].
 
 use super::fsx::{
-    clean_temps, ensure_dir, own_temp, rerr, sync_dir, sync_this_dir, tmp_path, valid_id,
-    valid_stem, werr, write_file,
+    ensure_dir, rerr, sync_dir, sync_this_dir, valid_id, valid_stem, werr, write_file,
 };
 use super::hash::{content_hash, schema_hash, sha256};
-use super::staging::{
-    StagedReplica, check_staged_files, read_staged, read_staged_table, repair_staged, stage,
-    staged_ids, unstage,
-};
+use super::log::core_of;
+use super::staging::{StagedReplica, read_staged, read_staged_table, unstage};
 use super::{ROW_GROUP_ROWS, ROWS_PER_COMMIT, crash, seal};
 use crate::io::schema::DataTable;
 use crate::io::{IoError, read};
@@ -109,7 +106,7 @@ impl Commit {
 
     /// Whether every name in it is one the store writes (ids, stems, tables, file names), so
     /// that none can lead outside the dataset.
-    fn names_valid(&self) -> bool {
+    pub(super) fn names_valid(&self) -> bool {
         valid_stem(&self.stem)
             && self
                 .files
@@ -137,56 +134,6 @@ impl Commit {
     }
 }
 
-/// What a compacted file carries of its commit (under [`COMMIT_KEY`]): enough to rebuild the
-/// record from the files when the record is damaged or missing.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-struct FileCore {
-    stem: String,
-    plan_hash: String,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    merge: Option<MergePart>,
-    /// This file's table.
-    table: String,
-    /// Rows of every table of the commit.
-    tables: BTreeMap<String, u64>,
-    replicas: Vec<CoreReplica>,
-}
-
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-struct CoreReplica {
-    id: String,
-    index: usize,
-    status: String,
-    stop: String,
-    /// Rows and content hash in this file's table (absent: the replica did not write it).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    rows: Option<(u64, String)>,
-}
-
-fn core_of(c: &Commit, table: &str) -> FileCore {
-    FileCore {
-        stem: c.stem.clone(),
-        plan_hash: c.plan_hash.clone(),
-        merge: c.merge.clone(),
-        table: table.to_string(),
-        tables: c.files.iter().map(|(t, f)| (t.clone(), f.rows)).collect(),
-        replicas: c
-            .replicas
-            .iter()
-            .map(|r| CoreReplica {
-                id: r.replica_id.clone(),
-                index: r.index,
-                status: r.status.clone(),
-                stop: r.stop.clone(),
-                rows: r
-                    .rows
-                    .get(table)
-                    .map(|n| (*n, r.content.get(table).cloned().unwrap_or_default())),
-            })
-            .collect(),
-    }
-}
-
 pub(crate) fn part_name(stem: &str) -> String {
     format!("part-{stem}.parquet")
 }
@@ -195,7 +142,7 @@ pub(crate) fn commits_dir(out: &Path) -> PathBuf {
     out.join("_commits")
 }
 
-fn record_path(out: &Path, stem: &str) -> PathBuf {
+pub(super) fn record_path(out: &Path, stem: &str) -> PathBuf {
     commits_dir(out).join(format!("{stem}.json"))
 }
 
@@ -203,11 +150,11 @@ pub(crate) fn pending_root(out: &Path) -> PathBuf {
     out.join("_pending")
 }
 
-fn pending_dir(out: &Path, stem: &str) -> PathBuf {
+pub(super) fn pending_dir(out: &Path, stem: &str) -> PathBuf {
     pending_root(out).join(stem)
 }
 
-fn pending_file(out: &Path, stem: &str, table: &str) -> PathBuf {
+pub(super) fn pending_file(out: &Path, stem: &str, table: &str) -> PathBuf {
     pending_dir(out, stem).join(format!("{table}.parquet"))
 }
 
@@ -233,270 +180,7 @@ pub fn locate(out: &Path, c: &Commit, table: &str) -> PathBuf {
     p
 }
 
-/// The commit log as a reader snapshots it.
-#[derive(Clone, Debug, Default)]
-pub struct Log {
-    /// The commits whose replicas are live, by stem.
-    pub commits: BTreeMap<String, Commit>,
-    /// Commits that a complete merge replaces (their files may still be published).
-    pub superseded: BTreeMap<String, Commit>,
-    /// Parts of merges that were not completed (ignored; recovery removes them).
-    pub unfinished: BTreeMap<String, Commit>,
-    /// Damaged or missing records: the record and what is wrong; `true` when it was rebuilt
-    /// from the commit's data files.
-    pub damage: Vec<(PathBuf, String, bool)>,
-    /// Stems whose record must be rewritten (rebuilt, or written without a checksum).
-    pub rewrite: BTreeSet<String>,
-    /// Files in `_commits/` that are not commit records.
-    pub foreign: Vec<PathBuf>,
-}
-
-fn read_core(p: &Path) -> Result<FileCore, String> {
-    let schema = read::read_schema(p).map_err(|e| e.to_string())?;
-    let text = schema
-        .metadata()
-        .get(COMMIT_KEY)
-        .ok_or("it carries no commit record")?;
-    seal::open_json(text.as_bytes())
-}
-
-/// Rebuilds a commit's record from its files' metadata (`None`: no file carries it).
-fn rebuild(out: &Path, stem: &str, published_only: bool) -> Option<Commit> {
-    let mut cores: BTreeMap<String, (FileCore, PathBuf)> = BTreeMap::new();
-    for t in DataTable::ALL {
-        let mut places = vec![data_file(out, t.name(), &part_name(stem))];
-        if !published_only {
-            places.push(pending_file(out, stem, t.name()));
-        }
-        for p in places {
-            if let Ok(c) = read_core(&p)
-                && c.stem == stem
-                && c.table == t.name()
-            {
-                cores.insert(t.name().to_string(), (c, p));
-                break;
-            }
-        }
-    }
-    let (first, _) = cores.values().next()?.clone();
-    let ids: Vec<&str> = first.replicas.iter().map(|r| r.id.as_str()).collect();
-    let consistent = cores.values().all(|(c, _)| {
-        c.plan_hash == first.plan_hash
-            && c.merge == first.merge
-            && c.tables == first.tables
-            && c.replicas
-                .iter()
-                .map(|r| r.id.as_str())
-                .eq(ids.iter().copied())
-    });
-    if !consistent {
-        return None;
-    }
-    let mut files = BTreeMap::new();
-    let mut unknown = BTreeSet::new();
-    for (t, rows) in &first.tables {
-        let bytes = cores
-            .get(t)
-            .and_then(|(_, p)| fs::metadata(p).ok())
-            .map_or(u64::MAX, |m| m.len());
-        if !cores.contains_key(t) {
-            unknown.insert(t.clone());
-        }
-        files.insert(
-            t.clone(),
-            CommitFile {
-                file: part_name(stem),
-                rows: *rows,
-                bytes,
-                schema: None,
-            },
-        );
-    }
-    let replicas = first
-        .replicas
-        .iter()
-        .enumerate()
-        .map(|(k, r)| {
-            let mut rows = BTreeMap::new();
-            let mut content = BTreeMap::new();
-            for (t, (c, _)) in &cores {
-                if let Some((n, h)) = &c.replicas[k].rows {
-                    rows.insert(t.clone(), *n);
-                    content.insert(t.clone(), h.clone());
-                }
-            }
-            CommitReplica {
-                replica_id: r.id.clone(),
-                index: r.index,
-                status: r.status.clone(),
-                stop: r.stop.clone(),
-                rows,
-                content,
-            }
-        })
-        .collect();
-    // a merge part whose files are published belongs to a finished merge: it is a commit of its
-    // own (what it superseded is gone)
-    let published = cores.values().any(|(_, p)| p.starts_with(out.join("data")));
-    let c = Commit {
-        stem: stem.to_string(),
-        plan_hash: first.plan_hash,
-        merge: if published { None } else { first.merge },
-        files,
-        replicas,
-        unknown,
-    };
-    // a table whose file is lost has no rows to check against: every replica is damaged, which
-    // `names_valid`'s row sums cannot see
-    (c.names_valid() || !c.unknown.is_empty()).then_some(c)
-}
-
-/// Reads the commit log of `out` (never modifies anything): every record checked against its
-/// checksum and its names validated, damaged or missing records rebuilt from the data files'
-/// own metadata, merges resolved (a merge counts once all its parts are recorded).
-pub fn read_log(out: &Path) -> Result<Log, IoError> {
-    let mut log = Log::default();
-    let mut all: BTreeMap<String, Commit> = BTreeMap::new();
-    let dir = commits_dir(out);
-    super::fsx::check_dir(&dir)?;
-    let mut names: Vec<(String, PathBuf)> = match fs::read_dir(&dir) {
-        Ok(rd) => rd
-            .filter_map(Result::ok)
-            .map(|e| (e.file_name().to_string_lossy().to_string(), e.path()))
-            .collect(),
-        Err(_) => Vec::new(),
-    };
-    names.sort();
-    for (name, p) in names {
-        if own_temp(&name).is_some() {
-            continue;
-        }
-        let Some(stem) = name.strip_suffix(".json").filter(|s| valid_stem(s)) else {
-            log.foreign.push(p);
-            continue;
-        };
-        let bytes = fs::read(&p).map_err(rerr(&p))?;
-        let parsed = match seal::unseal(&bytes) {
-            Ok(b) => {
-                serde_json::from_slice::<Commit>(b).map_err(|e| format!("it does not decode ({e})"))
-            }
-            // a record without a checksum (or whose checksum key was hit) is read as it is,
-            // reported and sealed again by the next writer
-            Err(seal::SealError::Unsealed) => serde_json::from_slice::<Commit>(&bytes)
-                .map_err(|e| format!("{} ({e})", seal::SealError::Unsealed))
-                .inspect(|_| {
-                    log.rewrite.insert(stem.to_string());
-                    log.damage
-                        .push((p.clone(), seal::SealError::Unsealed.to_string(), true));
-                }),
-            Err(e) => Err(e.to_string()),
-        };
-        let checked = parsed.and_then(|c| {
-            if c.stem != stem {
-                Err(format!("it names commit {}", c.stem))
-            } else if !c.names_valid() {
-                Err("it holds names or counts the store never writes".into())
-            } else {
-                Ok(c)
-            }
-        });
-        match checked {
-            Ok(c) => {
-                all.insert(stem.to_string(), c);
-            }
-            Err(why) => {
-                log.rewrite.remove(stem);
-                match rebuild(out, stem, false) {
-                    Some(c) => {
-                        log.damage.push((p, why, true));
-                        log.rewrite.insert(stem.to_string());
-                        all.insert(stem.to_string(), c);
-                    }
-                    None => log.damage.push((
-                        p,
-                        format!("{why}; no data file carries it: its replicas are pending"),
-                        false,
-                    )),
-                }
-            }
-        }
-    }
-    // published files whose record is gone: a published file was committed
-    for t in DataTable::ALL {
-        let Ok(rd) = fs::read_dir(data_dir(out, t.name())) else {
-            continue;
-        };
-        for e in rd.filter_map(Result::ok) {
-            let name = e.file_name().to_string_lossy().to_string();
-            let Some(stem) = name
-                .strip_prefix("part-")
-                .and_then(|n| n.strip_suffix(".parquet"))
-                .filter(|s| valid_stem(s))
-            else {
-                continue;
-            };
-            if all.contains_key(stem) || record_path(out, stem).exists() {
-                continue;
-            }
-            if let Some(c) = rebuild(out, stem, true) {
-                log.damage
-                    .push((record_path(out, stem), "missing".into(), true));
-                log.rewrite.insert(stem.to_string());
-                all.insert(stem.to_string(), c);
-            }
-        }
-    }
-    // merges: complete ones replace what they supersede, incomplete ones count for nothing
-    let mut parts: BTreeMap<String, (usize, BTreeSet<usize>)> = BTreeMap::new();
-    for c in all.values() {
-        if let Some(m) = &c.merge {
-            let e = parts
-                .entry(m.id.clone())
-                .or_insert((m.parts, BTreeSet::new()));
-            e.1.insert(m.part);
-        }
-    }
-    // complete: every part recorded, or none of the records it supersedes left (they are removed
-    // only after the merge was complete)
-    let mut complete: BTreeSet<String> = parts
-        .iter()
-        .filter(|(_, (n, got))| got.len() == *n && got.iter().all(|p| p < n))
-        .map(|(id, _)| id.clone())
-        .collect();
-    for c in all.values() {
-        if let Some(m) = &c.merge
-            && m.supersedes.iter().all(|s| !record_path(out, s).exists())
-        {
-            complete.insert(m.id.clone());
-        }
-    }
-    let mut superseded = BTreeSet::new();
-    for c in all.values() {
-        if let Some(m) = &c.merge
-            && complete.contains(&m.id)
-        {
-            superseded.extend(m.supersedes.iter().cloned());
-        }
-    }
-    for (stem, c) in all {
-        let unfinished = c.merge.as_ref().is_some_and(|m| !complete.contains(&m.id));
-        if unfinished {
-            log.unfinished.insert(stem, c);
-        } else if superseded.contains(&stem) {
-            log.superseded.insert(stem, c);
-        } else {
-            log.commits.insert(stem, c);
-        }
-    }
-    Ok(log)
-}
-
-/// Every live commit of `out`, sorted by stem.
-pub fn commits(out: &Path) -> Result<Vec<Commit>, IoError> {
-    Ok(read_log(out)?.commits.into_values().collect())
-}
-
-fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterProperties {
+pub(super) fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterProperties {
     WriterProperties::builder()
         .set_compression(Compression::ZSTD(
             ZstdLevel::try_new(1).expect("valid level"),
@@ -511,13 +195,13 @@ fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterPropert
 }
 
 /// The rows of replica `k` of a commit being written, in `table` (`None`: it has none there).
-type RowsOf<'a> = dyn FnMut(usize, &str) -> Result<Option<RecordBatch>, IoError> + 'a;
+pub(super) type RowsOf<'a> = dyn FnMut(usize, &str) -> Result<Option<RecordBatch>, IoError> + 'a;
 
 /// Writes a commit's files under `_pending/<stem>/` (each synced, then the directory); with
 /// `check_rows`, every replica's rows are checked against its recorded content hash on the way
 /// (rows decoded from other Parquet files; staged rows come checked by their file checksums);
 /// returns the commit with its files' sizes and schema hashes.
-fn write_pending(
+pub(super) fn write_pending(
     out: &Path,
     mut c: Commit,
     provenance: &serde_json::Value,
@@ -605,7 +289,7 @@ fn write_pending(
 }
 
 /// Writes a commit's record (synced, renamed, directory synced): the commit point.
-fn write_record(out: &Path, c: &Commit) -> Result<(), IoError> {
+pub(super) fn write_record(out: &Path, c: &Commit) -> Result<(), IoError> {
     let dir = commits_dir(out);
     ensure_dir(&dir)?;
     // the rename inside is the commit point
@@ -614,7 +298,7 @@ fn write_record(out: &Path, c: &Commit) -> Result<(), IoError> {
 
 /// Renames a committed file set from `_pending/` into `data/` (what is already there is left);
 /// then removes the emptied pending directory.
-fn publish(out: &Path, c: &Commit) -> Result<usize, IoError> {
+pub(super) fn publish(out: &Path, c: &Commit) -> Result<usize, IoError> {
     let mut n = 0;
     if c.merge.is_some() {
         return Ok(0); // a merge is published by switching whole directories
@@ -639,7 +323,7 @@ fn publish(out: &Path, c: &Commit) -> Result<usize, IoError> {
 }
 
 /// Removes a commit's pending directory (after its files are published or superseded).
-fn remove_pending(out: &Path, stem: &str) -> Result<(), IoError> {
+pub(super) fn remove_pending(out: &Path, stem: &str) -> Result<(), IoError> {
     let dir = pending_dir(out, stem);
     if fs::symlink_metadata(&dir).is_ok() {
         fs::remove_dir_all(&dir).map_err(werr(&dir))?;
@@ -650,7 +334,7 @@ fn remove_pending(out: &Path, stem: &str) -> Result<(), IoError> {
 }
 
 /// A commit stem for replicas starting at plan index `first`.
-fn stem_for(first: usize, ids: &[&str], salt: &str) -> String {
+pub(super) fn stem_for(first: usize, ids: &[&str], salt: &str) -> String {
     format!(
         "{first:06}-{}",
         &sha256(format!("{}{salt}", ids.join(",")).as_bytes())[..12]
@@ -686,7 +370,9 @@ pub fn compact(
 }
 
 /// Consecutive ranges of replicas (given by their rows per table) up to the row budget.
-fn chunks(rows: impl Iterator<Item = BTreeMap<String, u64>>) -> Vec<std::ops::Range<usize>> {
+pub(super) fn chunks(
+    rows: impl Iterator<Item = BTreeMap<String, u64>>,
+) -> Vec<std::ops::Range<usize>> {
     let rows: Vec<_> = rows.collect();
     let mut out = Vec::new();
     let mut start = 0;
@@ -711,7 +397,7 @@ fn chunks(rows: impl Iterator<Item = BTreeMap<String, u64>>) -> Vec<std::ops::Ra
     out
 }
 
-fn commit_of(
+pub(super) fn commit_of(
     stem: String,
     plan_hash: &str,
     merge: Option<MergePart>,
@@ -741,7 +427,7 @@ fn commit_of(
     }
 }
 
-fn compact_one(
+pub(super) fn compact_one(
     out: &Path,
     plan: &Plan,
     staged: &[(&ReplicaJob, StagedReplica)],
@@ -795,429 +481,4 @@ fn compact_one(
         unstage(out, &j.id);
     }
     Ok(c)
-}
-
-/// Rewrites every live commit of `out` (and nothing staged) into as few commits as the row
-/// budget allows, replicas in plan order; returns the commits written (0 when there is one
-/// commit already). Crash-safe: the merge counts once its last part is recorded; before that
-/// the old commits are the data, after it the recovery finishes the switch.
-pub fn merge(out: &Path, plan: &Plan, provenance: &serde_json::Value) -> Result<usize, IoError> {
-    let log = read_log(out)?;
-    let old: Vec<&Commit> = log.commits.values().collect();
-    if old.len() <= 1 {
-        return Ok(0);
-    }
-    let supersedes: Vec<String> = old.iter().map(|c| c.stem.clone()).collect();
-    let id = sha256(supersedes.join(",").as_bytes())[..12].to_string();
-    // every replica of the old commits, in plan order
-    let mut reps: Vec<(usize, usize)> = Vec::new(); // (old commit, k)
-    let mut seen = BTreeSet::new();
-    for (i, c) in old.iter().enumerate() {
-        for (k, r) in c.replicas.iter().enumerate() {
-            // a replica in two commits (a copied record) is merged once
-            if seen.insert(r.replica_id.clone()) {
-                reps.push((i, k));
-            }
-        }
-    }
-    reps.sort_by_key(|&(i, k)| (old[i].replicas[k].index, old[i].stem.clone()));
-    let ranges = chunks(reps.iter().map(|&(i, k)| old[i].replicas[k].rows.clone()));
-    // the old files, decoded once per table as the parts need them
-    let mut cache: BTreeMap<(usize, String), RecordBatch> = BTreeMap::new();
-    let mut written = Vec::new();
-    for (part, range) in ranges.iter().enumerate() {
-        let mine = &reps[range.clone()];
-        let ids: Vec<&str> = mine
-            .iter()
-            .map(|&(i, k)| old[i].replicas[k].replica_id.as_str())
-            .collect();
-        let first = old[mine[0].0].replicas[mine[0].1].index;
-        let stem = stem_for(first, &ids, &id);
-        let c = commit_of(
-            stem,
-            &plan.hash,
-            Some(MergePart {
-                id: id.clone(),
-                part,
-                parts: ranges.len(),
-                supersedes: supersedes.clone(),
-            }),
-            mine.iter()
-                .map(|&(i, k)| old[i].replicas[k].clone())
-                .collect(),
-        );
-        if record_path(out, &c.stem).exists() {
-            continue; // recorded by an interrupted attempt of the same merge
-        }
-        let mut rows_of = |k: usize, t: &str| -> Result<Option<RecordBatch>, IoError> {
-            let (i, kk) = mine[k];
-            if !old[i].replicas[kk].rows.contains_key(t) {
-                return Ok(None);
-            }
-            let key = (i, t.to_string());
-            if !cache.contains_key(&key) {
-                // one table at a time stays in memory
-                cache.retain(|(_, tt), _| tt == t);
-                let p = locate(out, old[i], t);
-                cache.insert(key.clone(), read::read_table(&p)?);
-            }
-            let b = &cache[&key];
-            let r = old[i].range(kk, t);
-            if r.end > b.num_rows() {
-                return Err(IoError::Format {
-                    path: locate(out, old[i], t),
-                    message: "fewer rows than its commit records".into(),
-                });
-            }
-            Ok(Some(b.slice(r.start, r.len())))
-        };
-        let c = write_pending(out, c, provenance, &mut rows_of, true)?;
-        write_record(out, &c)?;
-        written.push(c);
-    }
-    cache.clear();
-    finish_merges(out)?;
-    Ok(ranges.len())
-}
-
-/// Finishes every complete merge: each table directory is switched in one exchange to the
-/// merged files (the other files in it kept), the superseded records removed, the pending
-/// directories removed. Returns a note per merge finished.
-fn finish_merges(out: &Path) -> Result<Vec<String>, IoError> {
-    let log = read_log(out)?;
-    let mut notes = Vec::new();
-    let merged: Vec<&Commit> = log.commits.values().filter(|c| c.merge.is_some()).collect();
-    if merged.is_empty() && log.superseded.is_empty() {
-        return Ok(notes);
-    }
-    let old_names: BTreeSet<String> = log.superseded.keys().map(|s| part_name(s)).collect();
-    let mut changed = false;
-    for t in DataTable::ALL {
-        let dir = data_dir(out, t.name());
-        let new: Vec<&Commit> = merged
-            .iter()
-            .copied()
-            .filter(|c| c.files.contains_key(t.name()))
-            .collect();
-        let present: BTreeSet<String> = fs::read_dir(&dir)
-            .map(|rd| {
-                rd.filter_map(Result::ok)
-                    .map(|e| e.file_name().to_string_lossy().to_string())
-                    .collect()
-            })
-            .unwrap_or_default();
-        let stale = present.iter().any(|n| old_names.contains(n));
-        let missing = new.iter().any(|c| !present.contains(&part_name(&c.stem)));
-        if !stale && !missing {
-            continue;
-        }
-        changed = true;
-        switch_dir(out, t.name(), &present, &old_names, &new)?;
-    }
-    for stem in log.superseded.keys() {
-        let p = record_path(out, stem);
-        if p.exists() {
-            fs::remove_file(&p).map_err(werr(&p))?;
-            sync_dir(&p);
-            crash::point("merge: superseded record removed");
-        }
-    }
-    for c in &merged {
-        remove_pending(out, &c.stem)?;
-    }
-    // the merge is over: its parts become commits of their own
-    for c in &merged {
-        let mut c = (*c).clone();
-        c.merge = None;
-        write_record(out, &c)?;
-    }
-    if changed {
-        notes.push(format!(
-            "finished a merge of {} commits into {}",
-            log.superseded.len(),
-            merged.len()
-        ));
-    }
-    Ok(notes)
-}
-
-/// Replaces `data/<table>` by a directory of the same files less the superseded ones plus the
-/// merged ones (hard links, so nothing is copied), in one exchange of names.
-fn switch_dir(
-    out: &Path,
-    table: &str,
-    present: &BTreeSet<String>,
-    old_names: &BTreeSet<String>,
-    new: &[&Commit],
-) -> Result<(), IoError> {
-    let dir = data_dir(out, table);
-    ensure_dir(&dir)?;
-    let next = tmp_path(&dir);
-    fs::create_dir(&next).map_err(werr(&next))?;
-    for n in present {
-        if old_names.contains(n) || own_temp(n).is_some() {
-            continue;
-        }
-        let src = dir.join(n);
-        if fs::symlink_metadata(&src).is_ok_and(|m| m.file_type().is_file()) {
-            fs::hard_link(&src, next.join(n)).map_err(werr(&next))?;
-        }
-    }
-    for c in new {
-        let name = part_name(&c.stem);
-        if present.contains(&name) {
-            continue;
-        }
-        let src = pending_file(out, &c.stem, table);
-        fs::hard_link(&src, next.join(&name)).map_err(werr(&src))?;
-    }
-    sync_this_dir(&next);
-    crash::point("merge: next directory built");
-    use rustix::fs::{CWD, RenameFlags, renameat_with};
-    match renameat_with(CWD, &next, CWD, &dir, RenameFlags::EXCHANGE) {
-        Ok(()) => {}
-        Err(e) if e == rustix::io::Errno::INVAL || e == rustix::io::Errno::NOSYS => {
-            // no exchange on this filesystem: readers may briefly find no directory, never a
-            // partial one
-            let aside = tmp_path(&dir);
-            fs::rename(&dir, &aside).map_err(werr(&dir))?;
-            fs::rename(&next, &dir).map_err(werr(&dir))?;
-            fs::rename(&aside, &next).map_err(werr(&next))?;
-        }
-        Err(e) => return Err(werr(&dir)(e.into())),
-    }
-    sync_dir(&dir);
-    crash::point("merge: table directory exchanged");
-    // the old directory now sits at the temporary name
-    fs::remove_dir_all(&next).map_err(werr(&next))?;
-    crash::point("merge: old table directory removed");
-    Ok(())
-}
-
-/// Finishes or undoes what killed writers left, then repairs damaged metadata from its
-/// redundant copies. Never deletes a file that a commit record names. `mine`: the replicas of
-/// the calling writer's selection; `sole`: no other writer is running (then uncommitted pending
-/// directories, of dead writers only, are removed). Returns a note per repair.
-pub fn recover(out: &Path, mine: &BTreeSet<&str>, sole: bool) -> Result<Vec<String>, IoError> {
-    let mut notes = Vec::new();
-    for d in super::layout_dirs(out) {
-        super::fsx::check_dir(&d)?;
-    }
-    let log = read_log(out)?;
-    // 1. merges: complete ones finished, incomplete ones undone (their records first)
-    notes.extend(finish_merges(out)?);
-    for (stem, c) in &log.unfinished {
-        let p = record_path(out, stem);
-        if p.exists() {
-            fs::remove_file(&p).map_err(werr(&p))?;
-            sync_dir(&p);
-            crash::point("recover: unfinished merge record removed");
-        }
-        remove_pending(out, &c.stem)?;
-        notes.push(format!("undid the unfinished merge part {stem}"));
-    }
-    let log = read_log(out)?;
-    // 2. renames of committed files that did not all happen
-    for c in log.commits.values() {
-        let n = publish(out, c)?;
-        if n > 0 {
-            notes.push(format!("finished the commit {} ({n} files)", c.stem));
-        }
-    }
-    // 3. records rebuilt from their files, or written without a checksum, are rewritten
-    for stem in &log.rewrite {
-        if let Some(c) = log.commits.get(stem).or_else(|| log.superseded.get(stem)) {
-            let mut c = c.clone();
-            if !c.unknown.is_empty() {
-                continue; // lost tables: the commit is salvaged, not rewritten
-            }
-            let paths: BTreeMap<String, PathBuf> = c
-                .files
-                .keys()
-                .map(|t| (t.clone(), locate(out, &c, t)))
-                .collect();
-            for (t, f) in c.files.iter_mut() {
-                let p = &paths[t];
-                if let Ok(s) = read::read_schema(p) {
-                    f.schema = Some(schema_hash(&s));
-                }
-                if let Ok(m) = fs::metadata(p) {
-                    f.bytes = m.len();
-                }
-            }
-            write_record(out, &c)?;
-            notes.push(format!("rewrote the record of commit {stem}"));
-        }
-    }
-    // 4. pending directories of commits never recorded
-    if sole && let Ok(rd) = fs::read_dir(pending_root(out)) {
-        for e in rd.filter_map(Result::ok) {
-            let name = e.file_name().to_string_lossy().to_string();
-            if valid_stem(&name) && !record_path(out, &name).exists() {
-                remove_pending(out, &name)?;
-                notes.push(format!("removed the uncommitted files of {name}"));
-            }
-        }
-    }
-    // 5. the tool's own dead temporaries, in the dataset's own directories only
-    for dir in temp_dirs(out) {
-        let n = clean_temps(&dir);
-        if n > 0 {
-            notes.push(format!(
-                "removed {n} stale temporary files in {}",
-                dir.display()
-            ));
-        }
-    }
-    // 6. staged copies of replicas whose commit is whole go; damaged record copies are repaired
-    let log = read_log(out)?;
-    let mut whole = BTreeSet::new();
-    for c in log.commits.values() {
-        let intact = c.unknown.is_empty()
-            && c.files.iter().all(|(t, f)| {
-                fs::metadata(data_file(out, t, &f.file)).is_ok_and(|m| m.len() == f.bytes)
-            });
-        if intact {
-            whole.extend(c.replicas.iter().map(|r| r.replica_id.clone()));
-        }
-    }
-    for id in staged_ids(out) {
-        if whole.contains(&id) {
-            unstage(out, &id);
-        } else if mine.contains(id.as_str()) {
-            match super::staging::staged_record(out, &id) {
-                Ok((rec, _)) if check_staged_files(out, &rec, false).is_err() => {
-                    unstage(out, &id);
-                    notes.push(format!("removed the unfinished staging of replica {id}"));
-                }
-                Ok(_) => notes.extend(repair_staged(out, &id)?),
-                Err(_) if !super::staging::staged_data(out, &id).exists() => {
-                    unstage(out, &id);
-                    notes.push(format!("removed the unfinished staging of replica {id}"));
-                }
-                Err(_) => {}
-            }
-        }
-    }
-    Ok(notes)
-}
-
-/// Directories where temporary files of a writer can be.
-fn temp_dirs(out: &Path) -> Vec<PathBuf> {
-    let mut v = vec![
-        out.to_path_buf(),
-        out.join("data"),
-        commits_dir(out),
-        out.join("_locks"),
-        super::staging::staging_root(out),
-        pending_root(out),
-        out.join("agg"),
-    ];
-    for t in DataTable::ALL {
-        v.push(data_dir(out, t.name()));
-    }
-    v
-}
-
-/// Re-stages the intact replicas of a damaged commit (their rows decoded and checked, synced)
-/// and removes the commit, so that its damaged replicas are pending again. Returns the
-/// replicas re-staged.
-pub fn salvage(out: &Path, c: &Commit) -> Result<Vec<String>, IoError> {
-    let mut batches: BTreeMap<String, Option<RecordBatch>> = BTreeMap::new();
-    for t in c.files.keys() {
-        batches.insert(t.clone(), read::read_table(&locate(out, c, t)).ok());
-    }
-    let mut saved = Vec::new();
-    if c.unknown.is_empty() {
-        for (k, r) in c.replicas.iter().enumerate() {
-            let mut tables = Vec::new();
-            let mut ok = true;
-            for t in r.rows.keys() {
-                let Some(Some(b)) = batches.get(t) else {
-                    ok = false;
-                    break;
-                };
-                let range = c.range(k, t);
-                if range.end > b.num_rows()
-                    || content_hash(b, range.clone()).as_str()
-                        != r.content.get(t).map(String::as_str).unwrap_or("")
-                {
-                    ok = false;
-                    break;
-                }
-                let table = DataTable::from_name(t).expect("validated");
-                tables.push((table, b.slice(range.start, range.len())));
-            }
-            if ok {
-                // an intact staged copy is kept; otherwise the rows are staged again
-                let staged_ok = read_staged(out, &r.replica_id)
-                    .is_some_and(|s| check_staged_files(out, &s, true).is_ok());
-                if !staged_ok {
-                    unstage(out, &r.replica_id);
-                    stage(
-                        out,
-                        &r.replica_id,
-                        r.index,
-                        &r.status,
-                        &r.stop,
-                        &tables,
-                        true,
-                    )?;
-                }
-                saved.push(r.replica_id.clone());
-            }
-        }
-    }
-    remove_commit(out, c)?;
-    Ok(saved)
-}
-
-/// Removes a commit: its data files first (renamed to the tool's temporary names, then
-/// deleted), then its pending directory, then its record, so that no visible file is ever
-/// without its record.
-pub fn remove_commit(out: &Path, c: &Commit) -> Result<(), IoError> {
-    for t in c.files.keys() {
-        let p = data_file(out, t, &part_name(&c.stem));
-        if fs::symlink_metadata(&p).is_ok() {
-            let hidden = tmp_path(&p);
-            fs::rename(&p, &hidden).map_err(werr(&p))?;
-            sync_dir(&p);
-            crash::point("remove commit: file hidden");
-            let _ = fs::remove_file(&hidden);
-        }
-    }
-    remove_pending(out, &c.stem)?;
-    let rec = record_path(out, &c.stem);
-    if rec.exists() {
-        fs::remove_file(&rec).map_err(werr(&rec))?;
-        sync_dir(&rec);
-        crash::point("remove commit: record removed");
-    }
-    Ok(())
-}
-
-/// Moves files under `data/` that no commit lists (`foreign`, from [`super::scan()`]) to
-/// `_quarantine/<table>/`, where no reader of `data/` counts their rows; nothing is deleted.
-/// Returns where each went.
-pub fn quarantine(out: &Path, foreign: &[PathBuf]) -> Result<Vec<PathBuf>, IoError> {
-    let mut moved = Vec::new();
-    for p in foreign {
-        let (Some(table), Some(name)) = (p.parent().and_then(|d| d.file_name()), p.file_name())
-        else {
-            continue;
-        };
-        let dir = out.join("_quarantine").join(table);
-        ensure_dir(&dir)?;
-        let mut dest = dir.join(name);
-        let mut k = 1;
-        while fs::symlink_metadata(&dest).is_ok() {
-            dest = dir.join(format!("{}.{k}", name.to_string_lossy()));
-            k += 1;
-        }
-        fs::rename(p, &dest).map_err(werr(p))?;
-        sync_dir(p);
-        crash::point("quarantine: foreign file moved");
-        moved.push(dest);
-    }
-    Ok(moved)
 }

@@ -96,14 +96,14 @@ pub mod crash;
 pub mod fsx;
 pub mod hash;
 pub mod lock;
+pub mod log;
+pub mod merge;
+pub mod recover;
 pub mod scan;
 pub mod seal;
 pub mod staging;
 
-pub use commit::{
-    Commit, CommitFile, CommitReplica, Log, MergePart, commits, compact, locate, merge, quarantine,
-    read_log, recover, remove_commit, salvage,
-};
+pub use commit::{Commit, CommitFile, CommitReplica, MergePart, compact, locate};
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;
 pub use fsx::{
@@ -112,6 +112,9 @@ pub use fsx::{
 };
 pub use hash::{check_schema, content_hash, schema_hash};
 pub use lock::{Lock, LockError, LockInfo, live_writers};
+pub use log::{Log, commits, read_log};
+pub use merge::merge;
+pub use recover::{quarantine, recover, remove_commit, salvage};
 pub use scan::{MetaDamage, ReplicaState, StoreState, Verify, read_replica_batch, scan};
 pub use staging::{StagedFile, StagedReplica, check_staged, stage, unstage};
 

@@ -1,9 +1,10 @@
 //! What the store holds: every replica's state from the commit log and the staged replicas,
 //! every damage named, and reading one replica's rows wherever they are.
 
-use super::commit::{Commit, data_dir, locate, part_name, read_log};
+use super::commit::{Commit, data_dir, locate, part_name};
 use super::fsx::{check_dir, own_temp};
 use super::hash::{check_schema, content_hash};
+use super::log::read_log;
 use super::staging::{
     check_staged_files, read_staged, read_staged_table, staged_ids, staged_record, staging_root,
 };
