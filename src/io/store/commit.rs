@@ -1,7 +1,7 @@
 //! Commits: compacted files and their records, and the write of a commit of staged replicas
 //! (pending files, the record: the commit point, the renames into `data/`). The order of writes
 //! is in the module docs of [`super`]; the log readers snapshot is [`super::log`], merges
-//! [`super::merge`], recovery and repair [`super::recover`].
+//! [`super::merge()`], recovery and repair [`super::recover()`].
 
 use super::fsx::{
     ensure_dir, rerr, sync_dir, sync_this_dir, valid_id, valid_stem, werr, write_file,

@@ -69,7 +69,7 @@ fn random_u64() -> u64 {
 }
 
 /// A temporary name beside `path` that nobody can guess or plant in advance, in the tool's own
-/// pattern (see [`own_temp`]).
+/// pattern (`.sgtmp-<16 hex>-<pid>-<host tag>-<name>`).
 pub fn tmp_path(path: &Path) -> PathBuf {
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
@@ -242,8 +242,9 @@ pub fn ensure_dir(dir: &Path) -> Result<(), IoError> {
     check_dir(dir)
 }
 
-/// Removes the dead temporaries of this tool in `dir` (see [`temp_is_dead`]); files of any other
-/// name are never touched. Returns how many it removed.
+/// Removes the dead temporaries of this tool in `dir`: those of a process of this host that is
+/// gone, and other hosts' unchanged for [`STALE_AFTER`]; files of any other name are never
+/// touched. Returns how many it removed.
 pub fn clean_temps(dir: &Path) -> usize {
     if check_dir(dir).is_err() {
         return 0;

@@ -70,7 +70,7 @@
 //! # Integrity and repair
 //!
 //! A commit records, per replica and table, the row count and a hash of the rows' values
-//! ([`content_hash`]); staged replicas record file checksums. [`scan`] with [`Verify::Full`]
+//! ([`content_hash`]); staged replicas record file checksums. [`scan()`] with [`Verify::Full`]
 //! recomputes them: a replica whose rows were truncated, flipped, lost or copied from another
 //! replica is reported damaged, with its file. A damaged or missing commit record is rebuilt
 //! from its files' metadata (and rewritten by `run` or `compact`); a damaged copy of a staged
