@@ -55,6 +55,7 @@ pub mod progress;
 pub mod protocol;
 pub mod relax;
 pub mod report;
+pub mod results;
 pub mod runner;
 pub mod spec;
 pub mod sweep;

@@ -8,7 +8,7 @@ fn main() -> ExitCode {
     match softgrain::cli::run(cli) {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
-            eprintln!("error: {}", softgrain::cli::error_text(&e));
+            softgrain::logln!("error: {}", softgrain::cli::error_text(&e));
             ExitCode::from(softgrain::cli::exit::ERROR)
         }
     }

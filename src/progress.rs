@@ -69,7 +69,7 @@ impl Meter {
             let mut l = last.lock().unwrap_or_else(|e| e.into_inner());
             if l.elapsed() >= *every {
                 *l = Instant::now();
-                eprintln!("[softgrain] {}", self.line(k));
+                crate::logln!("[softgrain] {}", self.line(k));
             }
         }
     }
@@ -140,4 +140,18 @@ pub fn escape_controls(s: &str) -> String {
 /// would draw nothing; log lines are used instead).
 pub fn bar_terminal() -> bool {
     std::io::stderr().is_terminal() && std::env::var("TERM").map_or(true, |t| t != "dumb")
+}
+
+/// Writes a line to stderr; a closed or failing stderr is ignored (a log reader that went away
+/// must not end a run).
+pub fn log(args: std::fmt::Arguments) {
+    use std::io::Write;
+    let line = format!("{args}\n");
+    let _ = std::io::stderr().lock().write_all(line.as_bytes());
+}
+
+/// A line to stderr ([`log`]).
+#[macro_export]
+macro_rules! logln {
+    ($($t:tt)*) => { $crate::progress::log(format_args!($($t)*)) };
 }

@@ -8,7 +8,7 @@
 //! stays. An interrupted run loses only the replicas in flight: rerunning skips what is done.
 
 use crate::io::dataset::{check_owner, tables_for, write_manifest, write_plan};
-use crate::io::store::{self, Lock, LockError, ReplicaState, Verify};
+use crate::io::store::{self, Lock, LockError, ReplicaState, StoreState, Verify};
 use crate::io::tables::{ReplicaOutput, batch};
 use crate::io::{DataTable, IoError, check_writable, git_commit};
 use crate::protocol::run_replica;
@@ -43,6 +43,8 @@ pub struct RunOptions {
     pub shard: Option<(usize, usize)>,
     /// Redo replicas that are already written.
     pub force: bool,
+    /// Run again the replicas of the selection that are written with status failed.
+    pub retry_failed: bool,
     /// Progress display.
     pub progress: Progress,
     /// Seconds between log lines when not on a terminal.
@@ -81,6 +83,7 @@ impl RunOptions {
             threads: 0,
             shard: None,
             force: false,
+            retry_failed: false,
             progress: Progress::Auto,
             log_interval: Duration::from_secs(30),
             on_written: None,
@@ -102,6 +105,10 @@ pub struct RunReport {
     pub done: usize,
     /// Simulated and written with status failed.
     pub failed: usize,
+    /// Skipped replicas of the selection written earlier with status failed.
+    pub failed_before: usize,
+    /// Worker threads used.
+    pub threads: usize,
     /// Wall-clock seconds of the run.
     pub wall_s: f64,
     /// Sum over replicas of simulation seconds.
@@ -170,6 +177,16 @@ pub enum RunError {
 
 /// Runs one replica and collects everything its tables need.
 pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> ReplicaOutput {
+    simulate_with(job, sweep, record, &|_, _| {})
+}
+
+/// [`simulate`], calling `on_record(p_l0, records so far)` after each record (for progress).
+pub fn simulate_with(
+    job: &ReplicaJob,
+    sweep: &str,
+    record: &RecordParams,
+    on_record: &(dyn Fn(f64, usize) + Sync),
+) -> ReplicaOutput {
     let t = Instant::now();
     let mut records = Vec::new();
     let mut snapshots = Vec::new();
@@ -205,7 +222,9 @@ pub fn simulate(job: &ReplicaJob, sweep: &str, record: &RecordParams) -> Replica
                 last = Some((rec.step, rec.p_l0, pack.pos.clone()));
             }
         }
+        let p_l0 = rec.p_l0;
         records.push(rec);
+        on_record(p_l0, records.len());
     })
     .map_err(|e| e.to_string());
     if let Some(l) = last {
@@ -305,6 +324,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     let lock = Lock::acquire(out, plan, (si, sn))?;
     let git = git_commit();
     write_plan(out, plan, &git)?;
+    store::write_empty_tables(out)?;
     let selected: Vec<&ReplicaJob> = plan.shard(si, sn).collect();
     let mine: BTreeSet<&str> = selected.iter().map(|j| j.id.as_str()).collect();
     // this writer's own lock is one of the live writers
@@ -355,7 +375,27 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             store::unstage(out, &j.id);
         }
     }
-    if damaged > 0 || opts.force || !state.damaged_commits.is_empty() {
+    let failed_ids: BTreeSet<&str> = selected
+        .iter()
+        .filter(|j| state.replicas.get(&j.id).and_then(|s| s.status()) == Some("failed"))
+        .map(|j| j.id.as_str())
+        .collect();
+    let retry = opts.retry_failed && !opts.force && !failed_ids.is_empty();
+    if retry {
+        // take the failed replicas out of their commits (the others are staged again)
+        for c in state.commits.values() {
+            if c.replicas
+                .iter()
+                .any(|r| failed_ids.contains(r.replica_id.as_str()))
+            {
+                store::salvage(out, c)?;
+            }
+        }
+        for id in &failed_ids {
+            store::unstage(out, id);
+        }
+    }
+    if damaged > 0 || opts.force || retry || !state.damaged_commits.is_empty() {
         state = store::scan(out, plan, Verify::Quick)?;
     }
     let finished = |j: &ReplicaJob| {
@@ -369,10 +409,13 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         .copied()
         .filter(|j| !finished(j) && !kept_damaged.contains(&j.id))
         .collect();
+    let failed_before = todo_failed_before(&selected, &todo, &state);
     let mut report = RunReport {
+        threads: 0,
         planned: plan.replicas.len(),
         selected: selected.len(),
         skipped: selected.len() - todo.len(),
+        failed_before,
         orphans: state.orphans,
         damaged,
         recovered,
@@ -386,6 +429,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     } else {
         opts.threads
     };
+    report.threads = threads;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -410,15 +454,18 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     };
     let log = matches!(opts.progress, Progress::Log) || (opts.progress == Progress::Auto && !tty);
     if opts.progress != Progress::Quiet {
-        eprintln!(
-            "[softgrain] sweep '{}': {} replicas planned, {} in this shard, {} already written, {} to run on {} threads -> {}",
+        let shard = match opts.shard {
+            Some((i, n)) => format!("shard {i} of {n} (0-based): {} replicas", report.selected),
+            None => "no shard: all of them".to_string(),
+        };
+        crate::logln!(
+            "[softgrain] sweep '{}': {} replicas planned; {shard}; {} already written, {} to run on {threads} thread{} -> {}",
             crate::progress::escape_controls(&plan.name),
             report.planned,
-            report.selected,
             report.skipped,
             todo.len(),
-            threads,
-            out.display()
+            if threads == 1 { "" } else { "s" },
+            crate::progress::escape_controls(&out.display().to_string())
         );
     }
     let done = AtomicUsize::new(0);
@@ -461,6 +508,9 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
         });
     }
     let next = AtomicUsize::new(0);
+    // replicas running now: plan index -> (id, P*l0 reached, records so far, started)
+    let running_now: Mutex<std::collections::BTreeMap<usize, (String, f64, usize, Instant)>> =
+        Mutex::new(Default::default());
     // Every STORE heartbeat: the lock says this writer is alive and the manifest is current.
     let running = AtomicBool::new(true);
     let compact_lock = Mutex::new(());
@@ -471,6 +521,34 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
             let mut last = Instant::now();
             while running.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(200));
+                // inside long replicas: where each running replica is, every log interval
+                if log {
+                    let mut l = last_log.lock().expect("lock");
+                    if l.elapsed() >= opts.log_interval {
+                        *l = Instant::now();
+                        let nd = done.load(Ordering::SeqCst);
+                        let nf = failed.load(Ordering::SeqCst);
+                        let ps = point_steps.load(Ordering::SeqCst);
+                        let now = running_now.lock().expect("lock");
+                        let inside: Vec<String> = now
+                            .iter()
+                            .map(|(ix, (id, p, k, t))| {
+                                format!(
+                                    "replica {ix} ({}) at P*l0 = {p} after {k} record{}, {}",
+                                    &id[..id.len().min(12)],
+                                    if *k == 1 { "" } else { "s" },
+                                    fmt_duration(t.elapsed().as_secs_f64())
+                                )
+                            })
+                            .collect();
+                        crate::logln!(
+                            "[softgrain] {}{}{}",
+                            progress_line(nd, nf, ps),
+                            if inside.is_empty() { "" } else { "; running: " },
+                            inside.join("; ")
+                        );
+                    }
+                }
                 if last.elapsed() >= store::HEARTBEAT {
                     last = Instant::now();
                     if let Ok(st) = store::scan(out, plan, Verify::Quick) {
@@ -488,7 +566,17 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                     let Some(job) = queue.get(next.fetch_add(1, Ordering::SeqCst)).copied() else {
                         return;
                     };
-                    let o = simulate(job, &plan.name, &plan.record);
+                    running_now
+                        .lock()
+                        .expect("lock")
+                        .insert(job.index, (job.id.clone(), f64::NAN, 0, Instant::now()));
+                    let on_record = |p: f64, k: usize| {
+                        if let Some(e) = running_now.lock().expect("lock").get_mut(&job.index) {
+                            (e.1, e.2) = (p, k);
+                        }
+                    };
+                    let o = simulate_with(job, &plan.name, &plan.record, &on_record);
+                    running_now.lock().expect("lock").remove(&job.index);
                     let tw = Instant::now();
                     if let Err(e) = write_replica(out, &o, &plan.record) {
                         abort.store(true, Ordering::SeqCst);
@@ -519,7 +607,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                             );
                             match &bar {
                                 Some(b) => b.println(msg),
-                                None => eprintln!("{msg}"),
+                                None => crate::logln!("{msg}"),
                             }
                         }
                         (done.load(Ordering::SeqCst), nf)
@@ -534,7 +622,7 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
                         let mut l = last_log.lock().expect("lock");
                         if l.elapsed() >= opts.log_interval || nd + nf == total {
                             *l = Instant::now();
-                            eprintln!("[softgrain] {}", progress_line(nd, nf, ps_total));
+                            crate::logln!("[softgrain] {}", progress_line(nd, nf, ps_total));
                         }
                     }
                     let w = written.fetch_add(1, Ordering::SeqCst) + 1;
@@ -607,6 +695,16 @@ pub fn run_plan(plan: &Plan, opts: &RunOptions) -> Result<RunReport, RunError> {
     Ok(report)
 }
 
+/// Replicas of `selected` not to run now that are written with status failed.
+fn todo_failed_before(selected: &[&ReplicaJob], todo: &[&ReplicaJob], state: &StoreState) -> usize {
+    let run: BTreeSet<&str> = todo.iter().map(|j| j.id.as_str()).collect();
+    selected
+        .iter()
+        .filter(|j| !run.contains(j.id.as_str()))
+        .filter(|j| state.replicas.get(&j.id).and_then(|s| s.status()) == Some("failed"))
+        .count()
+}
+
 /// Compacts the staged replicas of `selected` into large files; returns the commits written.
 fn compact_selection(
     out: &Path,
@@ -675,6 +773,7 @@ pub fn compact_dataset(out: &Path, merge: bool) -> Result<CompactReport, RunErro
         store::salvage(out, &state.commits[stem])?;
     }
     report.quarantined = store::quarantine(out, &state.foreign)?;
+    store::write_empty_tables(out)?;
     let all: Vec<&ReplicaJob> = plan.replicas.iter().collect();
     report.commits = compact_selection(out, &plan, &all, &git_commit())?;
     // a replica in two commits is read once by the store's readers, twice by others: a merge

@@ -57,6 +57,8 @@ pub struct AggregateOptions {
     /// The fractions of the final wall force of `agg/onset` (`None`: the sweep's
     /// `record.onset`).
     pub onset: Option<Vec<f64>>,
+    /// Where the tables go (`None`: `<dir>/agg/`); the directory is replaced as a whole.
+    pub out: Option<std::path::PathBuf>,
     /// Progress display.
     pub progress: Progress,
     /// Seconds between progress log lines when not on a terminal.
@@ -76,6 +78,7 @@ impl Default for AggregateOptions {
             include_flagged_k: false,
             include_unconverged: false,
             onset: None,
+            out: None,
             progress: Progress::Quiet,
             log_interval: Duration::from_secs(30),
         }
@@ -574,7 +577,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
     })
     .to_string();
-    let agg = dir.join("agg");
+    let agg = opts.out.clone().unwrap_or_else(|| dir.join("agg"));
     let staged = StagedDir::new(&agg)?;
     let concat = |f: fn(&PointTables) -> &arrow_array::RecordBatch| {
         let e = empty();
@@ -586,7 +589,7 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         files: BTreeMap::new(),
     };
     let mut write = |t: AggTable, b: arrow_array::RecordBatch| -> Result<(), IoError> {
-        let p = t.path(dir);
+        let p = agg.join(t.path(dir).file_name().expect("a file name"));
         let name = p.file_name().expect("a file name");
         let tmp = staged.path().join(name);
         let bytes = encode(&b, &prov, &p)?;
@@ -610,7 +613,9 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
         &crate::io::store::seal::seal_json(&sums),
     )?;
     staged.commit()?;
-    crate::io::dataset::refresh_agg_schema(dir)?;
+    if opts.out.is_none() {
+        crate::io::dataset::refresh_agg_schema(dir)?;
+    }
     Ok(report)
 }
 

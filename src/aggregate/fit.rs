@@ -135,7 +135,7 @@ pub fn model_names() -> Vec<&'static str> {
 
 /// Every parameter name of every model, and "" (the second parameter of one-parameter models).
 pub fn param_names() -> Vec<&'static str> {
-    let mut v = vec![""];
+    let mut v = Vec::new();
     for m in MODELS {
         for p in m.0.param_names() {
             if !v.contains(p) {
@@ -146,10 +146,10 @@ pub fn param_names() -> Vec<&'static str> {
     v
 }
 
-/// The values of the `verdict` column: a model, `inconclusive`, or "" (no comparison).
+/// The values of the `verdict` column: a model or `inconclusive` (null: no comparison).
 pub fn verdict_names() -> Vec<&'static str> {
     let mut v = model_names();
-    v.extend(["inconclusive", ""]);
+    v.push("inconclusive");
     v
 }
 
@@ -1370,7 +1370,7 @@ impl ValidFitSpec {
                 p1_se: None,
                 p1_lo: None,
                 p1_hi: None,
-                p2_name: Cat::from(names.get(1).copied().unwrap_or("")),
+                p2_name: names.get(1).copied().map(Cat::from),
                 p2: None,
                 p2_se: None,
                 p2_lo: None,
@@ -1390,7 +1390,7 @@ impl ValidFitSpec {
                 vuong_norm_lo: None,
                 vuong_norm_hi: None,
                 nested_lr_p: None,
-                verdict: Cat::default(),
+                verdict: None,
                 rep_p1_mean: None,
                 rep_p1_sd: None,
                 rep_n: 0,
@@ -1496,7 +1496,7 @@ impl ValidFitSpec {
                 vuong_norm_lo: vlo,
                 vuong_norm_hi: vhi,
                 nested_lr_p: nlr,
-                verdict: Cat::from(verdict),
+                verdict: (!verdict.is_empty()).then(|| Cat::from(verdict)),
                 rep_p1_mean: rm,
                 rep_p1_sd: rsd,
                 rep_n: reps.len() as i64,

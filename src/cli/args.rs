@@ -58,9 +58,13 @@ pub struct Cli {
 pub enum Command {
     /// Expand a sweep and show its replicas, axes and estimated cost (no simulation).
     Plan(PlanArgs),
-    /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped).
-    /// Exit code 0: every selected replica done; 10: some failed (the rest is written).
+    /// Run a sweep into a Parquet dataset (resumes: replicas already written are skipped), then
+    /// make its results: aggregate tables, plots and report.html (`--data-only`: the data
+    /// alone). Exit code 0: every selected replica done; 10: some failed (the rest is written).
     Run(RunArgs),
+    /// The results of a dataset: aggregate tables (agg/), the standard plots (plots/) and
+    /// report.html, remade only when the data changed (what `run` ends with).
+    Results(ResultsArgs),
     /// Done, failed, pending and damaged replicas of a dataset (verifies every file). Exit
     /// code 0: complete; 10: failed replicas; 11: pending ones; 12: damaged ones.
     Status(StatusArgs),
@@ -143,9 +147,14 @@ pub struct RunArgs {
     /// Redo replicas that are already written.
     #[arg(long)]
     pub force: bool,
-    /// Write the dataset's HTML report (`<OUT>/report.html`) when the run ends.
+    /// Run again the replicas written with status failed (a failure is an outcome of the
+    /// replica's parameters and seed: the same build fails the same way).
     #[arg(long)]
-    pub report: bool,
+    pub retry_failed: bool,
+    /// Write the data only: no aggregate tables, plots or report at the end (a shard of a
+    /// sweep implies it; `softgrain results DIR` makes them later).
+    #[arg(long)]
+    pub data_only: bool,
     /// Progress display.
     #[command(flatten)]
     pub progress: ProgressArgs,
@@ -193,16 +202,13 @@ pub struct SlurmArgs {
     /// Account (default: the user's).
     #[arg(long)]
     pub account: Option<String>,
-    /// The final job aggregates whatever finished instead of failing on pending or failed
-    /// replicas.
+    /// The final job makes the results of whatever finished instead of failing on pending or
+    /// damaged replicas.
     #[arg(long)]
     pub allow_partial: bool,
     /// The softgrain binary the jobs run, on a path every node sees (default: this one).
     #[arg(long)]
     pub bin: Option<PathBuf>,
-    /// The final job also writes the HTML report (`<OUT>/report.html`) after aggregating.
-    #[arg(long)]
-    pub report: bool,
     /// Also submit: sbatch the array, then the final job after every task.
     #[arg(long)]
     pub submit: bool,
@@ -283,11 +289,34 @@ pub struct FitArgs {
     pub seed: u64,
 }
 
+/// `softgrain results`.
+#[derive(Debug, Args)]
+pub struct ResultsArgs {
+    /// Dataset directory (as written by `run`).
+    pub dir: PathBuf,
+    /// Make them while a writer runs, from the replicas committed so far.
+    #[arg(long)]
+    pub allow_partial: bool,
+    /// Leave damaged replicas out (and count them) instead of refusing.
+    #[arg(long)]
+    pub skip_damaged: bool,
+    /// Make them again even when nothing changed.
+    #[arg(long)]
+    pub force: bool,
+    /// Progress display.
+    #[command(flatten)]
+    pub progress: ProgressArgs,
+}
+
 /// `softgrain aggregate`.
 #[derive(Debug, Args)]
 pub struct AggregateArgs {
     /// Dataset directory (as written by `run`).
     pub dir: PathBuf,
+    /// Write the aggregate tables into this directory instead of <DIR>/agg/ (for a dataset
+    /// that is read-only or shared); it is replaced as a whole.
+    #[arg(long, value_name = "AGG_DIR")]
+    pub out: Option<PathBuf>,
     /// Tail-fit settings.
     #[command(flatten)]
     pub fit: FitArgs,
@@ -367,8 +396,9 @@ pub struct FigureArgs {
     /// PNG resolution: pixels per inch (the PNG has size * dpi / 96 pixels).
     #[arg(long, default_value_t = 96, value_parser = int_in(24u32, 1200))]
     pub dpi: u32,
-    /// Formats to write, comma-separated: svg, png, pdf.
-    #[arg(long, value_delimiter = ',', default_values_t = [FigureFormat::Svg, FigureFormat::Png])]
+    /// Formats to write, comma-separated: svg, png, pdf (pdf in builds with the `pdf`
+    /// feature: `cargo install --path . --features pdf`).
+    #[arg(long, value_delimiter = ',', value_parser = parse_format, default_values_t = [FigureFormat::Svg, FigureFormat::Png])]
     pub format: Vec<FigureFormat>,
 }
 
@@ -405,6 +435,18 @@ impl FigureArgs {
             only: None,
         }
     }
+}
+
+/// A figure format; `pdf` only where this build can write it.
+fn parse_format(s: &str) -> Result<FigureFormat, String> {
+    let f = <FigureFormat as ValueEnum>::from_str(s, true)
+        .map_err(|_| format!("must be one of svg, png, pdf, got '{s}'"))?;
+    if f == FigureFormat::Pdf && !crate::plot::figure::PDF {
+        return Err(
+            "pdf: this build writes no PDF (it is an optional part: `cargo install --path . --features pdf` adds it; svg and png need nothing)".into(),
+        );
+    }
+    Ok(f)
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {

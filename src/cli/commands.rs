@@ -3,7 +3,8 @@
 
 use super::args::{
     AccuracyArgs, AggregateArgs, CompactArgs, FitArgs, FitFileArgs, Format, MovieArgs, PlanArgs,
-    PlotArgs, RenderArgs, ReportArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs, StatusArgs,
+    PlotArgs, RenderArgs, ReportArgs, ResultsArgs, RunArgs, SceneArgs, SchemaArgs, SlurmArgs,
+    StatusArgs,
 };
 use super::exit;
 use super::slurm::quote;
@@ -14,7 +15,6 @@ use crate::protocol::{StepRecord, run_replica};
 use crate::runner::{OnWritten, RunOptions, run_plan};
 use crate::sweep::Plan;
 use anyhow::{Context, Result, bail};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 impl FitArgs {
@@ -65,15 +65,15 @@ fn human_secs(s: f64) -> String {
 /// `softgrain plan`.
 pub fn plan(a: PlanArgs) -> Result<()> {
     let plan = load_plan(a.sweep.as_deref())?;
-    println!(
+    crate::outln!(
         "sweep '{}': {}",
         escape_controls(&plan.name),
         escape_controls(&plan.description)
     );
-    println!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
+    crate::outln!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
     for ax in &plan.axes {
         let vals: Vec<String> = ax.values.iter().map(|r| r.join("/")).collect();
-        println!(
+        crate::outln!(
             "  axis {} ({} values): {}",
             ax.keys.join(" + "),
             ax.len,
@@ -81,7 +81,7 @@ pub fn plan(a: PlanArgs) -> Result<()> {
         );
     }
     let pts: u64 = plan.replicas.iter().map(|j| j.scene.n_total() as u64).sum();
-    println!(
+    crate::outln!(
         "{} grid points x {} seeds = {} replicas, {} points in all",
         plan.n_points,
         plan.seeds_per_point,
@@ -89,7 +89,7 @@ pub fn plan(a: PlanArgs) -> Result<()> {
         pts
     );
     let cost = plan.estimated_point_steps();
-    println!(
+    crate::outln!(
         "estimated cost: {:.2e} point-steps (~{} on one core at 5e7 point-steps/s; a rough estimate, {:.0e} steps per relaxation)",
         cost,
         human_secs(cost / 5e7),
@@ -112,9 +112,9 @@ pub fn plan(a: PlanArgs) -> Result<()> {
     } else {
         String::new()
     };
-    println!("records: {}{snaps}", records.join(", "));
+    crate::outln!("records: {}{snaps}", records.join(", "));
     for w in &plan.warnings {
-        println!("warning: {w}");
+        crate::outln!("warning: {w}");
     }
     if a.list {
         for j in &plan.replicas {
@@ -123,7 +123,7 @@ pub fn plan(a: PlanArgs) -> Result<()> {
                 .iter()
                 .map(|(k, v)| format!("{k}={v}"))
                 .collect();
-            println!(
+            crate::outln!(
                 "  {:>5} {} seed {:>20} {}",
                 j.index,
                 j.id,
@@ -181,6 +181,7 @@ impl RunArgs {
         };
         opts.shard = shard;
         opts.force = self.force;
+        opts.retry_failed = self.retry_failed;
         (opts.progress, opts.log_interval) = self.progress.mode();
         if let Some(k) = self.stop_after {
             // the hidden test hook: die like a killed process, finishing nothing else
@@ -194,14 +195,17 @@ impl RunArgs {
     }
 }
 
-/// `softgrain run`: [`exit::FAILED`] when a selected replica failed.
+/// `softgrain run`: the replicas, then (unless `--data-only` or a shard) the results;
+/// [`exit::FAILED`] when a selected replica is written with status failed (by this run or an
+/// earlier one).
 pub fn run(a: RunArgs) -> Result<u8> {
     let plan = load_plan(a.sweep.as_deref())?;
     let opts = a.options(&plan)?;
     for w in &plan.warnings {
-        eprintln!("warning: {w}");
+        crate::logln!("warning: {w}");
     }
     let r = run_plan(&plan, &opts)?;
+    let quiet = a.progress.quiet;
     let orphans = if r.orphans > 0 {
         format!(
             "; {} part files of replicas not in this plan (older sweeps) remain in the dataset",
@@ -210,39 +214,111 @@ pub fn run(a: RunArgs) -> Result<u8> {
     } else {
         String::new()
     };
-    eprintln!(
-        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in this shard; {:.1} s wall, {:.2e} point-steps ({:.2e}/s); writing {:.1}% of CPU time ({:.1} s staging, {:.1} s compacting into {} file sets){orphans}",
-        opts.out.display(),
+    let ran = r.done + r.failed;
+    let work = if ran == 0 {
+        "nothing to run".to_string()
+    } else {
+        format!(
+            "{:.2e} point-steps ({:.2e}/s on {} thread{}); writing {:.1}% of CPU time ({:.1} s staging, {:.1} s compacting into {} file set{})",
+            r.point_steps as f64,
+            r.point_steps as f64 / r.wall_s.max(1e-9),
+            r.threads,
+            if r.threads == 1 { "" } else { "s" },
+            100.0 * (r.write_s + r.compact_s) / (r.sim_s + r.write_s + r.compact_s).max(1e-12),
+            r.write_s,
+            r.compact_s,
+            r.commits,
+            if r.commits == 1 { "" } else { "s" },
+        )
+    };
+    let shard = match opts.shard {
+        Some((i, n)) => format!("shard {i} of {n}"),
+        None => "this run".to_string(),
+    };
+    crate::logln!(
+        "[softgrain] {}: {} done, {} failed, {} skipped (already written) of {} in {shard}; {:.1} s wall, {work}{orphans}",
+        escape_controls(&opts.out.display().to_string()),
         r.done,
         r.failed,
         r.skipped,
         r.selected,
         r.wall_s,
-        r.point_steps as f64,
-        r.point_steps as f64 / r.wall_s.max(1e-9),
-        100.0 * (r.write_s + r.compact_s) / (r.sim_s + r.write_s + r.compact_s).max(1e-12),
-        r.write_s,
-        r.compact_s,
-        r.commits,
     );
     let dir = quote(&opts.out.display().to_string());
-    if a.report {
-        let p = crate::report::report(&opts.out)?;
-        eprintln!("[softgrain] report: {}", p.display());
-    }
-    if r.failed > 0 {
-        eprintln!(
-            "[softgrain] {} replicas failed (their stop reasons are recorded): `softgrain status {dir}` lists them; next: `softgrain aggregate {dir}` (uses the done ones)",
+    let failed = r.failed + r.failed_before;
+    if failed > 0 {
+        crate::logln!(
+            "[softgrain] {failed} replicas of {shard} are written with status failed ({} by this run): `softgrain status {dir}` lists their stop reasons. A failure is an outcome of its parameters and seed (the same build fails the same way; `--retry-failed` runs them again); the results use the replicas that are done",
             r.failed
         );
-        return Ok(exit::FAILED);
     }
-    if !a.progress.quiet {
-        eprintln!(
-            "[softgrain] next: `softgrain status {dir}`, `softgrain aggregate {dir}`, then `softgrain plot {dir}`"
-        );
+    let code = if failed > 0 { exit::FAILED } else { exit::OK };
+    if a.data_only || opts.shard.is_some() {
+        if !quiet {
+            crate::logln!(
+                "[softgrain] data only{}: `softgrain results {dir}` makes the aggregate tables, plots and report",
+                if a.data_only { "" } else { " (a shard)" }
+            );
+        }
+        return Ok(code);
     }
-    Ok(exit::OK)
+    let ro = crate::aggregate::AggregateOptions {
+        progress: opts.progress,
+        log_interval: opts.log_interval,
+        ..Default::default()
+    };
+    match crate::results::results(&opts.out, &ro, false) {
+        Ok(res) => {
+            say_results(&res, quiet);
+            Ok(code)
+        }
+        Err(e) => {
+            crate::logln!(
+                "error: the replicas are written, the results are not: {}",
+                super::error_text(&anyhow::Error::new(e))
+            );
+            Ok(if failed > 0 { exit::FAILED } else { exit::ERROR })
+        }
+    }
+}
+
+/// What [`crate::results::results`] did, its last line naming the report.
+fn say_results(r: &crate::results::ResultsReport, quiet: bool) {
+    if !quiet {
+        match &r.aggregate {
+            Some(a) => crate::logln!(
+                "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged), {} contacts; {} plots",
+                a.replicas,
+                a.skipped,
+                a.contacts,
+                r.plots.len()
+            ),
+            None => crate::logln!(
+                "[softgrain] results up to date (nothing changed since they were made; `softgrain results --force` remakes them)"
+            ),
+        }
+    }
+    crate::logln!(
+        "[softgrain] report: {}",
+        escape_controls(&r.report.display().to_string())
+    );
+}
+
+/// `softgrain results`.
+pub fn results(a: ResultsArgs) -> Result<()> {
+    let (progress, log_interval) = a.progress.mode();
+    let ro = crate::aggregate::AggregateOptions {
+        allow_partial: a.allow_partial,
+        skip_damaged: a.skip_damaged,
+        progress,
+        log_interval,
+        ..Default::default()
+    };
+    let r = crate::results::results(&a.dir, &ro, a.force)
+        .with_context(|| format!("making the results of {}", a.dir.display()))?;
+    say_results(&r, a.progress.quiet);
+    crate::outln!("{}", r.report.display());
+    Ok(())
 }
 
 /// The exit code of a dataset's status: damaged, then failed, then pending (the most urgent
@@ -290,10 +366,10 @@ pub fn status(a: StatusArgs) -> Result<u8> {
             "duplicates": s.duplicates.iter().map(|(id, stem)| serde_json::json!({"id": id, "commit": stem})).collect::<Vec<_>>(),
             "unfinished_commits": s.unfinished,
         });
-        println!("{v}");
+        crate::outln!("{v}");
         return Ok(code);
     }
-    println!(
+    crate::outln!(
         "sweep '{}' in {}: {} planned, {} done, {} failed, {} pending, {} damaged ({} not yet compacted, {} compacted file sets)",
         escape_controls(&s.sweep),
         escape_controls(&a.dir.display().to_string()),
@@ -306,42 +382,42 @@ pub fn status(a: StatusArgs) -> Result<u8> {
         s.commits
     );
     for (id, stop) in &s.failures {
-        println!("  failed {id}: {}", escape_controls(stop));
+        crate::outln!("  failed {id}: {}", escape_controls(stop));
     }
     const LISTED: usize = 20;
     for id in s.pending_ids.iter().take(LISTED) {
-        println!("  pending {id}");
+        crate::outln!("  pending {id}");
     }
     if s.pending_ids.len() > LISTED {
-        println!(
+        crate::outln!(
             "  ... and {} more pending (`softgrain status --json` lists all)",
             s.pending_ids.len() - LISTED
         );
     }
     for (id, file, reason) in &s.damaged {
-        println!(
+        crate::outln!(
             "  damaged {id}: {} ({}); `softgrain run` redoes it",
             escape_controls(&file.display().to_string()),
             escape_controls(reason)
         );
     }
     for w in &s.writers {
-        println!("  running: {}", escape_controls(w));
+        crate::outln!("  running: {}", escape_controls(w));
     }
     if s.orphans > 0 {
-        println!(
+        crate::outln!(
             "  {} replicas in the dataset are not in the plan",
             s.orphans
         );
     }
     for f in &s.foreign {
-        println!(
+        crate::outln!(
             "  foreign {}: no commit lists it, but readers of data/ count its rows; `softgrain compact` moves it to _quarantine/",
             escape_controls(&f.display().to_string())
         );
     }
     for d in &s.metadata {
-        println!(
+        crate::outln!(
             "  damaged {}: {}; {}",
             escape_controls(&d.file.display().to_string()),
             escape_controls(&d.reason),
@@ -353,25 +429,25 @@ pub fn status(a: StatusArgs) -> Result<u8> {
         );
     }
     for d in &s.agg {
-        println!(
+        crate::outln!(
             "  damaged {}: {}; `softgrain aggregate` writes it again",
             escape_controls(&d.file.display().to_string()),
             escape_controls(&d.reason)
         );
     }
     for (id, stem) in &s.duplicates {
-        println!(
+        crate::outln!(
             "  duplicate {id} in commit {stem}: read once here, twice by readers of data/; `softgrain compact` keeps one"
         );
     }
     if s.unfinished > 0 {
-        println!(
+        crate::outln!(
             "  {} commits of a killed writer are not finished (readers of data/ do not see all of their replicas yet); `softgrain compact` finishes them",
             s.unfinished
         );
     }
     if s.temporaries > 0 {
-        println!(
+        crate::outln!(
             "  {} temporary files of interrupted or running writes (ignored by readers; the next run removes stale ones)",
             s.temporaries
         );
@@ -417,7 +493,6 @@ pub fn slurm(a: SlurmArgs) -> Result<()> {
         partition: a.partition.clone(),
         account: a.account.clone(),
         allow_partial: a.allow_partial,
-        report: a.report,
         name: job_name(&plan.name),
     };
     let scripts = job.scripts()?;
@@ -435,19 +510,19 @@ pub fn slurm(a: SlurmArgs) -> Result<()> {
             .with_context(|| format!("making {} executable", p.display()))?;
     }
     let submit = dir.join("submit.sh");
-    eprintln!(
+    crate::logln!(
         "[softgrain] wrote {} (array of {} shards, {} CPUs each; the final job {})",
         dir.display(),
         a.shards,
         a.cpus_per_task,
         if a.allow_partial {
-            "aggregates what finished"
+            "makes the results of what finished"
         } else {
-            "fails unless every replica is done"
+            "makes the results once no replica is pending or damaged"
         }
     );
     if !a.submit {
-        println!("bash {}", quote(&submit.display().to_string()));
+        crate::outln!("bash {}", quote(&submit.display().to_string()));
         return Ok(());
     }
     let st = std::process::Command::new("bash")
@@ -500,30 +575,20 @@ fn table_row(r: &StepRecord) -> String {
 pub fn scene(a: SceneArgs) -> Result<()> {
     let sc = Scenario::from_file(&a.file)?;
     for w in sc.warnings() {
-        eprintln!("warning: {w}");
+        crate::logln!("warning: {w}");
     }
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
     if a.format == Format::Table {
-        writeln!(out, "{}", table_header())?;
+        crate::outln!("{}", table_header());
     }
-    let mut io_err: Option<std::io::Error> = None;
     let summary = run_replica(&sc.scene, &sc.protocol, &sc.relax, |rec, _| {
         let line = match a.format {
             Format::Table => table_row(rec),
             Format::Jsonl => crate::io::tables::record_json(rec).to_string(),
         };
-        if io_err.is_none()
-            && let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush())
-        {
-            io_err = Some(e);
-        }
+        crate::outln!("{line}");
     })
     .with_context(|| format!("scene {}", a.file.display()))?;
-    if let Some(e) = io_err {
-        return Err(e).context("writing records");
-    }
-    eprintln!(
+    crate::logln!(
         "stop: {} | records: {} | unconverged: {} | integration steps: {} | point-steps: {}{}",
         summary.stop,
         summary.n_records,
@@ -563,6 +628,10 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         include_flagged_k: a.include_flagged_k,
         include_unconverged: a.include_unconverged,
         onset: a.onset.clone(),
+        out: match &a.out {
+            Some(o) => Some(aggregate_out(o)?),
+            None => None,
+        },
         progress: a.progress.mode().0,
         log_interval: a.progress.mode().1,
         ..Default::default()
@@ -570,7 +639,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let r = crate::aggregate::aggregate(&a.dir, &opts)
         .with_context(|| format!("aggregating {}", a.dir.display()))?;
-    eprintln!(
+    crate::logln!(
         "[softgrain] aggregated {} replicas ({} skipped: failed, missing or damaged; {} damaged), {} contacts ({} zero-force dropped), {} records that ran out of relax.max_steps {}, in {:.1} s, peak memory {}",
         r.replicas,
         r.skipped,
@@ -587,9 +656,30 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
         peak_memory()
     );
     for f in &r.files {
-        println!("{}", f.display());
+        crate::outln!("{}", f.display());
     }
     Ok(())
+}
+
+/// The directory `aggregate --out` replaces: new, empty, or an earlier aggregate (it holds
+/// the aggregate's checksums), never a directory of other files.
+fn aggregate_out(o: &Path) -> Result<PathBuf> {
+    if let Ok(mut rd) = std::fs::read_dir(o)
+        && rd.next().is_some()
+        && !o.join(crate::io::dataset::AGG_CHECKSUMS).exists()
+    {
+        bail!(
+            "--out {}: the directory holds other files; `aggregate` replaces its --out directory as a whole, so give a new or empty one, or an earlier aggregate",
+            o.display()
+        );
+    }
+    if o.exists() && !o.is_dir() {
+        bail!("--out {}: not a directory", o.display());
+    }
+    if let Some(p) = o.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(p).with_context(|| format!("creating {}", p.display()))?;
+    }
+    Ok(o.to_path_buf())
 }
 
 /// `softgrain fit`.
@@ -617,7 +707,7 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let r = crate::aggregate::query::fit_sources(&sources, &q, &spec, progress, interval)?;
     let names: Vec<String> = a.sources.iter().map(|p| p.display().to_string()).collect();
-    println!(
+    crate::outln!(
         "'{}' from {} ({} source{}): {} rows read, {} kept{}; clusters: {}; {} group{} in {:.1} s",
         a.column,
         names.join(" "),
@@ -643,8 +733,8 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
                 .zip(&g.key)
                 .map(|(b, k)| format!("{}={k}", b.name))
                 .collect();
-        println!();
-        println!(
+        crate::outln!();
+        crate::outln!(
             "{}{} samples ({} non-finite dropped), {} clusters",
             if key.is_empty() {
                 String::new()
@@ -661,14 +751,14 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
         let filters: Vec<String> = a.filters.iter().map(|f| f.to_string()).collect();
         let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": names, "column": a.column, "where": filters, "by": a.by, "cluster": r.cluster_column, "normalize": a.normalize, "fit": { "cuts": spec.spec().cuts, "ks_min_cut": spec.spec().ks_min_cut, "min_tail": spec.spec().min_tail, "n_boot": spec.spec().n_boot, "boot_exceed": spec.spec().boot_exceed, "n_cluster_boot": spec.spec().n_cluster_boot, "seed": spec.spec().seed } }).to_string();
         crate::io::tables::write_parquet(out, &crate::aggregate::query::batch(&r), &prov)?;
-        eprintln!("wrote {}", out.display());
+        crate::logln!("wrote {}", out.display());
     }
     Ok(())
 }
 
 /// The table of one group's tail fits.
 fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
-    println!(
+    crate::outln!(
         "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
         "f_min",
         "rule",
@@ -696,7 +786,7 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             (None, Some(p)) => format!("lr p={p:.2e}"),
             _ => "-".into(),
         };
-        println!(
+        crate::outln!(
             "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
             r.f_min,
             r.f_min_rule,
@@ -713,9 +803,9 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             r.vs_model,
             cmp,
             if r.status == "ok" {
-                &r.verdict
+                r.verdict.as_ref().map_or("-", |v| v.0.as_str())
             } else {
-                &r.status
+                r.status.0.as_str()
             }
         );
     }
@@ -746,7 +836,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
     }
     let out = a.figure.output(render::grid_size(picked.len()));
     for p in render::render_grid(&picked, &label, a.color, &base, &out)? {
-        println!("{}", p.display());
+        crate::outln!("{}", p.display());
     }
     Ok(())
 }
@@ -761,7 +851,7 @@ pub fn movie(a: MovieArgs) -> Result<()> {
     if let Some(d) = path.parent() {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    println!(
+    crate::outln!(
         "{}",
         render::movie(&frames, &label, a.color, &path, a.delay)?.display()
     );
@@ -770,7 +860,7 @@ pub fn movie(a: MovieArgs) -> Result<()> {
 
 /// `softgrain report`.
 pub fn report(a: ReportArgs) -> Result<()> {
-    println!("{}", crate::report::report(&a.dir)?.display());
+    crate::outln!("{}", crate::report::report(&a.dir)?.display());
     Ok(())
 }
 
@@ -791,7 +881,7 @@ pub fn plot(a: PlotArgs) -> Result<()> {
         );
     }
     for p in files {
-        println!("{}", p.display());
+        crate::outln!("{}", p.display());
     }
     Ok(())
 }
@@ -817,15 +907,15 @@ pub fn accuracy(a: AccuracyArgs) -> Result<()> {
     let meter = crate::progress::Meter::new("accuracy", 0, mode, interval);
     let rows = accuracy(&sc.scene, &sc.protocol, &sc.relax, &seeds, a.quick, &meter);
     meter.finish();
-    eprintln!(
+    crate::logln!(
         "[softgrain] accuracy: {} runs in {:.1} s",
         rows.len(),
         t.elapsed().as_secs_f64()
     );
-    print!("{}", markdown(&summarise(&rows)));
+    crate::out!("{}", markdown(&summarise(&rows)));
     let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "scene": sc.scene, "protocol": sc.protocol, "relax": sc.relax, "seeds": seeds });
     for p in save(&a.out, &rows, &prov)? {
-        eprintln!("wrote {}", p.display());
+        crate::logln!("wrote {}", p.display());
     }
     Ok(())
 }
@@ -834,15 +924,15 @@ pub fn accuracy(a: AccuracyArgs) -> Result<()> {
 pub fn compact(a: CompactArgs) -> Result<()> {
     let r = crate::runner::compact_dataset(&a.dir, a.merge)?;
     for n in &r.recovered {
-        eprintln!("[softgrain] {n}");
+        crate::logln!("[softgrain] {n}");
     }
     for q in &r.quarantined {
-        eprintln!(
+        crate::logln!(
             "[softgrain] moved {} (no commit lists it) out of data/",
             q.display()
         );
     }
-    eprintln!(
+    crate::logln!(
         "[softgrain] {}: {} file sets written ({} replicas merged) in {:.1} s",
         a.dir.display(),
         r.commits,
@@ -860,7 +950,7 @@ pub fn schema(a: SchemaArgs) -> Result<()> {
             std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
         let v: serde_json::Value =
             serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-        println!(
+        crate::outln!(
             "dataset {}: sweep '{}', plan hash {}, softgrain {} (commit {}), physics version {}\n",
             dir.display(),
             v["sweep"].as_str().unwrap_or("?"),
@@ -870,6 +960,6 @@ pub fn schema(a: SchemaArgs) -> Result<()> {
             v["physics_version"]
         );
     }
-    print!("{}", crate::io::schema::markdown_dictionary());
+    crate::out!("{}", crate::io::schema::markdown_dictionary());
     Ok(())
 }

@@ -4,6 +4,7 @@
 
 pub mod args;
 pub mod commands;
+pub mod out;
 pub mod slurm;
 
 pub use args::{Cli, Command};
@@ -26,10 +27,19 @@ pub mod exit {
 
 /// Runs the parsed command line; the exit code on success ([`exit`]).
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
+    let code = dispatch(cli)?;
+    match out::take_error() {
+        Some(e) => Err(anyhow::Error::new(e).context("writing to stdout")),
+        None => Ok(code),
+    }
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<u8> {
     let ok = |r: anyhow::Result<()>| r.map(|()| exit::OK);
     match cli.command {
         Command::Plan(a) => ok(commands::plan(a)),
         Command::Run(a) => commands::run(a),
+        Command::Results(a) => ok(commands::results(a)),
         Command::Status(a) => commands::status(a),
         Command::Slurm(a) => ok(commands::slurm(a)),
         Command::Aggregate(a) => ok(commands::aggregate(a)),
@@ -41,7 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Accuracy(a) => ok(commands::accuracy(a)),
         Command::Scene(a) => ok(commands::scene(a)),
         Command::Keys => {
-            print!("{}", crate::params::registry::markdown_table());
+            crate::out!("{}", crate::params::registry::markdown_table());
             Ok(exit::OK)
         }
         Command::Schema(a) => ok(commands::schema(a)),
@@ -49,7 +59,9 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Completions(a) => {
             use clap::CommandFactory;
             let mut cmd = Cli::command();
-            clap_complete::generate(a.shell, &mut cmd, "softgrain", &mut std::io::stdout());
+            let mut text = Vec::new();
+            clap_complete::generate(a.shell, &mut cmd, "softgrain", &mut text);
+            out::stdout_bytes(&text);
             Ok(exit::OK)
         }
     }

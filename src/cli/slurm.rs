@@ -112,10 +112,8 @@ pub struct SlurmJob {
     pub partition: Option<String>,
     /// Account, or the user's default.
     pub account: Option<String>,
-    /// The final job aggregates whatever finished.
+    /// The final job makes the results of whatever finished.
     pub allow_partial: bool,
-    /// The final job writes the HTML report after aggregating.
-    pub report: bool,
     /// The job name (the sweep's name, reduced to letters, digits, `-`, `_`, `.`).
     pub name: String,
 }
@@ -156,52 +154,51 @@ impl SlurmJob {
              # with submit.sh). The shard is the task's position in the array; an array of\n\
              # another size, or with gaps, is refused. Threads follow SLURM_CPUS_PER_TASK.\n\
              set -euo pipefail\n\
-             exec {bin} run {sweep} --out {q_out} --array-shards {n} --log-every 60\n",
+             echo \"softgrain: array task ${{SLURM_ARRAY_TASK_ID:-?}} of job ${{SLURM_ARRAY_JOB_ID:-?}} on $(hostname)\" >&2\n\
+             exec {bin} run {sweep} --out {q_out} --array-shards {n} --data-only --log-every 60\n",
             name = self.name
         );
-        // the last step: aggregate, then (with --report) the report
-        let last = |agg: String| {
-            if self.report {
-                format!("{agg} || exit $?\nexec {bin} report {q_out}\n")
-            } else {
-                format!("exec {agg}\n")
-            }
+        let submit_sh = quote(&text(&dir.join("submit.sh"), "the submit script")?);
+        let partial = if self.allow_partial {
+            " --allow-partial --skip-damaged"
+        } else {
+            ""
         };
-        let finish_cmds = if self.allow_partial {
-            format!(
-                "{bin} compact {q_out}\n\
-                 {bin} status {q_out} --quick || echo \"softgrain: aggregating a partial dataset (status exit $?)\" >&2\n\
-                 {bin} compact {q_out} --merge\n{}",
-                last(format!(
-                    "{bin} aggregate {q_out} --skip-damaged --log-every 60"
-                ))
-            )
+        let incomplete = if self.allow_partial {
+            "  echo \"softgrain: making the results of a partial dataset (status exit $code, listed above)\" >&2\n".to_string()
         } else {
             format!(
-                "{bin} compact {q_out}\n\
-                 code=0\n\
-                 {bin} status {q_out} || code=$?\n\
-                 if [ \"$code\" -ne 0 ]; then\n\
-                 \x20 echo \"softgrain: the dataset is incomplete (status exit $code, listed above); nothing aggregated. Submit again to finish it: bash\" {submit} >&2\n\
-                 \x20 exit \"$code\"\n\
-                 fi\n\
-                 {bin} compact {q_out} --merge\n{}",
-                last(format!("{bin} aggregate {q_out} --log-every 60")),
-                submit = quote(&text(&dir.join("submit.sh"), "the submit script")?)
+                "  echo \"softgrain: replicas are pending or damaged (status exit $code, listed above): no results made. Submit again to run what is missing (finished replicas are skipped): bash \"{submit_sh}\"; or make the results of what finished: \"{bin}\" results \"{q_out}\" --allow-partial --skip-damaged\" >&2\n  exit \"$code\"\n"
             )
         };
+        let finish_cmds = format!(
+            "{bin} compact {q_out}\n\
+             code=0\n\
+             {bin} status {q_out} || code=$?\n\
+             case \"$code\" in\n\
+             0) ;;\n\
+             10)\n\
+             \x20 echo \"softgrain: some replicas failed (listed above with their stop reasons). A failure is an outcome of the replica's parameters and seed: submitting again does not change it (\"{bin}\" run \"{sweep}\" --out \"{q_out}\" --retry-failed runs them again). The results use the replicas that are done.\" >&2 ;;\n\
+             *)\n{incomplete}\x20 ;;\n\
+             esac\n\
+             {bin} compact {q_out} --merge\n\
+             {bin} results {q_out} --log-every 60{partial}\n\
+             exit \"$code\"\n"
+        );
         let finish = format!(
             "#!/usr/bin/env bash\n\
              # The final job of sweep '{name}': runs after every array task (afterany), checks\n\
-             # the dataset, merges its files and aggregates, stopping at the first step that fails.\n\
+             # the dataset, merges its files and makes the results (aggregate tables, plots,\n\
+             # report.html), stopping at the first step that fails. It exits with status's code\n\
+             # (10: some replicas failed; their results are made from the done ones).\n\
              # `compact` first finishes what killed shards left and repairs damaged metadata.{partial}\n\
              set -euo pipefail\n\
              {finish_cmds}",
             name = self.name,
             partial = if self.allow_partial {
-                " Partial: aggregates what finished."
+                " Partial: makes the results of what finished."
             } else {
-                " Fails unless every replica is done."
+                " Fails while replicas are pending or damaged."
             }
         );
         let mut res = vec![format!("--cpus-per-task={}", self.cpus_per_task)];
@@ -394,7 +391,6 @@ mod tests {
                 partition: None,
                 account: None,
                 allow_partial: partial,
-                report: false,
                 name: "t".into(),
             };
             let scripts = job.scripts().unwrap();

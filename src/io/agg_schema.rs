@@ -244,8 +244,8 @@ crate::table! {
         p1_lo: Option<f64> = "1",
         /// Upper end of that interval.
         p1_hi: Option<f64> = "1",
-        /// Name of the second parameter (sigma, beta; empty for one-parameter models).
-        p2_name: Cat = "category" in fit::param_names(),
+        /// Name of the second parameter (sigma, beta; null for one-parameter models).
+        p2_name: Option<Cat> = "category" in fit::param_names(),
         /// Second parameter.
         p2: Option<f64> = "1",
         /// Its standard error.
@@ -284,8 +284,8 @@ crate::table! {
         vuong_norm_hi: Option<f64> = "1",
         /// Nested likelihood-ratio p-value (cexp against exp).
         nested_lr_p: Option<f64> = "1",
-        /// The better model, or `inconclusive` when p >= 0.05.
-        verdict: Cat = "category" in fit::verdict_names(),
+        /// The better model, or `inconclusive` when p >= 0.05 (null: no comparison was possible).
+        verdict: Option<Cat> = "category" in fit::verdict_names(),
         /// Mean over replicas of per-replica fits of the first parameter.
         rep_p1_mean: Option<f64> = "1",
         /// Their standard deviation.

@@ -230,18 +230,35 @@ pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<Pat
             ((out.size.0 as f64 * k).round() as u32).max(1),
             ((out.size.1 as f64 * k).round() as u32).max(1),
         );
-        // drawn to a fresh temporary beside it, then renamed: never through a link, and a full
-        // disk leaves the old picture
-        crate::io::store::draw_output(&png, |tmp| {
-            let root = BitMapBackend::new(tmp, px).into_drawing_area();
+        let mut rgb = vec![0u8; px.0 as usize * px.1 as usize * 3];
+        {
+            let root = BitMapBackend::with_buffer(&mut rgb, px).into_drawing_area();
             drawing.draw_on(&root, k).map_err(derr(&png))?;
             root.present()
                 .map_err(|e| e.to_string())
-                .map_err(derr(&png))
-        })?;
+                .map_err(derr(&png))?;
+        }
+        let bytes = encode_png(&rgb, px).map_err(derr(&png))?;
+        // written to a fresh temporary beside it, then renamed: never through a link, and a
+        // full disk leaves the old picture
+        write(&png, &bytes)?;
         files.push(png);
     }
     Ok(files)
+}
+
+/// A PNG of an RGB8 image of `size` pixels.
+pub fn encode_png(rgb: &[u8], size: (u32, u32)) -> Result<Vec<u8>, String> {
+    let mut out = Vec::new();
+    {
+        let mut e = png::Encoder::new(&mut out, size.0, size.1);
+        e.set_color(png::ColorType::Rgb);
+        e.set_depth(png::BitDepth::Eight);
+        let mut w = e.write_header().map_err(|e| e.to_string())?;
+        w.write_image_data(rgb).map_err(|e| e.to_string())?;
+        w.finish().map_err(|e| e.to_string())?;
+    }
+    Ok(out)
 }
 
 /// Writes a picture through a fresh temporary beside it ([`crate::io::store::write_output`]).
@@ -249,7 +266,17 @@ fn write(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
     crate::io::store::write_output(path, bytes).map_err(PlotError::Io)
 }
 
+/// Whether this build writes PDF figures (cargo feature `pdf`).
+pub const PDF: bool = cfg!(feature = "pdf");
+
+/// A PDF of an SVG document: this build has no PDF writer (cargo feature `pdf`).
+#[cfg(not(feature = "pdf"))]
+pub fn svg_to_pdf(_svg: &str) -> Result<Vec<u8>, String> {
+    Err("this build writes no PDF: rebuild with `--features pdf`".into())
+}
+
 /// A PDF of an SVG document, text set in the embedded DejaVu Sans (no system font).
+#[cfg(feature = "pdf")]
 pub fn svg_to_pdf(svg: &str) -> Result<Vec<u8>, String> {
     use svg2pdf::usvg;
     let mut db = usvg::fontdb::Database::new();

@@ -549,17 +549,28 @@ pub fn movie(
         path: path.to_path_buf(),
         message: m,
     };
-    // drawn to a fresh temporary beside it, then renamed: never through a link, and a full disk
-    // leaves the old movie
-    crate::io::store::draw_output(path, |tmp| {
-        let root = BitMapBackend::gif(tmp, (760, 620), delay_ms)
-            .map_err(|e| derr(e.to_string()))?
-            .into_drawing_area();
+    let (w, h) = (760u32, 620u32);
+    let mut gif_bytes = Vec::new();
+    {
+        let mut enc = gif::Encoder::new(&mut gif_bytes, w as u16, h as u16, &[])
+            .map_err(|e| derr(e.to_string()))?;
+        enc.set_repeat(gif::Repeat::Infinite)
+            .map_err(|e| derr(e.to_string()))?;
+        let mut rgb = vec![0u8; w as usize * h as usize * 3];
         for f in frames {
-            draw_frame(&root, f, label, shade, &scales).map_err(derr)?;
-            root.present().map_err(|e| derr(e.to_string()))?;
+            {
+                let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+                draw_frame(&root, f, label, shade, &scales).map_err(derr)?;
+                root.present().map_err(|e| derr(e.to_string()))?;
+            }
+            // NeuQuant palette per frame (speed 10: as fast as it is accurate enough)
+            let mut frame = gif::Frame::from_rgb_speed(w as u16, h as u16, &rgb, 10);
+            frame.delay = (delay_ms.saturating_add(5) / 10).min(u16::MAX as u32) as u16;
+            enc.write_frame(&frame).map_err(|e| derr(e.to_string()))?;
         }
-        Ok::<(), PlotError>(())
-    })?;
+    }
+    // written to a fresh temporary beside it, then renamed: never through a link, and a full
+    // disk leaves the old movie
+    crate::io::store::write_output(path, &gif_bytes)?;
     Ok(path.to_path_buf())
 }

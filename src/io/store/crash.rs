@@ -35,10 +35,10 @@ pub fn point(what: &str) {
     let k = PASSED.fetch_add(1, Ordering::Relaxed) + 1;
     let h = hook();
     if h.trace {
-        eprintln!("crash point {k}: {what}");
+        crate::logln!("crash point {k}: {what}");
     }
     if h.at == Some(k) {
-        eprintln!("crash point {k}: {what}: aborting (SOFTGRAIN_CRASH_AT)");
+        crate::logln!("crash point {k}: {what}: aborting (SOFTGRAIN_CRASH_AT)");
         std::process::abort();
     }
 }

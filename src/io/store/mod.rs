@@ -11,6 +11,7 @@
 //! <out>/_pending/<stem>/<table>.parquet   a commit's files before they are published
 //! <out>/_commits/<stem>.json              what a commit holds, with hashes (sealed)
 //! <out>/data/<table>/part-<stem>.parquet  the compacted tables readers open
+//! <out>/data/<table>/schema.parquet       the table's columns without rows ([`empty`])
 //! ```
 //!
 //! "Sealed" files end with a SHA-256 of all their bytes ([`seal`]); every compacted file
@@ -93,6 +94,7 @@
 
 pub mod commit;
 pub mod crash;
+pub mod empty;
 pub mod fsx;
 pub mod hash;
 pub mod lock;
@@ -103,6 +105,7 @@ pub mod scan;
 pub mod seal;
 pub mod staging;
 
+pub use empty::{EMPTY_FILE, write_empty_tables};
 pub use commit::{Commit, CommitFile, CommitReplica, MergePart, compact, locate};
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;

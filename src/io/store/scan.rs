@@ -282,7 +282,7 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
                 let name = e.file_name().to_string_lossy().to_string();
                 if own_temp(&name).is_some() {
                     st.temporaries += 1;
-                } else if !listed.contains(&e.path()) {
+                } else if name != super::EMPTY_FILE && !listed.contains(&e.path()) {
                     st.foreign.push(e.path());
                 }
             }
