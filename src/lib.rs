@@ -20,7 +20,8 @@
 //! * [`protocol`]: inflation (quasi-static or ramped) and compression; [`run_replica`].
 //! * [`theory`]: the free-energy predictions, paper forms and exact discrete forms.
 //!
-//! Above the core: [`spec`] (TOML input with positions) and [`cli`].
+//! Above the core: [`spec`] (TOML input with positions), [`runner`] (a sweep into a dataset),
+//! [`aggregate`], [`plot`], [`report`], [`results`] (all three after a run) and [`cli`].
 //!
 //! ## Units
 //! Reduced units: `r0` sets the length unit and the point mass `m` the mass unit; forces are in

@@ -284,7 +284,7 @@ fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
     let f = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|x| x == "parquet"))
+        .find(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("part-")))
         .unwrap();
     let mut bytes = std::fs::read(&f).unwrap();
     let k = bytes.len() / 2;

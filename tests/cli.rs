@@ -82,7 +82,7 @@ fn scene_jsonl_has_documented_keys() {
     }
 }
 
-/// README's key table and the data dictionary are what `softgrain keys` and `softgrain schema`
+/// docs/keys.md and docs/data-dictionary.md are what `softgrain keys` and `softgrain schema`
 /// print: the registry and the schema are their one source.
 #[test]
 fn readme_key_table_and_data_dictionary_are_generated() {
@@ -106,14 +106,14 @@ fn readme_key_table_and_data_dictionary_are_generated() {
         String::from_utf8(out.stdout).unwrap()
     };
     assert_eq!(
-        between("README.md", "keys"),
+        between("docs/keys.md", "keys"),
         run("keys"),
-        "README.md's key table is stale: paste `softgrain keys` between the markers"
+        "docs/keys.md is stale: paste `softgrain keys` between the markers"
     );
     assert_eq!(
-        between("README.md", "schema"),
+        between("docs/data-dictionary.md", "schema"),
         run("schema"),
-        "README.md's data dictionary is stale: paste `softgrain schema` between the markers"
+        "docs/data-dictionary.md is stale: paste `softgrain schema` between the markers"
     );
 }
 

@@ -18,7 +18,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
+use crate::common;
 
 use common::{TINY_SWEEP as SWEEP, copy_dir, replica_rows as contents};
 
@@ -53,7 +53,7 @@ fn softgrain(args: &[&str], crash_at: Option<usize>, trace: bool) -> (Option<i32
 }
 
 fn run_args<'a>(sweep: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut v = vec!["run", sweep, "--out", out, "--threads", "1", "--quiet"];
+    let mut v = vec!["run", sweep, "--out", out, "--threads", "1", "--quiet", "--data-only"];
     v.extend_from_slice(extra);
     v
 }

@@ -106,6 +106,31 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
     let failures = v["failures"].as_array().unwrap();
     assert!(failures.iter().all(|f| f["stop"] == "burst"), "{v}");
     assert_eq!(v["exit_code"], 10);
+    // a rerun with nothing to run still holds the failed replicas: 10, and the results are
+    // made from the done ones, the last line naming the report
+    let o = bin().arg("run").arg(&s).arg("--out").arg(&out).output().unwrap();
+    assert_eq!(code(&o), 10, "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains("2 replicas of this run are written with status failed (0 by this run)"), "{err}");
+    assert_eq!(
+        err.lines().last(),
+        Some(format!("[softgrain] report: {}", out.join("report.html").display()).as_str()),
+        "{err}"
+    );
+    assert!(out.join("agg").join("tail_fits.parquet").is_file());
+    // --retry-failed runs them again: a failure is deterministic, so they fail the same way
+    let o = bin()
+        .arg("run")
+        .arg(&s)
+        .arg("--out")
+        .arg(&out)
+        .args(["--retry-failed", "--data-only"])
+        .output()
+        .unwrap();
+    assert_eq!(code(&o), 10, "{}", stderr(&o));
+    assert!(stderr(&o).contains("0 done, 2 failed, 2 skipped"), "{}", stderr(&o));
+    let (c, v2) = status_json(&out);
+    assert_eq!((c, &v2["failures"]), (10, &v["failures"]), "{v2}");
 
     // a complete dataset: 0, and `run` names the next commands
     let good = SWEEP.replace(
@@ -124,7 +149,10 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
         .unwrap();
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("next: `softgrain status"),
+        stderr(&o)
+            .lines()
+            .last()
+            .is_some_and(|l| l.starts_with("[softgrain] report: ")),
         "{}",
         stderr(&o)
     );
@@ -149,7 +177,7 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
     let f = std::fs::read_dir(&data)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.extension().is_some_and(|x| x == "parquet"))
+        .find(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("part-")))
         .expect("a compacted steps file");
     let bytes = std::fs::read(&f).unwrap();
     std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();

@@ -5,7 +5,7 @@
 //! ran out of `relax.max_steps` unless told otherwise, and reports residuals and onsets that
 //! agree with the steps and replicas tables.
 
-mod common;
+use crate::common;
 
 use softgrain::aggregate::columns::{f64s, strings};
 use softgrain::aggregate::fit::FitSpec;

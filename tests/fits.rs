@@ -112,7 +112,7 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
         .iter()
         .find(|r| r.model == "exp" && r.f_min_rule == "fixed" && r.f_min == 1.0)
         .unwrap();
-    assert_eq!(exp1.verdict, "exp");
+    assert_eq!(exp1.verdict.as_ref().map(|v| v.0.as_str()), Some("exp"));
     assert_eq!(exp1.n_replicas, 10);
     let (lo, hi) = (exp1.p1_lo.unwrap(), exp1.p1_hi.unwrap());
     assert!(

@@ -1,7 +1,7 @@
 //! Hard corners of the model: each ends with the right stop reason or a clear error,
 //! with finite records, within a bounded number of steps.
 
-mod common;
+use crate::common;
 
 use common::*;
 use softgrain::forces::{ForceField, ForceParams};

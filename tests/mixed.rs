@@ -4,7 +4,7 @@
 //! and 1, run the same bits on every instruction set and in the fused step, and the tables say
 //! which membrane is frictional and which law each contact used.
 
-mod common;
+use crate::common;
 
 use common::*;
 use softgrain::forces::{ForceField, ForceParams, Isa, Kick, inflation_net_force};

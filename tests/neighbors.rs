@@ -2,7 +2,7 @@
 //! never lets an interacting pair escape the list (property tests over random configurations,
 //! including stretched membranes, points near walls and on cell borders).
 
-mod common;
+use crate::common;
 
 use common::*;
 use proptest::prelude::*;

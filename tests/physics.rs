@@ -1,7 +1,7 @@
 //! Physics checks a physicist would trust: exact discrete equilibria, force = -grad E by finite
 //! differences, momentum balance, the pressure law's net force, wall balance, bursts, tangles.
 
-mod common;
+use crate::common;
 
 use common::*;
 use softgrain::forces::{ForceField, ForceParams, Kick, inflation_net_force, segment_term};

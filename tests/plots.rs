@@ -2,7 +2,7 @@
 //! standard plots exist, have the expected size, are not blank, and SVGs parse; a sweep without
 //! snapshots gives a clear error.
 
-mod common;
+use crate::common;
 
 use common::png_stats;
 use softgrain::aggregate::fit::FitSpec;
@@ -192,7 +192,7 @@ fn render_movie_and_plots_of_a_small_sweep() {
             dpi: 192,
             svg: false,
             png: true,
-            pdf: true,
+            pdf: softgrain::plot::figure::PDF,
             ..Output::default()
         },
         out_dir: Some(dir.join("plots-print")),
@@ -205,6 +205,23 @@ fn render_movie_and_plots_of_a_small_sweep() {
         .find(|f| f.ends_with("bulk_modulus.png"))
         .unwrap();
     assert_eq!(png_stats(png).0, 1800, "192 dpi: twice the pixels");
+    if !softgrain::plot::figure::PDF {
+        // a build without the `pdf` feature says how to get it, at the command line before
+        // any work, and in the library
+        let mut pdf_opts = opts.clone();
+        pdf_opts.output.pdf = true;
+        let e = plot_dataset(&dir, &pdf_opts).unwrap_err().to_string();
+        assert!(e.contains("--features pdf"), "{e}");
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_softgrain"))
+            .args(["plot", dir.to_str().unwrap(), "--format", "svg,pdf"])
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("--features pdf"), "{err}");
+        let _ = std::fs::remove_dir_all(dir);
+        return;
+    }
     let pdf = std::fs::read(
         print
             .iter()
@@ -289,22 +306,55 @@ fn movie_frames_share_their_scales() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// Every file README links to is in the repository.
+/// Every file README.md, CHANGELOG.md and the notes in docs/ link to is in the repository,
+/// and every README anchor names one of its headings.
 #[test]
 fn readme_links_resolve() {
-    let text = std::fs::read_to_string("README.md").unwrap();
+    let mut docs = vec![PathBuf::from("README.md"), PathBuf::from("CHANGELOG.md")];
+    for e in std::fs::read_dir("docs").unwrap() {
+        docs.push(e.unwrap().path());
+    }
     let mut n = 0;
-    for part in text.split("](").skip(1) {
-        let target = part.split(')').next().unwrap();
-        if target.starts_with("http") || target.starts_with('#') {
-            continue;
+    for doc in &docs {
+        let text = std::fs::read_to_string(doc).unwrap();
+        let base = doc.parent().unwrap();
+        for part in text.split("](").skip(1) {
+            let target = part.split(')').next().unwrap();
+            if target.starts_with("http") {
+                continue;
+            }
+            if let Some(anchor) = target.strip_prefix('#') {
+                // GitHub's anchor of a heading: lower case, spaces to dashes, punctuation dropped
+                let found = text.lines().filter(|l| l.starts_with('#')).any(|l| {
+                    let h: String = l
+                        .trim_start_matches('#')
+                        .trim()
+                        .to_lowercase()
+                        .chars()
+                        .filter(|c| c.is_alphanumeric() || *c == ' ' || *c == '-' || *c == '_')
+                        .map(|c| if c == ' ' { '-' } else { c })
+                        .collect();
+                    h == anchor
+                });
+                assert!(found, "{}: no heading for #{anchor}", doc.display());
+                continue;
+            }
+            let path = target.split('#').next().unwrap();
+            assert!(
+                base.join(path).exists(),
+                "{} links to {path}, which is not in the repository",
+                doc.display()
+            );
+            n += 1;
         }
-        let path = target.split('#').next().unwrap();
-        assert!(
-            Path::new(path).exists(),
-            "README links to {path}, which is not in the repository"
-        );
-        n += 1;
     }
     assert!(n > 0);
+}
+
+/// README is a manual: at most 600 lines, with a table of contents.
+#[test]
+fn readme_is_a_manual() {
+    let text = std::fs::read_to_string("README.md").unwrap();
+    assert!(text.lines().count() <= 600, "README.md has {} lines", text.lines().count());
+    assert!(text.contains("## Contents"));
 }

@@ -82,15 +82,32 @@ def main(out):
     n_rep = manifest["n_replicas"]
     check(manifest["pending"] == 0 and manifest["damaged"] == 0, f"manifest: {manifest['pending']} pending, {manifest['damaged']} damaged")
     frames = {}
-    for t in ["replicas", "steps", "membranes", "contacts", "channels", "snapshots"]:
+    tables = [k[len("data/"):] for k in schema["tables"] if k.startswith("data/")]
+    check(set(tables) >= {"replicas", "steps", "membranes", "contacts", "channels", "snapshots"}, f"data tables {tables}")
+    for t in tables:
+        # every table of the schema opens everywhere, also one the sweep does not record (its
+        # zero-row schema.parquet)
         d = data / t
-        if not d.exists() or not any(d.glob("*.parquet")):
-            continue
+        check((d / "schema.parquet").is_file(), f"{t}: no schema.parquet")
         frames[t] = read_everywhere(t, d, str(d / "*.parquet"), schema["tables"][f"data/{t}"])
+    empty = [t for t, f in frames.items() if len(f) == 0]
+    print(f"tables without rows (not recorded by this sweep), read by every client: {empty}")
+    # "none" is null, never an empty string, in every text column of data/ and agg/
+    def no_empty_text(name, df):
+        for c in df.columns:
+            col = df[c]
+            if isinstance(col.dtype, pd.CategoricalDtype) or col.dtype == object:
+                empty = col.astype(object).map(lambda v: isinstance(v, str) and v == "")
+                check(not empty.any(), f"{name}.{c}: {int(empty.sum())} empty strings (null expected)")
+    for t, f in frames.items():
+        no_empty_text(t, f)
     agg = out / "agg"
     if agg.exists():
         for f in sorted(agg.glob("*.parquet")):
-            read_everywhere(f"agg/{f.stem}", f, str(f), schema["tables"][f"agg/{f.stem}"])
+            no_empty_text(f"agg/{f.stem}", read_everywhere(f"agg/{f.stem}", f, str(f), schema["tables"][f"agg/{f.stem}"]))
+        fits = pd.read_parquet(agg / "tail_fits.parquet")
+        check(fits["verdict"].isna().any() and fits["verdict"].notna().any(), "tail_fits.verdict: null where no comparison, set elsewhere")
+        check(fits.loc[fits["model"] == "exp", "p2_name"].isna().all(), "tail_fits.p2_name of exp: null")
     reps, steps, mems, cons = (frames[k] for k in ["replicas", "steps", "membranes", "contacts"])
     check(len(reps) == n_rep, f"replicas rows {len(reps)} != {n_rep}")
     check(reps["replica_id"].nunique() == n_rep, "replica ids not unique")

@@ -4,7 +4,7 @@
 //! chromium) with no console error, no resource fetched besides the page, and a screenshot
 //! that is not blank.
 
-mod common;
+use crate::common;
 
 use softgrain::aggregate::fit::FitSpec;
 use softgrain::aggregate::{AggregateOptions, aggregate};

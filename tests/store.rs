@@ -5,7 +5,7 @@
 //! locks (busy, stale); a directory of another sweep; a real `kill -9` mid-run; a full disk
 //! during compaction.
 
-mod common;
+use crate::common;
 
 use arrow_array::RecordBatch;
 use softgrain::aggregate::{AggregateOptions, aggregate};
@@ -63,7 +63,8 @@ fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(out.join("data").join(t.name()))
         .map(|rd| rd.map(|e| e.unwrap().path()).collect())
         .unwrap_or_default();
-    v.retain(|p| !p.file_name().unwrap().to_string_lossy().starts_with('.'));
+    // the part files (every table directory also holds its zero-row schema.parquet)
+    v.retain(|p| p.file_name().unwrap().to_string_lossy().starts_with("part-"));
     v.sort();
     v
 }
@@ -322,7 +323,7 @@ fn damaged_staged_replicas_are_found_and_redone() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--stop-after", "3"])
+        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", "3"])
         .status()
         .unwrap();
     assert_eq!(killed.code(), Some(3));
@@ -501,7 +502,7 @@ fn kill_9_mid_run_loses_only_replicas_in_flight() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "2", "--quiet"])
+        .args(["--threads", "2", "--quiet", "--data-only"])
         .spawn()
         .unwrap();
     // kill once some replicas are staged
@@ -566,7 +567,7 @@ fn a_full_disk_during_compaction_loses_nothing() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--stop-after", &n.to_string()])
+        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", &n.to_string()])
         .status()
         .unwrap();
     assert_eq!(st.code(), Some(3));

@@ -15,7 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-mod common;
+use crate::common;
 
 use common::{TINY_SWEEP as SWEEP, copy_dir};
 
@@ -190,7 +190,7 @@ fn every_bit_flip_of_a_staged_record_is_named_and_repaired() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--stop-after", "2"])
+        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", "2"])
         .status()
         .unwrap();
     assert_eq!(st.code(), Some(3));
@@ -445,7 +445,7 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
             o.to_str().unwrap(),
             "--threads",
             "1",
-            "--quiet",
+            "--quiet", "--data-only",
         ])
         .spawn()
         .unwrap();

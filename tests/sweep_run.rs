@@ -99,7 +99,8 @@ fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(out.join("data").join(t.name()))
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| !p.file_name().unwrap().to_string_lossy().starts_with('.'))
+        // the part files (every table directory also holds its zero-row schema.parquet)
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("part-"))
         .collect();
     v.sort();
     v
@@ -154,7 +155,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
             out.to_str().unwrap(),
             "--threads",
             "1",
-            "--quiet",
+            "--quiet", "--data-only",
             "--stop-after",
             "3",
         ])
@@ -171,7 +172,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
             sweep.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
-            "--quiet",
+            "--quiet", "--data-only",
         ])
         .output()
         .unwrap();
@@ -190,7 +191,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
         for e in std::fs::read_dir(out.join("data").join(t.name())).unwrap() {
             let n = e.unwrap().file_name().to_string_lossy().to_string();
             assert!(
-                n.starts_with("part-") && n.ends_with(".parquet"),
+                (n.starts_with("part-") && n.ends_with(".parquet")) || n == "schema.parquet",
                 "stray file {n}"
             );
         }

@@ -65,11 +65,15 @@ fn human_secs(s: f64) -> String {
 /// `softgrain plan`.
 pub fn plan(a: PlanArgs) -> Result<()> {
     let plan = load_plan(a.sweep.as_deref())?;
-    crate::outln!(
-        "sweep '{}': {}",
-        escape_controls(&plan.name),
-        escape_controls(&plan.description)
-    );
+    if plan.description.trim().is_empty() {
+        crate::outln!("sweep '{}'", escape_controls(&plan.name));
+    } else {
+        crate::outln!(
+            "sweep '{}': {}",
+            escape_controls(&plan.name),
+            escape_controls(&plan.description)
+        );
+    }
     crate::outln!("plan hash {}, master seed {}", plan.hash, plan.master_seed);
     for ax in &plan.axes {
         let vals: Vec<String> = ax.values.iter().map(|r| r.join("/")).collect();

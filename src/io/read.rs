@@ -26,7 +26,11 @@ pub fn part_files(out: &Path, table: DataTable) -> Result<Vec<PathBuf>, IoError>
             source,
         })?;
         let name = e.file_name().to_string_lossy().to_string();
-        if name.starts_with('.') || name.starts_with('_') || !name.ends_with(".parquet") {
+        if name.starts_with('.')
+            || name.starts_with('_')
+            || !name.ends_with(".parquet")
+            || name == super::store::EMPTY_FILE
+        {
             continue;
         }
         v.push(e.path());
