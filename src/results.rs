@@ -104,15 +104,13 @@ pub fn results(
 ) -> Result<ResultsReport, ResultsError> {
     let fp = fingerprint(dir, opts)?;
     let report_path = dir.join("report.html");
-    if !force && let Some(made) = last_made(dir) {
-        if made.fingerprint == fp {
-            return Ok(ResultsReport {
-                report: report_path,
-                up_to_date: true,
-                aggregate: None,
-                plots: Vec::new(),
-            });
-        }
+    if !force && last_made(dir).is_some_and(|made| made.fingerprint == fp) {
+        return Ok(ResultsReport {
+            report: report_path,
+            up_to_date: true,
+            aggregate: None,
+            plots: Vec::new(),
+        });
     }
     let agg = crate::aggregate::aggregate(dir, opts)?;
     let plots = plot_dataset(
