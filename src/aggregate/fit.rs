@@ -21,7 +21,7 @@
 //!   Econometrica 57, 307 (1989), doi:10.2307/1912557.
 //! * B. P. van Eerd et al., PRE 75, 060302 (2007): P(f) ~ exp(-c f^alpha) in 2D packings.
 
-use super::special::{inv_ln_upper_gamma, ln_q, ln_upper_gamma, mills};
+use super::special::{erfc, inv_ln_upper_gamma, ln_q, ln_upper_gamma, mills};
 use crate::io::agg_schema::TailFitsRow;
 use crate::io::schema::Cat;
 use crate::sweep::seed::sha256_hex;
@@ -29,7 +29,6 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
-use statrs::function::erf::erfc;
 use std::cell::OnceCell;
 use std::fmt;
 

@@ -1,13 +1,18 @@
 //! Special functions in log space for the truncated tail models: the normal tail `Q(z)`, the
 //! Mills ratio, the upper incomplete gamma `Gamma(s, y)`, and their inverses for sampling.
 //!
-//! `statrs` supplies `erfc`, `ln_gamma` and the inverse normal CDF; it has no log-space upper
+//! `erfc` is libm's (about 1e-16 relative; statrs's is 1e-10 off), `ln_gamma` and the inverse
+//! normal CDF are statrs's. statrs has no log-space upper
 //! incomplete gamma (and its regularised one panics at `y = 0`), so [`ln_upper_gamma`] is
 //! computed here: series for the lower function when `y < s + 1`, Lentz's continued fraction in
 //! log space otherwise (Numerical Recipes, 3rd ed., section 6.2).
 
-use statrs::function::erf::erfc;
 use statrs::function::gamma::ln_gamma;
+
+/// The complementary error function (libm: correctly rounded to about 1 ulp).
+pub fn erfc(x: f64) -> f64 {
+    libm::erfc(x)
+}
 use std::f64::consts::{PI, SQRT_2};
 
 /// `ln phi(z)`, the log standard normal density.
@@ -155,6 +160,28 @@ pub fn inv_ln_upper_gamma(s: f64, target: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn erfc_has_its_known_values_to_1e_14() {
+        // erfc to 20 digits (Abramowitz and Stegun, table 7.1; DLMF 7.2)
+        let known = [
+            (-1.0, 1.842_700_792_949_714_869_3),
+            (0.0, 1.0),
+            (0.5, 0.479_500_122_186_953_462_3),
+            (1.0, 0.157_299_207_050_285_130_7),
+            (2.0, 4.677_734_981_047_265_838e-3),
+            (3.0, 2.209_049_699_858_544_137e-5),
+            (5.0, 1.537_459_794_428_034_850e-12),
+            (10.0, 2.088_487_583_762_544_757e-45),
+        ];
+        for (x, want) in known {
+            let got = erfc(x);
+            assert!(
+                ((got - want) / want).abs() < 1e-14,
+                "erfc({x}) = {got:e}, want {want:e}"
+            );
+        }
+    }
 
     #[test]
     fn ln_q_matches_erfc_and_asymptotics() {
