@@ -47,61 +47,16 @@ pub fn esc(s: &str) -> String {
     o
 }
 
-/// Inline Markdown of the data dictionary: `code` spans, everything else escaped.
-fn inline_md(s: &str) -> String {
-    let mut out = String::new();
-    for (i, part) in s.split('`').enumerate() {
-        if i % 2 == 1 {
-            let _ = write!(out, "<code>{}</code>", esc(part));
-        } else {
-            out.push_str(&esc(part));
-        }
-    }
-    out
-}
-
-/// The subset of Markdown the data dictionary uses (headings, pipe tables, paragraphs) as HTML.
+/// Markdown (CommonMark with pipe tables, as the data dictionary is written) as HTML, by
+/// pulldown-cmark. Raw HTML in the text is escaped, not passed through.
 pub fn markdown_to_html(md: &str) -> String {
+    use pulldown_cmark::{Event, Options, Parser, html};
+    let parser = Parser::new_ext(md, Options::ENABLE_TABLES).map(|e| match e {
+        Event::Html(t) | Event::InlineHtml(t) => Event::Text(t),
+        e => e,
+    });
     let mut out = String::new();
-    let mut in_table = false;
-    let mut header = true;
-    for line in md.lines() {
-        let t = line.trim();
-        if t.starts_with('|') {
-            let cells: Vec<&str> = t.trim_matches('|').split(" | ").map(str::trim).collect();
-            if cells
-                .iter()
-                .all(|c| c.chars().all(|ch| ch == '-' || ch == ':'))
-            {
-                continue;
-            }
-            if !in_table {
-                out.push_str("<table>\n");
-                in_table = true;
-                header = true;
-            }
-            let tag = if header { "th" } else { "td" };
-            out.push_str("<tr>");
-            for c in cells {
-                let _ = write!(out, "<{tag}>{}</{tag}>", inline_md(c));
-            }
-            out.push_str("</tr>\n");
-            header = false;
-            continue;
-        }
-        if in_table {
-            out.push_str("</table>\n");
-            in_table = false;
-        }
-        if let Some(h) = t.strip_prefix("### ") {
-            let _ = writeln!(out, "<h3>{}</h3>", inline_md(h));
-        } else if !t.is_empty() {
-            let _ = writeln!(out, "<p>{}</p>", inline_md(t));
-        }
-    }
-    if in_table {
-        out.push_str("</table>\n");
-    }
+    html::push_html(&mut out, parser);
     out
 }
 
@@ -162,6 +117,7 @@ pub fn render(dir: &Path) -> Result<String, ReportError> {
     if !plan.description.is_empty() {
         let _ = writeln!(h, "<p>{}</p>", esc(&plan.description));
     }
+    summary(&mut h, dir, &st)?;
     // the sweep and its provenance
     let schema: serde_json::Value = std::fs::read_to_string(dir.join("_schema.json"))
         .ok()
@@ -472,6 +428,138 @@ fn packings(h: &mut String, dir: &Path, plan: &crate::sweep::Plan) -> Result<(),
 }
 
 /// The tail-fit verdicts per grid point and pressure bin at f_min = 1 (normalisation f/<f>).
+/// The headline rows of `tail_fits`: P*l0 bins, forces over the packing's mean, the fixed cut
+/// f/<f> >= 1 (the cut the verdict table and the summary report).
+fn headline(kind: &str, norm: &str, rule: &str, f_min: f64) -> bool {
+    kind == "p_l0" && norm == "mean" && rule == "fixed" && (f_min - 1.0).abs() < 1e-12
+}
+
+/// The first screen: what ran, what failed, and per friction and pressure bin which tail the
+/// grid points prefer, how many agree, and what the replica-cluster intervals say.
+fn summary(
+    h: &mut String,
+    dir: &Path,
+    st: &crate::io::dataset::StatusReport,
+) -> Result<(), ReportError> {
+    use crate::aggregate::columns::{f64s, strings};
+    h.push_str("<section id=\"summary\">\n<h2>Summary</h2>\n");
+    let _ = write!(
+        h,
+        "<p>{} replicas planned: <strong>{} done</strong>, <span class=\"{}\">{} failed</span>, {} pending, <span class=\"{}\">{} damaged</span>{}.</p>\n",
+        st.planned,
+        st.done,
+        if st.failed > 0 { "bad" } else { "ok" },
+        st.failed,
+        st.pending,
+        if st.damaged.is_empty() { "ok" } else { "bad" },
+        st.damaged.len(),
+        if st.failed > 0 {
+            " (stop reasons under Replicas)"
+        } else {
+            ""
+        }
+    );
+    let p = dir.join("agg").join("tail_fits.parquet");
+    if !p.exists() {
+        h.push_str("<p class=\"missing\">Not aggregated: no tail fits yet (<code>softgrain results DIR</code>).</p>\n</section>\n");
+        return Ok(());
+    }
+    let t = crate::io::read::read_table(&p)?;
+    let (kind, norm, rule, fmin, model) = (
+        strings(&t, "bin_kind", &p)?,
+        strings(&t, "normalisation", &p)?,
+        strings(&t, "f_min_rule", &p)?,
+        f64s(&t, "f_min", &p)?,
+        strings(&t, "model", &p)?,
+    );
+    let (fr, bin, lo, hi) = (
+        strings(&t, "friction", &p)?,
+        f64s(&t, "bin_index", &p)?,
+        f64s(&t, "bin_lo", &p)?,
+        f64s(&t, "bin_hi", &p)?,
+    );
+    let (verdict, vs, zlo, zhi, status) = (
+        strings(&t, "verdict", &p)?,
+        strings(&t, "vs_model", &p)?,
+        f64s(&t, "vuong_norm_lo", &p)?,
+        f64s(&t, "vuong_norm_hi", &p)?,
+        strings(&t, "status", &p)?,
+    );
+    // (friction, bin) -> rows of exp against its partner
+    let mut groups: std::collections::BTreeMap<(String, i64), Vec<usize>> = Default::default();
+    for i in 0..kind.len() {
+        if headline(&kind[i], &norm[i], &rule[i], fmin[i]) && model[i] == "exp" {
+            groups
+                .entry((fr[i].clone(), bin[i] as i64))
+                .or_default()
+                .push(i);
+        }
+    }
+    if groups.is_empty() {
+        h.push_str("<p>No tail fits at f/&lt;f&gt; &ge; 1 over P*l0 bins.</p>\n</section>\n");
+        return Ok(());
+    }
+    h.push_str("<p>Contact-force tails f/&lt;f&gt; &ge; 1: exp against halfnorm by Vuong's test, per grid point; the cluster column counts the grid points whose 95% interval of the statistic, bootstrapped over replicas, excludes 0.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail</th><th>points agreeing</th><th>cluster intervals</th></tr>\n");
+    for ((f, _), rows) in &groups {
+        let lo_p = rows.iter().map(|&i| lo[i]).fold(f64::INFINITY, f64::min);
+        let hi_p = rows.iter().map(|&i| hi[i]).fold(f64::NEG_INFINITY, f64::max);
+        let mut count: std::collections::BTreeMap<&str, usize> = Default::default();
+        for &i in rows {
+            let v = if status[i] != "ok" || verdict[i].is_empty() {
+                "no verdict"
+            } else {
+                verdict[i].as_str()
+            };
+            *count.entry(v).or_default() += 1;
+        }
+        let (best, n_best) = count
+            .iter()
+            .filter(|(v, _)| **v != "no verdict")
+            .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+            .map_or(("no verdict", 0), |(v, n)| (*v, *n));
+        let tie = count
+            .iter()
+            .filter(|(v, n)| **v != "no verdict" && **n == n_best)
+            .count()
+            > 1;
+        let best = if tie { "split" } else { best };
+        let partner = rows.first().map_or("halfnorm", |&i| vs[i].as_str());
+        let (mut neg, mut pos, mut with) = (0, 0, 0);
+        for &i in rows {
+            if zlo[i].is_finite() && zhi[i].is_finite() {
+                with += 1;
+                if zhi[i] < 0.0 {
+                    neg += 1;
+                } else if zlo[i] > 0.0 {
+                    pos += 1;
+                }
+            }
+        }
+        let cluster = if with == 0 {
+            "none (too few replicas)".to_string()
+        } else {
+            format!(
+                "{neg} of {with} favour {partner}, {pos} favour exp, {} include 0",
+                with - neg - pos
+            )
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td><strong>{}</strong></td><td>{} of {}</td><td>{}</td></tr>",
+            esc(f),
+            lo_p,
+            hi_p,
+            rows.len(),
+            esc(best),
+            if best == "split" { 0 } else { n_best },
+            rows.len(),
+            esc(&cluster)
+        );
+    }
+    h.push_str("</table>\n<p>Per grid point in the verdict table below.</p>\n</section>\n");
+    Ok(())
+}
+
 fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
     use crate::aggregate::columns::{f64s, strings};
     let p = dir.join("agg").join("tail_fits.parquet");
@@ -493,6 +581,7 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
         f64s(&t, "f_min", &p)?,
     );
     let (fr, e) = (strings(&t, "friction", &p)?, f64s(&t, "eps_l0", &p)?);
+    let n_boot = f64s(&t, "n_boot", &p)?;
     let (vs, z, zlo, zhi, verdict, gof, status, n, p2) = (
         strings(&t, "vs_model", &p)?,
         f64s(&t, "vuong_r_norm", &p)?,
@@ -511,13 +600,8 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
             "-".into()
         }
     };
-    h.push_str("<h2>Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by Vuong's test (z &lt; 0 favours halfnorm) with its 95% cluster-bootstrap interval, the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>Vuong z</th><th>95% interval</th><th>verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
-    let fixed = |i: usize| {
-        kind[i] == "p_l0"
-            && norm[i] == "mean"
-            && rule[i] == "fixed"
-            && (fmin[i] - 1.0).abs() < 1e-12
-    };
+    h.push_str("<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by Vuong's test (z &lt; 0 favours halfnorm) with its 95% cluster-bootstrap interval, the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>Vuong z</th><th>95% interval</th><th>verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
+    let fixed = |i: usize| headline(&kind[i], &norm[i], &rule[i], fmin[i]);
     let mut rows: Vec<usize> = (0..pt.len())
         .filter(|&i| fixed(i) && model[i] == "exp")
         .collect();
@@ -548,7 +632,10 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
             num(zlo[i]),
             num(zhi[i]),
             esc(&verdict[i]),
-            num(gof[i]),
+            esc(&crate::aggregate::fit::gof_p_text(
+                Some(gof[i]),
+                n_boot[i] as i64
+            )),
             cexp.map_or("-".into(), |j| if status[j] == "ok" {
                 num(p2[j])
             } else {

@@ -115,6 +115,15 @@ fn the_report_is_valid_self_contained_and_deterministic() {
         .matches("<tr>")
         .count();
     assert_eq!(rows, 4, "2 points x 2 bins");
+    // the answer first: the summary before any figure, with a line per friction and bin
+    let summary = text.find("<section id=\"summary\">").expect("a summary");
+    assert!(summary < text.find("<figure").unwrap());
+    let block = &text[summary..text[summary..].find("</section>").unwrap() + summary];
+    assert!(block.contains("preferred tail") && block.contains("cluster intervals"));
+    assert_eq!(block.matches("<tr>").count(), 1 + 4, "header + 2 frictions x 2 bins");
+    // no stray rows from the dictionary's tables, no p-value printed at its bootstrap floor
+    assert!(!text.contains("<td>---"), "stray table rows");
+    assert!(!text.contains("<td>0.010</td>"), "a p-value at its floor printed as a value");
     // the same dataset, the same bytes; no scratch files left behind
     report(&dir).unwrap();
     assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
@@ -152,7 +161,7 @@ fn browser_check(page: &Path) {
     let dir = page.parent().unwrap();
     let harness = dir.join("report-harness.html");
     let text = std::fs::read_to_string(page).unwrap();
-    let listener = "<script>window.addEventListener('error', function (e) { console.error('load error: ' + (e.target && (e.target.src || e.target.href) || e.message)); }, true);</script>";
+    let listener = "<script>window.addEventListener('error', function (e) { console.error('load error: ' + (e.target && (e.target.src || e.target.href) || e.message)); }, true); window.addEventListener('load', function () { var r = document.getElementById('summary').getBoundingClientRect(); console.log('summary-layout ' + Math.round(r.bottom)); });</script>";
     std::fs::write(
         &harness,
         text.replacen("<head>", &format!("<head>{listener}"), 1),
@@ -175,8 +184,19 @@ fn browser_check(page: &Path) {
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&out.stderr);
-    let console: Vec<&str> = log.lines().filter(|l| l.contains(":CONSOLE")).collect();
+    let console: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains(":CONSOLE") && !l.contains("summary-layout"))
+        .collect();
     assert!(console.is_empty(), "console messages: {console:?}");
+    // the summary ends within the first screen of a 1400 x 900 window
+    let bottom: f64 = log
+        .lines()
+        .find_map(|l| l.split("summary-layout ").nth(1))
+        .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no layout of the summary: {log}"));
+    assert!(bottom <= 900.0, "the summary ends at {bottom} px, below the first screen");
     let fetched: BTreeSet<&str> = log
         .lines()
         .filter_map(|l| l.split("FileURLLoader::Start: ").nth(1))

@@ -145,6 +145,31 @@ pub fn param_names() -> Vec<&'static str> {
     v
 }
 
+/// A goodness-of-fit p-value as text: `< 0.01` where it sits at its Monte Carlo floor
+/// `1 / (n_boot + 1)` (no draw was as extreme as the data: the p-value is below the floor, not
+/// at it), else its value to 3 decimals; `-` without one.
+pub fn gof_p_text(p: Option<f64>, n_boot: i64) -> String {
+    let Some(p) = p.filter(|p| p.is_finite()) else {
+        return "-".into();
+    };
+    let floor = 1.0 / (n_boot.max(0) as f64 + 1.0);
+    if n_boot > 0 && p <= floor * (1.0 + 1e-9) {
+        // the floor rounded up to one significant digit: 1/101 -> 0.01
+        let k = floor.log10().floor();
+        let unit = 10f64.powf(k);
+        let up = (floor / unit - 1e-9).ceil() * unit;
+        let digits = (-k).max(0.0) as usize;
+        let digits = if (up / 10f64.powf(k + 1.0) - 1.0).abs() < 1e-9 {
+            digits.saturating_sub(1)
+        } else {
+            digits
+        };
+        format!("< {up:.digits$}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 /// The values of the `verdict` column: a model or `inconclusive` (null: no comparison).
 pub fn verdict_names() -> Vec<&'static str> {
     let mut v = model_names();
@@ -1525,4 +1550,22 @@ pub fn gaussian_fit(xs: &[f64]) -> (f64, f64, f64) {
         d = d.max((i as f64 + 1.0) / n - c).max(c - i as f64 / n);
     }
     (mean, sd, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gof_p_text;
+
+    #[test]
+    fn p_values_at_their_floor_print_as_bounds() {
+        assert_eq!(gof_p_text(Some(1.0 / 101.0), 100), "< 0.01");
+        assert_eq!(gof_p_text(Some(1.0 / 11.0), 10), "< 0.1");
+        assert_eq!(gof_p_text(Some(1.0 / 1001.0), 1000), "< 0.001");
+        assert_eq!(gof_p_text(Some(1.0 / 51.0), 50), "< 0.02");
+        // above the floor: the value (a sequential test that stopped early is never at it)
+        assert_eq!(gof_p_text(Some(2.0 / 101.0), 100), "0.020");
+        assert_eq!(gof_p_text(Some(0.25), 40), "0.250");
+        assert_eq!(gof_p_text(None, 0), "-");
+        assert_eq!(gof_p_text(Some(f64::NAN), 100), "-");
+    }
 }

@@ -763,7 +763,7 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
 /// The table of one group's tail fits.
 fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
     crate::outln!(
-        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>26} {:>11}",
         "f_min",
         "rule",
         "model",
@@ -777,21 +777,28 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
         "ks_d",
         "gof_p",
         "vs",
-        "vuong_z/lr_p",
+        "cluster 95% of z",
+        "pooled z / lr p",
         "verdict"
     );
     let o = |x: Option<f64>| x.map_or_else(|| "-".into(), |v| format!("{v:.4}"));
     for r in rows {
         let cmp = match (r.vuong_r_norm, r.nested_lr_p) {
             (Some(z), _) => format!(
-                "z={z:.2} p={}",
+                "pooled z={z:.2} p={}",
                 r.vuong_p.map(|p| format!("{p:.2e}")).unwrap_or_default()
             ),
             (None, Some(p)) => format!("lr p={p:.2e}"),
             _ => "-".into(),
         };
+        // the replica-cluster evidence first: a bootstrap over replicas of the normalised
+        // statistic; the pooled test treats correlated contacts as independent
+        let cluster = match (r.vuong_norm_lo, r.vuong_norm_hi) {
+            (Some(lo), Some(hi)) => format!("[{lo:.2}, {hi:.2}]"),
+            _ => "-".into(),
+        };
         crate::outln!(
-            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>13} {:>11}",
+            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>26} {:>11}",
             r.f_min,
             r.f_min_rule,
             r.model,
@@ -803,8 +810,9 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             o(r.loglik),
             o(r.d_aic),
             o(r.ks_d),
-            o(r.gof_p),
+            crate::aggregate::fit::gof_p_text(r.gof_p, r.n_boot),
             r.vs_model,
+            cluster,
             cmp,
             if r.status == "ok" {
                 r.verdict.as_ref().map_or("-", |v| v.0.as_str())
