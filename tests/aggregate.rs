@@ -2,6 +2,7 @@
 //! run gives the same files as the unsharded run, histograms integrate to 1 and CCDFs are
 //! monotone, and the tables have the columns users rely on.
 
+use crate::common;
 use arrow_array::Array;
 use softgrain::aggregate::columns::{f64s, strings};
 use softgrain::aggregate::fit::FitSpec;
@@ -297,4 +298,68 @@ fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
         "a failed aggregate must leave agg/ as it was"
     );
     let _ = std::fs::remove_dir_all(d);
+}
+
+/// `bulk_modulus.g_over_k` is the mean over replicas of each replica's own G/K, over the
+/// replicas whose K and G are both averaged, with its count; never a ratio of means over
+/// different replicas.
+#[test]
+fn g_over_k_is_a_per_replica_ratio_over_replicas_with_both_moduli() {
+    let sweep = r#"
+name = "gk"
+seed = 11
+seeds = 4
+[scene]
+n_membranes = 9
+n_points = 16
+box = 7.5
+eps_l0 = 300.0
+[protocol]
+p_l0 = [0.0, 10.0, 20.0, 30.0]
+compress = 0.01
+shear = 0.004
+[record]
+membranes = false
+contacts = false
+"#;
+    let out = common::run_sweep(sweep, "agg", "gk");
+    let reps = {
+        let files = softgrain::io::read::part_files(&out, softgrain::io::DataTable::Replicas)
+            .unwrap();
+        assert_eq!(files.len(), 1);
+        read_table(&files[0]).unwrap()
+    };
+    let p = out.join("data/replicas");
+    let (k, g) = (
+        f64s(&reps, "bulk_modulus", &p).unwrap(),
+        f64s(&reps, "shear_modulus", &p).unwrap(),
+    );
+    let (kf, gf) = (
+        strings(&reps, "bulk_flag", &p).unwrap(),
+        strings(&reps, "shear_flag", &p).unwrap(),
+    );
+    for include_flagged in [false, true] {
+        let mut o = opts();
+        o.include_flagged_k = include_flagged;
+        aggregate(&out, &o).unwrap();
+        let b = out.join("agg/bulk_modulus.parquet");
+        let t = read_table(&b).unwrap();
+        let (gk, n) = (
+            f64s(&t, "g_over_k", &b).unwrap(),
+            f64s(&t, "g_over_k_n", &b).unwrap(),
+        );
+        let ratios: Vec<f64> = (0..k.len())
+            .filter(|&i| include_flagged || (kf[i] == "ok" && gf[i] == "ok"))
+            .map(|i| g[i] / k[i])
+            .collect();
+        assert_eq!(n[0] as usize, ratios.len(), "flagged included: {include_flagged}");
+        if ratios.is_empty() {
+            assert!(gk[0].is_nan(), "null without a replica with both moduli");
+        } else {
+            let want = ratios.iter().sum::<f64>() / ratios.len() as f64;
+            assert!((gk[0] - want).abs() <= 1e-12 * want.abs(), "{} vs {want}", gk[0]);
+        }
+    }
+    assert_eq!(k.len(), 4);
+    let _ = std::fs::remove_dir_all(out);
 }

@@ -166,6 +166,8 @@ struct PointAcc {
     shear: Vec<f64>,
     /// Shear moduli left out for their flag.
     shear_flagged: usize,
+    /// G/K of each replica whose K and G are both used.
+    g_over_k: Vec<f64>,
     /// The residuals of the records that gave force samples.
     residuals: Vec<RecordResidual>,
     /// P*l0 (bits) -> inflation records there that ran out of `relax.max_steps`.
@@ -396,6 +398,14 @@ fn point_tables(
             if c.shear_trusted || opts.include_flagged_k {
                 acc.shear.push(g);
             }
+        }
+        // G/K per replica, where the replica's K and G are both used
+        if let (Some(k), Some(g)) = (c.bulk, c.shear)
+            && (c.bulk_trusted || opts.include_flagged_k)
+            && (c.shear_trusted || opts.include_flagged_k)
+            && k != 0.0
+        {
+            acc.g_over_k.push(g / k);
         }
     }
     let one = if jobs.contains_key(&pt) {
@@ -1114,7 +1124,9 @@ fn bulk_table(
             g_n_flagged: acc.shear_flagged as i32,
             g_mean: g,
             g_se,
-            g_over_k: g / k,
+            g_over_k: (!acc.g_over_k.is_empty()).then(|| mean_se(&acc.g_over_k).0),
+            g_over_k_se: mean_se(&acc.g_over_k).1,
+            g_over_k_n: acc.g_over_k.len() as i32,
             g_theory: theory::shear_modulus(&j.scene),
         });
         js.push(j);

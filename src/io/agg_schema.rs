@@ -362,8 +362,13 @@ crate::table! {
         g_mean: f64 = "F/r0",
         /// Its standard error.
         g_se: Option<f64> = "F/r0",
-        /// G / K (NaN without both protocols).
-        g_over_k: f64 = "1",
+        /// Mean over replicas of each replica's G / K, over the replicas whose K and G are both
+        /// averaged (null without such a replica).
+        g_over_k: Option<f64> = "1",
+        /// Its standard error (null below two replicas).
+        g_over_k_se: Option<f64> = "1",
+        /// Replicas in g_over_k: K and G both averaged.
+        g_over_k_n: i32 = "count",
         /// The free-energy prediction: 0 (pure shear changes no membrane's area).
         g_theory: f64 = "F/r0",
     }
