@@ -3,16 +3,15 @@
 //!
 //! The pore space is the box minus the membranes, each membrane thickened by half the contact
 //! range `d_c` (two membranes in contact keep their polygons up to `d_c` apart, so the gap of a
-//! contact is not pore space). A probe of diameter `w` can stand where the distance to every
-//! membrane polygon, and to the inside of every membrane, is at least `R = (d_c + w) / 2`. On a
-//! square grid of spacing `h` (at most `R / 4`): the membranes' interiors are rasterised by
-//! scanlines, the exact Euclidean distance transform of that mask (P. F. Felzenszwalb and
-//! D. P. Huttenlocher, *Distance transforms of sampled functions*, Theory of Computing 8, 415
-//! (2012)) gives every cell's distance to the nearest membrane cell, the cells at distance
-//! `>= R + h/2` are open (a boundary lies half a cell beyond its outermost cell centres on
-//! average; the open region is right to about a cell), and their 4-connected components are
-//! labelled. A component spans x when it
-//! touches both walls x = 0 and x = L_x (y likewise). Cost O(cells + points) per record; the
+//! contact is not pore space). A probe of diameter `w` can stand where its centre lies outside
+//! every membrane polygon and at least `R = (d_c + w) / 2` from every membrane segment. On a
+//! grid that tiles the box with spacings at most `h = R / 4` every cell centre is classified exactly: inside a
+//! polygon by scanlines (even-odd rule), near a segment by its exact point-to-segment distance
+//! (each segment visits only the cells of its bounding box widened by `R`). A cell is open when
+//! its centre is; the open area is the open cells' area (the midpoint rule, unbiased: the error
+//! is a fraction of a cell along the open region's boundary, with either sign), and the open
+//! cells' 4-connected components are labelled. A component spans x when it touches both walls
+//! x = 0 and x = L_x (y likewise). Cost O(cells + points (l0 + 2R) R / h^2) per record; the
 //! analysis runs only for records of sweeps that ask for it (`record.channels`).
 
 use crate::math::{Real, Vec2};
@@ -54,7 +53,7 @@ pub struct Channels {
     /// Fraction of the contacts that count as open (see [`open_contact_fraction`]; `None`
     /// without contacts or before it is set).
     pub open_contacts: Option<Real>,
-    /// Grid spacing h used.
+    /// Grid spacing used (the larger of the two sides of a cell).
     pub cell: Real,
     /// Open area (where a probe's centre can be) over the box area.
     pub open_fraction: Real,
@@ -142,25 +141,47 @@ pub fn analyses_on_this_thread() -> u64 {
 /// pair of neighbouring membranes, open contacts and near misses alike (neither carries
 /// force, so a solute can pass by pushing them apart).
 pub fn analyse(pack: &Packing, dc: Real, probe: Real, closed: &[(u32, u32)]) -> Channels {
+    analyse_on_grid(pack, dc, probe, closed, 0.25 * 0.5 * (dc + probe))
+}
+
+/// [`analyse`] on a grid of spacing at most `cell` (and coarser where it would exceed
+/// [`MAX_CELLS`]): [`analyse`] uses `R / 4`; a finer grid converges the open area further (the
+/// grid-refinement tests compare the two).
+pub fn analyse_on_grid(
+    pack: &Packing,
+    dc: Real,
+    probe: Real,
+    closed: &[(u32, u32)],
+    cell: Real,
+) -> Channels {
     RUNS.with(|c| c.set(c.get() + 1));
     let (lx, ly) = pack.sides();
     let r = 0.5 * (dc + probe);
-    let mut h = 0.25 * r;
-    if (lx / h).ceil() * (ly / h).ceil() > MAX_CELLS as Real {
+    let mut h = cell;
+    if !(h > 0.0) || (lx / h).ceil() * (ly / h).ceil() > MAX_CELLS as Real {
         h = (lx * ly / MAX_CELLS as Real).sqrt() * 1.001;
     }
+    // the cells tile the box exactly (a grid that overhung the walls would count its overhang
+    // as open): spacings at most h, a whole number of cells along each side
     let nx = ((lx / h).ceil() as usize).max(1);
     let ny = ((ly / h).ceil() as usize).max(1);
-    let grid = Grid { h, nx, ny };
+    let grid = Grid {
+        hx: lx / nx as Real,
+        hy: ly / ny as Real,
+        nx,
+        ny,
+    };
+    let h = grid.hx.max(grid.hy);
     let mut solid = vec![false; nx * ny];
+    let all = Window::all(&grid);
     for k in 0..pack.n_membranes {
-        fill_polygon(pack.membrane(k), &grid, Window::all(&grid), &mut solid);
+        fill_polygon(pack.membrane(k), &grid, all, &mut solid);
     }
-    let d2 = distance2(&solid, nx, ny);
-    // a membrane's boundary lies between its outermost cell centres and the next ones, half a
-    // cell beyond on average: a cell is open when its centre is R from that boundary
-    let need = (r / h + 0.5) * (r / h + 0.5);
-    let mut open: Vec<bool> = d2.iter().map(|&d| d >= need).collect();
+    // open: outside every polygon and at least R from every segment
+    let mut open: Vec<bool> = solid.iter().map(|&s| !s).collect();
+    for k in 0..pack.n_membranes {
+        near_ring(pack.membrane(k), &grid, all, r, |c| open[c] = false);
+    }
     let components = label(&open, &grid);
     let box_area = lx * ly;
     let open_area: Real = components.iter().map(|c| c.area).fold(0.0, |a, b| a + b);
@@ -194,9 +215,11 @@ pub fn analyse(pack: &Packing, dc: Real, probe: Real, closed: &[(u32, u32)]) -> 
     }
 }
 
-/// The cell grid of one analysis: cell (i, j) has its centre at ((i + 1/2) h, (j + 1/2) h).
+/// The cell grid of one analysis, tiling the box `[0, nx hx] x [0, ny hy]`: cell (i, j) has its
+/// centre at ((i + 1/2) hx, (j + 1/2) hy).
 struct Grid {
-    h: Real,
+    hx: Real,
+    hy: Real,
     nx: usize,
     ny: usize,
 }
@@ -273,7 +296,7 @@ fn neighbours(pack: &Packing, pad: Real) -> Vec<(usize, usize)> {
 
 /// The 4-connected components of `open`, largest first (ties in grid order).
 fn label(open: &[bool], g: &Grid) -> Vec<Component> {
-    let (nx, ny, h) = (g.nx, g.ny, g.h);
+    let (nx, ny) = (g.nx, g.ny);
     let mut label = vec![u32::MAX; nx * ny];
     let mut components: Vec<(usize, Component)> = Vec::new();
     let mut stack = Vec::new();
@@ -315,7 +338,7 @@ fn label(open: &[bool], g: &Grid) -> Vec<Component> {
         components.push((
             start,
             Component {
-                area: cells as Real * h * h,
+                area: cells as Real * g.hx * g.hy,
                 walls,
             },
         ));
@@ -325,10 +348,10 @@ fn label(open: &[bool], g: &Grid) -> Vec<Component> {
 }
 
 /// Opens the gap between membranes `a` and `b`: every cell outside all
-/// membranes that is closer than `R` plus a cell to both of them (the thin gap of the contact
-/// and its mouths, up to where the pore space proper begins, so that the two overlap). Each
-/// membrane's distance is an exact transform of its own mask in the window of the pair's
-/// bounding box widened by `R` and two cells. Returns the cells it opened.
+/// membranes whose centre is closer than `R` plus a cell to both of them (the thin gap of the
+/// contact and its mouths, up to where the pore space proper begins, so that the two overlap),
+/// by exact distances to each ring's segments in the window of the pair's bounding box widened
+/// by `R` and two cells. Returns the cells it opened.
 fn open_gate(
     pack: &Packing,
     a: usize,
@@ -353,10 +376,17 @@ fn open_gate(
     if !(lo.x.is_finite() && lo.y.is_finite() && hi.x.is_finite() && hi.y.is_finite()) {
         return 0;
     }
-    let pad = r + 2.0 * g.h;
-    let cell = |v: Real, n: usize| ((v / g.h).floor().max(0.0) as usize).min(n);
-    let (i0, i1) = (cell(lo.x - pad, g.nx), cell(hi.x + pad, g.nx - 1) + 1);
-    let (j0, j1) = (cell(lo.y - pad, g.ny), cell(hi.y + pad, g.ny - 1) + 1);
+    let h = g.hx.max(g.hy);
+    let pad = r + 2.0 * h;
+    let cell = |v: Real, s: Real, n: usize| ((v / s).floor().max(0.0) as usize).min(n);
+    let (i0, i1) = (
+        cell(lo.x - pad, g.hx, g.nx),
+        cell(hi.x + pad, g.hx, g.nx - 1) + 1,
+    );
+    let (j0, j1) = (
+        cell(lo.y - pad, g.hy, g.ny),
+        cell(hi.y + pad, g.hy, g.ny - 1) + 1,
+    );
     if i0 >= i1 || j0 >= j1 {
         return 0;
     }
@@ -366,19 +396,19 @@ fn open_gate(
         nx: i1 - i0,
         ny: j1 - j0,
     };
-    let dist = |ring: &[Vec2]| {
+    // cells whose centre lies within R plus a cell of the ring's segments
+    let near = |ring: &[Vec2]| {
         let mut m = vec![false; w.nx * w.ny];
-        fill_polygon(ring, g, w, &mut m);
-        distance2(&m, w.nx, w.ny)
+        near_ring(ring, g, w, r + h, |k| m[k] = true);
+        m
     };
-    let (da, db) = (dist(ra), dist(rb));
-    let near = (r / g.h + 1.5) * (r / g.h + 1.5);
+    let (na, nb) = (near(ra), near(rb));
     let mut opened = 0;
     for j in 0..w.ny {
         for i in 0..w.nx {
             let c = (j + w.j0) * g.nx + i + w.i0;
             let k = j * w.nx + i;
-            if !solid[c] && !open[c] && da[k] < near && db[k] < near {
+            if !solid[c] && !open[c] && na[k] && nb[k] {
                 open[c] = true;
                 opened += 1;
             }
@@ -391,7 +421,7 @@ fn open_gate(
 /// row of cell centres).
 /// `solid` is the mask of window `w` of grid `g`.
 fn fill_polygon(ring: &[Vec2], g: &Grid, w: Window, solid: &mut [bool]) {
-    let h = g.h;
+    let (hx, hy) = (g.hx, g.hy);
     let (nx, ny) = (w.i0 + w.nx, w.j0 + w.ny);
     let n = ring.len();
     let (mut lo, mut hi) = (Real::INFINITY, Real::NEG_INFINITY);
@@ -402,15 +432,15 @@ fn fill_polygon(ring: &[Vec2], g: &Grid, w: Window, solid: &mut [bool]) {
     if !(lo.is_finite() && hi.is_finite()) {
         return;
     }
-    // rows whose centre y = (j + 1/2) h lies in [lo, hi]
-    let j0 = ((lo / h - 0.5).ceil().max(w.j0 as Real)) as usize;
-    let j1 = ((hi / h - 0.5).floor().min(ny as Real - 1.0)).max(-1.0);
+    // rows whose centre y = (j + 1/2) hy lies in [lo, hi]
+    let j0 = ((lo / hy - 0.5).ceil().max(w.j0 as Real)) as usize;
+    let j1 = ((hi / hy - 0.5).floor().min(ny as Real - 1.0)).max(-1.0);
     if j1 < w.j0 as Real {
         return;
     }
     let mut xs = Vec::new();
     for j in j0..=j1 as usize {
-        let y = (j as Real + 0.5) * h;
+        let y = (j as Real + 0.5) * hy;
         xs.clear();
         for s in 0..n {
             let (a, b) = (ring[s], ring[(s + 1) % n]);
@@ -421,9 +451,9 @@ fn fill_polygon(ring: &[Vec2], g: &Grid, w: Window, solid: &mut [bool]) {
         }
         xs.sort_by(Real::total_cmp);
         for pair in xs.chunks_exact(2) {
-            // cells whose centre x = (i + 1/2) h lies in [pair[0], pair[1]]
-            let i0 = (pair[0] / h - 0.5).ceil().max(w.i0 as Real) as usize;
-            let i1 = (pair[1] / h - 0.5).floor().min(nx as Real - 1.0);
+            // cells whose centre x = (i + 1/2) hx lies in [pair[0], pair[1]]
+            let i0 = (pair[0] / hx - 0.5).ceil().max(w.i0 as Real) as usize;
+            let i1 = (pair[1] / hx - 0.5).floor().min(nx as Real - 1.0);
             if i1 < w.i0 as Real {
                 continue;
             }
@@ -434,69 +464,61 @@ fn fill_polygon(ring: &[Vec2], g: &Grid, w: Window, solid: &mut [bool]) {
     }
 }
 
-/// Squared distance, in cells, from every cell to the nearest solid cell (infinite when there is
-/// none): the exact transform, one 1D lower-envelope pass along rows, then along columns.
-fn distance2(solid: &[bool], nx: usize, ny: usize) -> Vec<Real> {
-    const FAR: Real = 1e20;
-    let mut g: Vec<Real> = solid.iter().map(|&s| if s { 0.0 } else { FAR }).collect();
-    let mut f = Vec::new();
-    let mut out = Vec::new();
-    // rows
-    for j in 0..ny {
-        f.clear();
-        f.extend_from_slice(&g[j * nx..(j + 1) * nx]);
-        lower_envelope(&f, &mut out);
-        g[j * nx..(j + 1) * nx].copy_from_slice(&out);
-    }
-    // columns
-    for i in 0..nx {
-        f.clear();
-        f.extend((0..ny).map(|j| g[j * nx + i]));
-        lower_envelope(&f, &mut out);
-        for (j, v) in out.iter().enumerate() {
-            g[j * nx + i] = *v;
+/// Calls `hit(k)` for every cell `k` of window `w` (row-major in the window) whose centre lies
+/// closer than `radius` to a segment of the closed polygon `ring` (exact point-to-segment
+/// distance; a cell near a vertex may be reported twice). Each segment visits the cells of its
+/// bounding box widened by `radius`.
+fn near_ring(ring: &[Vec2], g: &Grid, w: Window, radius: Real, mut hit: impl FnMut(usize)) {
+    let (hx, hy) = (g.hx, g.hy);
+    let r2 = radius * radius;
+    let n = ring.len();
+    let (i_end, j_end) = ((w.i0 + w.nx) as Real - 1.0, (w.j0 + w.ny) as Real - 1.0);
+    for s in 0..n {
+        let (a, b) = (ring[s], ring[(s + 1) % n]);
+        if !(a.x.is_finite() && a.y.is_finite() && b.x.is_finite() && b.y.is_finite()) {
+            continue;
         }
-    }
-    g.iter()
-        .map(|&d| if d >= FAR { Real::INFINITY } else { d })
-        .collect()
-}
-
-/// `out[q] = min_p (q - p)^2 + f[p]` (Felzenszwalb-Huttenlocher), with `f` large where there
-/// is nothing.
-fn lower_envelope(f: &[Real], out: &mut Vec<Real>) {
-    let n = f.len();
-    out.clear();
-    out.resize(n, 0.0);
-    let mut v = vec![0usize; n];
-    let mut z = vec![0.0 as Real; n + 1];
-    let mut k = 0usize;
-    z[0] = Real::NEG_INFINITY;
-    z[1] = Real::INFINITY;
-    let sq = |x: usize| (x * x) as Real;
-    for q in 1..n {
-        loop {
-            let p = v[k];
-            let s = ((f[q] + sq(q)) - (f[p] + sq(p))) / (2.0 * (q as Real - p as Real));
-            if s <= z[k] && k > 0 {
-                k -= 1;
-            } else {
-                k += 1;
-                v[k] = q;
-                z[k] = s;
-                z[k + 1] = Real::INFINITY;
-                break;
+        // cells whose centre (i + 1/2) h lies in the widened box
+        let span = |lo: Real, hi: Real, h: Real, first: usize, last: Real| {
+            let i0 = (lo / h - 0.5).ceil().max(first as Real);
+            let i1 = (hi / h - 0.5).floor().min(last);
+            (i0, i1)
+        };
+        let (i0, i1) = span(
+            a.x.min(b.x) - radius,
+            a.x.max(b.x) + radius,
+            hx,
+            w.i0,
+            i_end,
+        );
+        let (j0, j1) = span(
+            a.y.min(b.y) - radius,
+            a.y.max(b.y) + radius,
+            hy,
+            w.j0,
+            j_end,
+        );
+        if i0 > i1 || j0 > j1 {
+            continue;
+        }
+        let ab = b - a;
+        let len2 = ab.dot(ab);
+        for j in j0 as usize..=j1 as usize {
+            let y = (j as Real + 0.5) * hy;
+            for i in i0 as usize..=i1 as usize {
+                let p = Vec2::new((i as Real + 0.5) * hx, y);
+                let ap = p - a;
+                let t = if len2 > 0.0 {
+                    (ap.dot(ab) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let d = ap - ab * t;
+                if d.dot(d) < r2 {
+                    hit((j - w.j0) * w.nx + i - w.i0);
+                }
             }
         }
-    }
-    let mut k = 0usize;
-    for (q, o) in out.iter_mut().enumerate() {
-        while z[k + 1] < q as Real {
-            k += 1;
-        }
-        let p = v[k];
-        let d = q as Real - p as Real;
-        *o = d * d + f[p];
     }
 }
 
@@ -504,34 +526,42 @@ fn lower_envelope(f: &[Real], out: &mut Vec<Real>) {
 mod tests {
     use super::*;
 
-    /// The transform equals brute force on random masks.
+    /// The cells reported near a ring are exactly those whose centre is closer than the radius
+    /// to one of its segments (brute force over every cell and segment), in a window.
     #[test]
-    fn distance_transform_is_exact() {
+    fn near_ring_is_exact() {
         use rand::{RngExt, SeedableRng};
-        let mut g = rand_pcg::Pcg64Mcg::seed_from_u64(3);
-        for (nx, ny, p) in [
-            (17usize, 9usize, 0.1),
-            (30, 31, 0.02),
-            (5, 40, 0.3),
-            (8, 8, 0.0),
-        ] {
-            let solid: Vec<bool> = (0..nx * ny).map(|_| g.random::<f64>() < p).collect();
-            let d = distance2(&solid, nx, ny);
-            for (c, &got) in d.iter().enumerate() {
-                let (i, j) = ((c % nx) as i64, (c / nx) as i64);
-                let want = (0..nx * ny)
-                    .filter(|&s| solid[s])
-                    .map(|s| {
-                        let (a, b) = ((s % nx) as i64 - i, (s / nx) as i64 - j);
-                        (a * a + b * b) as Real
-                    })
-                    .fold(Real::INFINITY, Real::min);
-                // integers in floating point: exact
-                assert_eq!(
-                    got.to_bits(),
-                    want.to_bits(),
-                    "{nx}x{ny} cell {c}: {got} against {want}"
-                );
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        let g = Grid {
+            hx: 0.07,
+            hy: 0.061,
+            nx: 60,
+            ny: 50,
+        };
+        for trial in 0..20 {
+            let ring: Vec<Vec2> = (0..7)
+                .map(|_| Vec2::new(rng.random::<Real>() * 4.4 - 0.1, rng.random::<Real>() * 3.6))
+                .collect();
+            let radius = 0.05 + 0.3 * rng.random::<Real>();
+            let w = Window {
+                i0: 3 + trial,
+                j0: 5,
+                nx: 40,
+                ny: 30 + trial,
+            };
+            let mut got = vec![false; w.nx * w.ny];
+            near_ring(&ring, &g, w, radius, |k| got[k] = true);
+            for k in 0..w.nx * w.ny {
+                let (i, j) = (k % w.nx + w.i0, k / w.nx + w.j0);
+                let p = Vec2::new((i as Real + 0.5) * g.hx, (j as Real + 0.5) * g.hy);
+                let want = (0..ring.len()).any(|s| {
+                    let (a, b) = (ring[s], ring[(s + 1) % ring.len()]);
+                    let ab = b - a;
+                    let t = ((p - a).dot(ab) / ab.dot(ab)).clamp(0.0, 1.0);
+                    let d = p - a - ab * t;
+                    d.dot(d) < radius * radius
+                });
+                assert_eq!(got[k], want, "trial {trial} cell ({i}, {j})");
             }
         }
     }

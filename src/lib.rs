@@ -74,4 +74,4 @@ pub use relax::{Method, RelaxParams, StopReason};
 pub use spec::SpecError;
 
 /// Version of the physics: bump by hand whenever results of a replica would change.
-pub const PHYSICS_VERSION: u32 = 8;
+pub const PHYSICS_VERSION: u32 = 9;

@@ -31,8 +31,9 @@ pub struct MembraneObs {
     /// Walls it touches (0-4).
     pub n_wall_contacts: u32,
     /// Its surface is frictional (friction `high`: all; `zero`: none; `mixed`: the seeded
-    /// fraction, none under rule `pairs`).
-    pub frictional: bool,
+    /// fraction under rules `both` and `either`; `None` under rule `pairs`, whose law belongs to
+    /// the pair).
+    pub frictional: Option<bool>,
     /// Predicted mean contact force F_a = |f(P, r_i)| / Z, r_i = sqrt(a_i / pi) (None when Z = 0).
     pub f_a: Option<Real>,
 }
@@ -143,7 +144,7 @@ pub fn observe(
             cy: c.y,
             n_contacts: 0,
             n_wall_contacts: touch.iter().filter(|&&t| t).count() as u32,
-            frictional: false,
+            frictional: None,
             f_a: None,
         });
     }

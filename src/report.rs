@@ -502,7 +502,10 @@ fn summary(
     h.push_str("<p>Contact-force tails f/&lt;f&gt; &ge; 1: exp against halfnorm by Vuong's test, per grid point; the cluster column counts the grid points whose 95% interval of the statistic, bootstrapped over replicas, excludes 0.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail</th><th>points agreeing</th><th>cluster intervals</th></tr>\n");
     for ((f, _), rows) in &groups {
         let lo_p = rows.iter().map(|&i| lo[i]).fold(f64::INFINITY, f64::min);
-        let hi_p = rows.iter().map(|&i| hi[i]).fold(f64::NEG_INFINITY, f64::max);
+        let hi_p = rows
+            .iter()
+            .map(|&i| hi[i])
+            .fold(f64::NEG_INFINITY, f64::max);
         let mut count: std::collections::BTreeMap<&str, usize> = Default::default();
         for &i in rows {
             let v = if status[i] != "ok" || verdict[i].is_empty() {

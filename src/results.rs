@@ -87,9 +87,10 @@ fn last_made(dir: &Path) -> Option<Made> {
     let bytes = std::fs::read(dir.join(RESULTS_FILE)).ok()?;
     let body = store::seal::unseal(&bytes).ok()?;
     let made: Made = serde_json::from_slice(body).ok()?;
-    let all_there = made.files.iter().all(|f| {
-        std::fs::symlink_metadata(dir.join(f)).is_ok_and(|m| m.is_file() && m.len() > 0)
-    });
+    let all_there = made
+        .files
+        .iter()
+        .all(|f| std::fs::symlink_metadata(dir.join(f)).is_ok_and(|m| m.is_file() && m.len() > 0));
     (all_there && crate::io::dataset::check_agg(dir).is_empty() && dir.join("agg").is_dir())
         .then_some(made)
 }

@@ -285,7 +285,10 @@ fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
     let f = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("part-")))
+        .find(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("part-"))
+        })
         .unwrap();
     let mut bytes = std::fs::read(&f).unwrap();
     let k = bytes.len() / 2;
@@ -324,8 +327,8 @@ contacts = false
 "#;
     let out = common::run_sweep(sweep, "agg", "gk");
     let reps = {
-        let files = softgrain::io::read::part_files(&out, softgrain::io::DataTable::Replicas)
-            .unwrap();
+        let files =
+            softgrain::io::read::part_files(&out, softgrain::io::DataTable::Replicas).unwrap();
         assert_eq!(files.len(), 1);
         read_table(&files[0]).unwrap()
     };
@@ -352,12 +355,20 @@ contacts = false
             .filter(|&i| include_flagged || (kf[i] == "ok" && gf[i] == "ok"))
             .map(|i| g[i] / k[i])
             .collect();
-        assert_eq!(n[0] as usize, ratios.len(), "flagged included: {include_flagged}");
+        assert_eq!(
+            n[0] as usize,
+            ratios.len(),
+            "flagged included: {include_flagged}"
+        );
         if ratios.is_empty() {
             assert!(gk[0].is_nan(), "null without a replica with both moduli");
         } else {
             let want = ratios.iter().sum::<f64>() / ratios.len() as f64;
-            assert!((gk[0] - want).abs() <= 1e-12 * want.abs(), "{} vs {want}", gk[0]);
+            assert!(
+                (gk[0] - want).abs() <= 1e-12 * want.abs(),
+                "{} vs {want}",
+                gk[0]
+            );
         }
     }
     assert_eq!(k.len(), 4);

@@ -279,3 +279,97 @@ fn a_packing_with_every_contact_open_is_passable_in_the_joint_view() {
     assert!(closed.joint_spanning_fraction <= half.joint_spanning_fraction);
     assert!(half.joint_spanning_fraction <= every.joint_spanning_fraction);
 }
+
+/// A known answer: isolated convex regular polygons, away from the walls and from each other.
+/// The closed region of each is the polygon grown by R (its Minkowski sum with a disc), of
+/// area A + P R + pi R^2, so the open fraction is exact. The exact-distance classification
+/// gets it to a small fraction of a cell along the boundary at R / 4, and closer on finer grids.
+#[test]
+fn the_open_area_of_isolated_polygons_is_exact() {
+    use softgrain::channels::analyse_on_grid;
+    let (l, dc, w) = (6.0, 0.2, 0.05);
+    let r = 0.5 * (dc + w);
+    let centres = [
+        (1.5, 1.5, 0.9, 0.1),
+        (4.3, 1.7, 1.1, 0.4),
+        (2.9, 4.4, 1.0, 1.3),
+    ];
+    let n = 16;
+    let mut pos = Vec::new();
+    let mut closed_area = 0.0;
+    for &(x, y, rho, phase) in &centres {
+        let step = std::f64::consts::TAU / n as Real;
+        for k in 0..n {
+            let t = phase + step * k as Real;
+            pos.push(Vec2::new(x + rho * t.cos(), y + rho * t.sin()));
+        }
+        let side = 2.0 * rho * (0.5 * step).sin();
+        let area = 0.5 * n as Real * rho * rho * step.sin();
+        closed_area += area + n as Real * side * r + std::f64::consts::PI * r * r;
+    }
+    let want = 1.0 - closed_area / (l * l);
+    let pack = Packing::from_positions(n, l, pos);
+    let default = analyse(&pack, dc, w, &[]);
+    let rel = |f: Real| (f - want).abs() / want;
+    assert!(
+        rel(default.open_fraction) < 1e-3,
+        "{} against {want}",
+        default.open_fraction
+    );
+    for k in [8.0, 16.0] {
+        let fine = analyse_on_grid(&pack, dc, w, &[], r / k);
+        assert!(
+            rel(fine.open_fraction) < 3e-4,
+            "R/{k}: {} against {want}",
+            fine.open_fraction
+        );
+    }
+    assert_eq!(default.components.len(), 1);
+    assert_eq!(default.spans(), "xy");
+}
+
+/// Grid refinement on real packings: a frictional and a frictionless inflation through dense
+/// pressures (the scene of `sweeps/open-channels.toml` at N = 16), where the pore space is thin
+/// slivers between membranes. At every record the open fraction at the default spacing R / 4
+/// agrees with that of a grid four times finer to 1% (or to one cell of area where the pores
+/// have all but closed).
+#[test]
+fn the_open_fraction_converges_under_grid_refinement() {
+    use softgrain::channels::analyse_on_grid;
+    use softgrain::protocol::{ProtocolParams, run_replica};
+    for friction in [softgrain::Friction::High, softgrain::Friction::Zero] {
+        let scene = softgrain::SceneParams {
+            n_membranes: 16,
+            n_points: 32,
+            box_size: 9.3,
+            eps_l0: 300.0,
+            friction,
+            seed: 4,
+            ..softgrain::SceneParams::default()
+        };
+        let protocol = ProtocolParams {
+            schedule: vec![0.0, 8.0, 24.0, 40.0, 56.0].into(),
+            ..ProtocolParams::default()
+        };
+        let (dc, w) = (scene.dc(), 0.05 * scene.r0);
+        let r = 0.5 * (dc + w);
+        let mut seen = 0;
+        run_replica(&scene, &protocol, &Default::default(), |rec, pack| {
+            let coarse = analyse(pack, dc, w, &[]);
+            let fine = analyse_on_grid(pack, dc, w, &[], r / 16.0);
+            let (lx, ly) = pack.sides();
+            let cell = coarse.cell * coarse.cell / (lx * ly);
+            let err = (coarse.open_fraction - fine.open_fraction).abs();
+            assert!(
+                err <= 0.01 * fine.open_fraction || err <= cell,
+                "{friction:?} P*l0 = {}: {} at R/4 against {} at R/16",
+                rec.p_l0,
+                coarse.open_fraction,
+                fine.open_fraction
+            );
+            seen += 1;
+        })
+        .unwrap();
+        assert_eq!(seen, 5);
+    }
+}

@@ -54,9 +54,16 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
     let before = std::fs::metadata(&report).unwrap().modified().unwrap();
     let again = bin().args(["run", s, "--out", o]).output().unwrap();
     assert_eq!(again.status.code(), Some(0));
-    assert!(stderr(&again).contains("results up to date"), "{}", stderr(&again));
+    assert!(
+        stderr(&again).contains("results up to date"),
+        "{}",
+        stderr(&again)
+    );
     assert_eq!(last(&again), last(&first));
-    assert_eq!(std::fs::metadata(&report).unwrap().modified().unwrap(), before);
+    assert_eq!(
+        std::fs::metadata(&report).unwrap().modified().unwrap(),
+        before
+    );
     // a lost plot is made again
     std::fs::remove_file(out.join("plots/curves_z.svg")).unwrap();
     let third = bin().args(["results", o]).output().unwrap();
@@ -69,7 +76,13 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
     let elsewhere = d.join("elsewhere").join("agg");
     let before_agg = std::fs::read(out.join("agg/tail_fits.parquet")).unwrap();
     let a = bin()
-        .args(["aggregate", o, "--quiet", "--out", elsewhere.to_str().unwrap()])
+        .args([
+            "aggregate",
+            o,
+            "--quiet",
+            "--out",
+            elsewhere.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(a.status.code(), Some(0), "{}", stderr(&a));
@@ -81,13 +94,20 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
             "{f}"
         );
     }
-    assert_eq!(std::fs::read(out.join("agg/tail_fits.parquet")).unwrap(), before_agg);
+    assert_eq!(
+        std::fs::read(out.join("agg/tail_fits.parquet")).unwrap(),
+        before_agg
+    );
     let refused = bin()
         .args(["aggregate", o, "--quiet", "--out", d.to_str().unwrap()])
         .output()
         .unwrap();
     assert_eq!(refused.status.code(), Some(1));
-    assert!(stderr(&refused).contains("holds other files"), "{}", stderr(&refused));
+    assert!(
+        stderr(&refused).contains("holds other files"),
+        "{}",
+        stderr(&refused)
+    );
     assert!(sweep.is_file(), "a refused --out keeps its files");
 
     // every command, its stdout closed before it starts: the same exit code, no panic
@@ -104,17 +124,23 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
         vec!["results", o],
         vec!["report", o],
         vec!["completions", "bash"],
-        vec!["fit", contacts.to_str().unwrap(), "--column", "f", "--normalize", "--n-boot", "20", "--n-cluster-boot", "20"],
+        vec![
+            "fit",
+            contacts.to_str().unwrap(),
+            "--column",
+            "f",
+            "--normalize",
+            "--n-boot",
+            "20",
+            "--n-cluster-boot",
+            "20",
+        ],
         vec!["--help"],
         vec!["--version"],
         vec!["status", "/nonexistent-softgrain-dataset"],
     ];
     for args in &cases {
-        let normal = bin()
-            .args(args)
-            .stdout(Stdio::null())
-            .output()
-            .unwrap();
+        let normal = bin().args(args).stdout(Stdio::null()).output().unwrap();
         let (code, err) = closed_pipe(args);
         assert_eq!(
             code,
@@ -130,7 +156,12 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
     let part = std::fs::read_dir(out.join("data/steps"))
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("part-"))
+        .find(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("part-")
+        })
         .unwrap();
     let bytes = std::fs::read(&part).unwrap();
     std::fs::write(&part, &bytes[..bytes.len() / 2]).unwrap();
@@ -141,8 +172,8 @@ fn run_ends_with_the_results_and_closed_pipes_keep_exit_codes() {
 /// `softgrain ...` lines of README's `sh` blocks (continuations joined, comments and
 /// redirections cut), as words.
 fn readme_commands() -> Vec<(usize, Vec<String>)> {
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md"))
-        .unwrap();
+    let text =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
     let mut out = Vec::new();
     let mut in_sh = false;
     let mut pending: Option<(usize, String)> = None;
@@ -208,7 +239,11 @@ fn shell_words(s: &str) -> Vec<String> {
 fn every_readme_command_parses_and_names_files_that_exist() {
     use clap::Parser;
     let cmds = readme_commands();
-    assert!(cmds.len() >= 15, "README has {} softgrain commands", cmds.len());
+    assert!(
+        cmds.len() >= 15,
+        "README has {} softgrain commands",
+        cmds.len()
+    );
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut subcommands = std::collections::BTreeSet::new();
     for (line, words) in &cmds {
@@ -228,7 +263,16 @@ fn every_readme_command_parses_and_names_files_that_exist() {
         }
         subcommands.insert(words.get(1).cloned().unwrap_or_default());
     }
-    for c in ["run", "results", "status", "plot", "fit", "slurm", "aggregate", "report"] {
+    for c in [
+        "run",
+        "results",
+        "status",
+        "plot",
+        "fit",
+        "slurm",
+        "aggregate",
+        "report",
+    ] {
         assert!(subcommands.contains(c), "README shows no `softgrain {c}`");
     }
 }

@@ -53,7 +53,16 @@ fn softgrain(args: &[&str], crash_at: Option<usize>, trace: bool) -> (Option<i32
 }
 
 fn run_args<'a>(sweep: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
-    let mut v = vec!["run", sweep, "--out", out, "--threads", "1", "--quiet", "--data-only"];
+    let mut v = vec![
+        "run",
+        sweep,
+        "--out",
+        out,
+        "--threads",
+        "1",
+        "--quiet",
+        "--data-only",
+    ];
     v.extend_from_slice(extra);
     v
 }

@@ -108,10 +108,19 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
     assert_eq!(v["exit_code"], 10);
     // a rerun with nothing to run still holds the failed replicas: 10, and the results are
     // made from the done ones, the last line naming the report
-    let o = bin().arg("run").arg(&s).arg("--out").arg(&out).output().unwrap();
+    let o = bin()
+        .arg("run")
+        .arg(&s)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
     assert_eq!(code(&o), 10, "{}", stderr(&o));
     let err = stderr(&o);
-    assert!(err.contains("2 replicas of this run are written with status failed (0 by this run)"), "{err}");
+    assert!(
+        err.contains("2 replicas of this run are written with status failed (0 by this run)"),
+        "{err}"
+    );
     assert_eq!(
         err.lines().last(),
         Some(format!("[softgrain] report: {}", out.join("report.html").display()).as_str()),
@@ -128,7 +137,11 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
         .output()
         .unwrap();
     assert_eq!(code(&o), 10, "{}", stderr(&o));
-    assert!(stderr(&o).contains("0 done, 2 failed, 2 skipped"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("0 done, 2 failed, 2 skipped"),
+        "{}",
+        stderr(&o)
+    );
     let (c, v2) = status_json(&out);
     assert_eq!((c, &v2["failures"]), (10, &v["failures"]), "{v2}");
 
@@ -177,7 +190,10 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
     let f = std::fs::read_dir(&data)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .find(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("part-")))
+        .find(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("part-"))
+        })
         .expect("a compacted steps file");
     let bytes = std::fs::read(&f).unwrap();
     std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();

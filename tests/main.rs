@@ -2,12 +2,12 @@
 //! library and its Parquet stack are linked once, not once per file. Run one file's tests
 //! with `cargo test --test integration store::` (a module path filters by prefix).
 
-mod common;
 mod accuracy;
 mod aggregate;
 mod channels;
 mod cli;
 mod cli_habits;
+mod common;
 mod crash_points;
 mod exit_codes;
 mod finite;

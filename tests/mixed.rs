@@ -288,8 +288,8 @@ fn recorded_laws_follow_the_membranes() {
     .unwrap();
     assert!(!s.stop.is_fatal(), "{}", s.stop);
     let last = recs.last().unwrap();
-    let got: Vec<bool> = last.obs.membranes.iter().map(|m| m.frictional).collect();
-    assert_eq!(got, flags);
+    let got: Vec<Option<bool>> = last.obs.membranes.iter().map(|m| m.frictional).collect();
+    assert_eq!(got, flags.iter().map(|&f| Some(f)).collect::<Vec<_>>());
     let mut laws = [0, 0];
     for c in &last.obs.contacts {
         let want = flags[c.i as usize] && flags[c.j as usize];
@@ -302,41 +302,51 @@ fn recorded_laws_follow_the_membranes() {
     assert_eq!(ff.mixed_laws(), &scene.mixed_laws());
 }
 
-/// Rules `either` and `pairs` in a run: each contact's law is the rule's, and under `pairs`
-/// no membrane is frictional by itself.
+/// Every rule at fractions 0, 0.5 and 1 in a run: each contact's law is the rule's (all `zero`
+/// at 0, all `high` at 1, both at 0.5), and each membrane's own flag is the seeded one under
+/// `both` and `either` and null under `pairs`, whose law belongs to the pair.
 #[test]
 fn recorded_laws_follow_each_rule() {
     use softgrain::params::MixedRule;
-    for rule in [MixedRule::Either, MixedRule::Pairs] {
-        let scene = SceneParams {
-            mixed_rule: rule,
-            ..mixed_scene(0.3, 4)
-        };
-        let laws = scene.mixed_laws();
-        let proto = ProtocolParams {
-            schedule: vec![15.0].into(),
-            ..Default::default()
-        };
-        let mut recs = Vec::new();
-        let s = run_replica(&scene, &proto, &RelaxParams::default(), |r, _| {
-            recs.push(r.clone())
-        })
-        .unwrap();
-        assert!(!s.stop.is_fatal(), "{}", s.stop);
-        let last = recs.last().unwrap();
-        let mut seen = [0, 0];
-        for c in &last.obs.contacts {
-            assert_eq!(c.high, laws.high(c.i as usize, c.j as usize), "{rule}");
-            seen[usize::from(!c.high)] += 1;
-        }
-        assert!(
-            seen[0] > 0 && seen[1] > 0,
-            "{rule}: both laws must occur: {seen:?}"
-        );
-        let own: Vec<bool> = last.obs.membranes.iter().map(|m| m.frictional).collect();
-        match rule {
-            MixedRule::Pairs => assert!(own.iter().all(|f| !f)),
-            _ => assert_eq!(own, scene.frictional_membranes()),
+    for rule in [MixedRule::Both, MixedRule::Either, MixedRule::Pairs] {
+        for fraction in [0.0, 0.5, 1.0] {
+            let scene = SceneParams {
+                mixed_rule: rule,
+                ..mixed_scene(fraction, 4)
+            };
+            let laws = scene.mixed_laws();
+            let proto = ProtocolParams {
+                schedule: vec![15.0].into(),
+                ..Default::default()
+            };
+            let mut recs = Vec::new();
+            let s = run_replica(&scene, &proto, &RelaxParams::default(), |r, _| {
+                recs.push(r.clone())
+            })
+            .unwrap();
+            assert!(!s.stop.is_fatal(), "{}", s.stop);
+            let last = recs.last().unwrap();
+            let mut seen = [0, 0];
+            for c in &last.obs.contacts {
+                assert_eq!(c.high, laws.high(c.i as usize, c.j as usize), "{rule}");
+                seen[usize::from(!c.high)] += 1;
+            }
+            let what = format!("{rule} at {fraction}: {seen:?} high/zero contacts");
+            match fraction {
+                0.0 => assert!(seen[0] == 0 && seen[1] > 0, "{what}"),
+                1.0 => assert!(seen[0] > 0 && seen[1] == 0, "{what}"),
+                _ => assert!(seen[0] > 0 && seen[1] > 0, "{what}"),
+            }
+            let own: Vec<Option<bool>> = last.obs.membranes.iter().map(|m| m.frictional).collect();
+            let flags = scene.frictional_membranes();
+            match rule {
+                MixedRule::Pairs => assert!(own.iter().all(Option::is_none), "{what}"),
+                _ => {
+                    assert_eq!(own, flags.iter().map(|&f| Some(f)).collect::<Vec<_>>());
+                    let n = flags.iter().filter(|&&f| f).count();
+                    assert_eq!(n, (fraction * scene.n_membranes as Real).round() as usize);
+                }
+            }
         }
     }
 }

@@ -355,6 +355,10 @@ fn readme_links_resolve() {
 #[test]
 fn readme_is_a_manual() {
     let text = std::fs::read_to_string("README.md").unwrap();
-    assert!(text.lines().count() <= 600, "README.md has {} lines", text.lines().count());
+    assert!(
+        text.lines().count() <= 600,
+        "README.md has {} lines",
+        text.lines().count()
+    );
     assert!(text.contains("## Contents"));
 }

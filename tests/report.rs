@@ -120,10 +120,17 @@ fn the_report_is_valid_self_contained_and_deterministic() {
     assert!(summary < text.find("<figure").unwrap());
     let block = &text[summary..text[summary..].find("</section>").unwrap() + summary];
     assert!(block.contains("preferred tail") && block.contains("cluster intervals"));
-    assert_eq!(block.matches("<tr>").count(), 1 + 4, "header + 2 frictions x 2 bins");
+    assert_eq!(
+        block.matches("<tr>").count(),
+        1 + 4,
+        "header + 2 frictions x 2 bins"
+    );
     // no stray rows from the dictionary's tables, no p-value printed at its bootstrap floor
     assert!(!text.contains("<td>---"), "stray table rows");
-    assert!(!text.contains("<td>0.010</td>"), "a p-value at its floor printed as a value");
+    assert!(
+        !text.contains("<td>0.010</td>"),
+        "a p-value at its floor printed as a value"
+    );
     // the same dataset, the same bytes; no scratch files left behind
     report(&dir).unwrap();
     assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
@@ -196,7 +203,10 @@ fn browser_check(page: &Path) {
         .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no layout of the summary: {log}"));
-    assert!(bottom <= 900.0, "the summary ends at {bottom} px, below the first screen");
+    assert!(
+        bottom <= 900.0,
+        "the summary ends at {bottom} px, below the first screen"
+    );
     let fetched: BTreeSet<&str> = log
         .lines()
         .filter_map(|l| l.split("FileURLLoader::Start: ").nth(1))

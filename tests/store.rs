@@ -64,7 +64,12 @@ fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
         .map(|rd| rd.map(|e| e.unwrap().path()).collect())
         .unwrap_or_default();
     // the part files (every table directory also holds its zero-row schema.parquet)
-    v.retain(|p| p.file_name().unwrap().to_string_lossy().starts_with("part-"));
+    v.retain(|p| {
+        p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("part-")
+    });
     v.sort();
     v
 }
@@ -323,7 +328,14 @@ fn damaged_staged_replicas_are_found_and_redone() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", "3"])
+        .args([
+            "--threads",
+            "1",
+            "--quiet",
+            "--data-only",
+            "--stop-after",
+            "3",
+        ])
         .status()
         .unwrap();
     assert_eq!(killed.code(), Some(3));
@@ -567,7 +579,14 @@ fn a_full_disk_during_compaction_loses_nothing() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", &n.to_string()])
+        .args([
+            "--threads",
+            "1",
+            "--quiet",
+            "--data-only",
+            "--stop-after",
+            &n.to_string(),
+        ])
         .status()
         .unwrap();
     assert_eq!(st.code(), Some(3));

@@ -190,7 +190,14 @@ fn every_bit_flip_of_a_staged_record_is_named_and_repaired() {
             "--out",
             out.to_str().unwrap(),
         ])
-        .args(["--threads", "1", "--quiet", "--data-only", "--stop-after", "2"])
+        .args([
+            "--threads",
+            "1",
+            "--quiet",
+            "--data-only",
+            "--stop-after",
+            "2",
+        ])
         .status()
         .unwrap();
     assert_eq!(st.code(), Some(3));
@@ -445,7 +452,8 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
             o.to_str().unwrap(),
             "--threads",
             "1",
-            "--quiet", "--data-only",
+            "--quiet",
+            "--data-only",
         ])
         .spawn()
         .unwrap();

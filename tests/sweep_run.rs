@@ -100,7 +100,12 @@ fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
         .unwrap()
         .map(|e| e.unwrap().path())
         // the part files (every table directory also holds its zero-row schema.parquet)
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("part-"))
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("part-")
+        })
         .collect();
     v.sort();
     v
@@ -155,7 +160,8 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
             out.to_str().unwrap(),
             "--threads",
             "1",
-            "--quiet", "--data-only",
+            "--quiet",
+            "--data-only",
             "--stop-after",
             "3",
         ])
@@ -172,7 +178,8 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
             sweep.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
-            "--quiet", "--data-only",
+            "--quiet",
+            "--data-only",
         ])
         .output()
         .unwrap();

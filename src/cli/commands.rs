@@ -281,7 +281,11 @@ pub fn run(a: RunArgs) -> Result<u8> {
                 "error: the replicas are written, the results are not: {}",
                 super::error_text(&anyhow::Error::new(e))
             );
-            Ok(if failed > 0 { exit::FAILED } else { exit::ERROR })
+            Ok(if failed > 0 {
+                exit::FAILED
+            } else {
+                exit::ERROR
+            })
         }
     }
 }

@@ -61,11 +61,12 @@ impl MixedLaws {
         }
     }
 
-    /// The membrane's own flag (rule `pairs`: none is, the law belongs to the pair).
-    pub fn membrane(&self, k: usize) -> bool {
+    /// The membrane's own flag (`None` under rule `pairs`: the law belongs to the pair, not to
+    /// either membrane).
+    pub fn membrane(&self, k: usize) -> Option<bool> {
         match self {
-            MixedLaws::Membranes { flags, .. } => flags.get(k).copied().unwrap_or(false),
-            MixedLaws::Pairs { .. } => false,
+            MixedLaws::Membranes { flags, .. } => Some(flags.get(k).copied().unwrap_or(false)),
+            MixedLaws::Pairs { .. } => None,
         }
     }
 }

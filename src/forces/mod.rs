@@ -228,12 +228,13 @@ impl ForceField {
         &self.laws
     }
 
-    /// True when membrane `k`'s own surface is frictional: every membrane for friction `high`,
-    /// none for `zero`, its flag for `mixed` (none under rule `pairs`).
-    pub fn membrane_is_frictional(&self, k: usize) -> bool {
+    /// Whether membrane `k`'s own surface is frictional: every membrane for friction `high`,
+    /// none for `zero`, its flag for `mixed` under rules `both` and `either`; `None` under rule
+    /// `pairs`, where the law belongs to each pair of membranes and not to a membrane.
+    pub fn membrane_is_frictional(&self, k: usize) -> Option<bool> {
         match self.params.friction {
-            Friction::High => true,
-            Friction::Zero => false,
+            Friction::High => Some(true),
+            Friction::Zero => Some(false),
             Friction::Mixed => self.laws.membrane(k),
         }
     }

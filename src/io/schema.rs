@@ -195,6 +195,19 @@ impl ColumnType for bool {
     }
 }
 
+impl ColumnType for Option<bool> {
+    fn data_type() -> DataType {
+        DataType::Boolean
+    }
+    const NULLABLE: bool = true;
+    fn to_array(v: &[Self]) -> ArrayRef {
+        Arc::new(BooleanArray::from(v.to_vec()))
+    }
+    fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
+        (a.data_type() == &DataType::Boolean).then(|| a.as_boolean().iter().collect())
+    }
+}
+
 /// The Arrow type of a list of numbers (`list<float64>`, elements nullable).
 fn float_list_type() -> DataType {
     DataType::List(Arc::new(Field::new("item", DataType::Float64, true)))
@@ -711,8 +724,8 @@ crate::table! {
         n_contacts: i32 = "count",
         /// Walls it touches (0-4).
         n_wall_contacts: i32 = "count",
-        /// Its surface is frictional (all for friction high, none for zero, the seeded fraction high_fraction for mixed).
-        frictional: bool = "flag",
+        /// Its surface is frictional: all for friction high, none for zero, the seeded fraction high_fraction for mixed under rules both and either; null under rule pairs (the law belongs to each pair, not to a membrane).
+        frictional: Option<bool> = "flag",
         /// Predicted mean contact force F_a = abs(f(P, r_i)) / Z with r_i = sqrt(a_i / pi); null when Z = 0.
         f_a: Option<f64> = "F",
     }
@@ -744,7 +757,7 @@ crate::table! {
         f_tangential: f64 = "F",
         /// Active contact terms (point pairs for law high, point-polygon terms for law zero).
         terms: i32 = "count",
-        /// Contact law used: `high` (both membranes frictional) or `zero`.
+        /// Contact law used, `high` or `zero`: `high` for every contact under friction high; under mixed, when both membranes are frictional (rule both), when either is (rule either), or when the pair is one of the seeded fraction (rule pairs).
         law: Cat = "category" in crate::observables::LAWS,
     }
 }

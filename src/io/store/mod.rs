@@ -105,8 +105,8 @@ pub mod scan;
 pub mod seal;
 pub mod staging;
 
-pub use empty::{EMPTY_FILE, write_empty_tables};
 pub use commit::{Commit, CommitFile, CommitReplica, MergePart, compact, locate};
+pub use empty::{EMPTY_FILE, write_empty_tables};
 pub(crate) use fsx::sync_dir;
 pub use fsx::tmp_path;
 pub use fsx::{
