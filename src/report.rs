@@ -478,13 +478,13 @@ fn summary(
         f64s(&t, "bin_lo", &p)?,
         f64s(&t, "bin_hi", &p)?,
     );
-    let (verdict, vs, zlo, zhi, status) = (
+    let (verdict, pooled, vs, status) = (
+        strings(&t, "cluster_verdict", &p)?,
         strings(&t, "verdict", &p)?,
         strings(&t, "vs_model", &p)?,
-        f64s(&t, "vuong_norm_lo", &p)?,
-        f64s(&t, "vuong_norm_hi", &p)?,
         strings(&t, "status", &p)?,
     );
+    let (favour, n_llr) = (f64s(&t, "rep_llr_favour", &p)?, f64s(&t, "rep_llr_n", &p)?);
     // (friction, bin) -> rows of exp against its partner
     let mut groups: std::collections::BTreeMap<(String, i64), Vec<usize>> = Default::default();
     for i in 0..kind.len() {
@@ -499,7 +499,7 @@ fn summary(
         h.push_str("<p>No tail fits at f/&lt;f&gt; &ge; 1 over P*l0 bins.</p>\n</section>\n");
         return Ok(());
     }
-    h.push_str("<p>Contact-force tails f/&lt;f&gt; &ge; 1: exp against halfnorm by Vuong's test, per grid point; the cluster column counts the grid points whose 95% interval of the statistic, bootstrapped over replicas, excludes 0.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail</th><th>points agreeing</th><th>cluster intervals</th></tr>\n");
+    h.push_str("<p>Contact-force tails f/&lt;f&gt; &ge; 1, exp against halfnorm, per grid point by replica clusters: a point prefers a tail when the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0 (replicas, not contacts, are independent). <em>Replicas</em> counts the replicas whose own log-likelihood ratio favours the preferred tail. The pooled test takes every contact as independent and is shown for comparison only.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail (replica clusters)</th><th>points agreeing</th><th>replicas</th><th>pooled test (contacts as independent)</th></tr>\n");
     for ((f, _), rows) in &groups {
         let lo_p = rows.iter().map(|&i| lo[i]).fold(f64::INFINITY, f64::min);
         let hi_p = rows
@@ -527,28 +527,37 @@ fn summary(
             > 1;
         let best = if tie { "split" } else { best };
         let partner = rows.first().map_or("halfnorm", |&i| vs[i].as_str());
-        let (mut neg, mut pos, mut with) = (0, 0, 0);
+        // replicas whose own ratio favours the preferred tail (exp rows count those for exp)
+        let (mut k_for, mut k_all) = (0i64, 0i64);
         for &i in rows {
-            if zlo[i].is_finite() && zhi[i].is_finite() {
-                with += 1;
-                if zhi[i] < 0.0 {
-                    neg += 1;
-                } else if zlo[i] > 0.0 {
-                    pos += 1;
-                }
+            if favour[i].is_finite() && n_llr[i].is_finite() {
+                k_all += n_llr[i] as i64;
+                k_for += if best == partner {
+                    (n_llr[i] - favour[i]) as i64
+                } else {
+                    favour[i] as i64
+                };
             }
         }
-        let cluster = if with == 0 {
-            "none (too few replicas)".to_string()
+        let replicas = if k_all == 0 || !(best == partner || best == "exp") {
+            "-".to_string()
         } else {
-            format!(
-                "{neg} of {with} favour {partner}, {pos} favour exp, {} include 0",
-                with - neg - pos
-            )
+            format!("{k_for} of {k_all}")
         };
+        let mut pooled_count: std::collections::BTreeMap<&str, usize> = Default::default();
+        for &i in rows {
+            if status[i] == "ok" && !pooled[i].is_empty() {
+                *pooled_count.entry(pooled[i].as_str()).or_default() += 1;
+            }
+        }
+        let pooled_text = pooled_count
+            .iter()
+            .map(|(v, n)| format!("{v} at {n}"))
+            .collect::<Vec<_>>()
+            .join(", ");
         let _ = writeln!(
             h,
-            "<tr><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td><strong>{}</strong></td><td>{} of {}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td><strong>{}</strong></td><td>{} of {}</td><td>{}</td><td>{}</td></tr>",
             esc(f),
             lo_p,
             hi_p,
@@ -556,7 +565,12 @@ fn summary(
             esc(best),
             if best == "split" { 0 } else { n_best },
             rows.len(),
-            esc(&cluster)
+            esc(&replicas),
+            esc(if pooled_text.is_empty() {
+                "-"
+            } else {
+                &pooled_text
+            })
         );
     }
     h.push_str("</table>\n<p>Per grid point in the verdict table below.</p>\n</section>\n");
@@ -585,12 +599,17 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
     );
     let (fr, e) = (strings(&t, "friction", &p)?, f64s(&t, "eps_l0", &p)?);
     let n_boot = f64s(&t, "n_boot", &p)?;
+    let (favour, n_llr, pooled) = (
+        f64s(&t, "rep_llr_favour", &p)?,
+        f64s(&t, "rep_llr_n", &p)?,
+        strings(&t, "verdict", &p)?,
+    );
     let (vs, z, zlo, zhi, verdict, gof, status, n, p2) = (
         strings(&t, "vs_model", &p)?,
         f64s(&t, "vuong_r_norm", &p)?,
         f64s(&t, "vuong_norm_lo", &p)?,
         f64s(&t, "vuong_norm_hi", &p)?,
-        strings(&t, "verdict", &p)?,
+        strings(&t, "cluster_verdict", &p)?,
         f64s(&t, "gof_p", &p)?,
         strings(&t, "status", &p)?,
         f64s(&t, "n_tail", &p)?,
@@ -603,7 +622,7 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
             "-".into()
         }
     };
-    h.push_str("<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by Vuong's test (z &lt; 0 favours halfnorm) with its 95% cluster-bootstrap interval, the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>Vuong z</th><th>95% interval</th><th>verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
+    h.push_str("<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by replica clusters (the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0; z &lt; 0 favours halfnorm), the replicas whose own log-likelihood ratio favours exp, the pooled statistic and its verdict (every contact taken as independent: for comparison only), the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>95% cluster interval of z</th><th>verdict</th><th>replicas for exp</th><th>pooled z</th><th>pooled verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
     let fixed = |i: usize| headline(&kind[i], &norm[i], &rule[i], fmin[i]);
     let mut rows: Vec<usize> = (0..pt.len())
         .filter(|&i| fixed(i) && model[i] == "exp")
@@ -616,14 +635,14 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
                 && pt[j].to_bits() == pt[i].to_bits()
                 && bin[j].to_bits() == bin[i].to_bits()
         });
-        let class = if verdict[i] == "inconclusive" {
+        let class = if verdict[i] == "inconclusive" || verdict[i].is_empty() {
             ""
         } else {
             " class=\"ok\""
         };
         let _ = writeln!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td{class}>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>[{:.1}, {:.1})</td><td>{}</td><td>{}</td><td>[{}, {}]</td><td{class}>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             pt[i] as i64,
             esc(&fr[i]),
             e[i],
@@ -631,10 +650,24 @@ fn verdicts(h: &mut String, dir: &Path) -> Result<(), ReportError> {
             hi[i],
             n[i] as i64,
             esc(&vs[i]),
-            num(z[i]),
             num(zlo[i]),
             num(zhi[i]),
-            esc(&verdict[i]),
+            esc(if verdict[i].is_empty() {
+                "-"
+            } else {
+                &verdict[i]
+            }),
+            if favour[i].is_finite() && n_llr[i] > 0.0 {
+                format!("{} of {}", favour[i] as i64, n_llr[i] as i64)
+            } else {
+                "-".into()
+            },
+            num(z[i]),
+            esc(if pooled[i].is_empty() {
+                "-"
+            } else {
+                &pooled[i]
+            }),
             esc(&crate::aggregate::fit::gof_p_text(
                 Some(gof[i]),
                 n_boot[i] as i64

@@ -243,6 +243,24 @@ fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() 
     );
     let stdout = String::from_utf8_lossy(&st.stdout);
     assert!(stdout.contains("[friction=high eps_l0=300]"), "{stdout}");
+    // the replica-cluster evidence comes before the pooled test, which is labelled as pooled
+    let header = stdout
+        .lines()
+        .find(|l| l.contains("f_min") && l.contains("model"))
+        .expect("a header line");
+    let at = |s: &str| {
+        header
+            .find(s)
+            .unwrap_or_else(|| panic!("no '{s}' in {header}"))
+    };
+    assert!(at("cluster 95% of z") < at("replicas") && at("replicas") < at("verdict"));
+    assert!(at("verdict") < at("pooled z") && at("pooled z") < at("pooled verdict"));
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.contains(" exp ") && l.contains(" for ")),
+        "no replica count on an exp row: {stdout}"
+    );
     let t = read_table(&out).unwrap();
     let names: Vec<String> = t
         .schema()

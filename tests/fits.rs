@@ -114,6 +114,23 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
         .unwrap();
     assert_eq!(exp1.verdict.as_ref().map(|v| v.0.as_str()), Some("exp"));
     assert_eq!(exp1.n_replicas, 10);
+    // the replica-cluster evidence: the interval of z above 0, and the replicas' own ratios
+    assert!(exp1.vuong_norm_lo.unwrap() > 0.0, "{exp1:?}");
+    assert_eq!(
+        exp1.cluster_verdict.as_ref().map(|v| v.0.as_str()),
+        Some("exp")
+    );
+    assert_eq!(exp1.rep_llr_n, Some(10));
+    assert!(exp1.rep_llr_favour.unwrap() >= 8, "{exp1:?}");
+    // the nested comparison has no cluster verdict
+    let cexp1 = rows
+        .iter()
+        .find(|r| r.model == "cexp" && r.f_min_rule == "fixed" && r.f_min == 1.0)
+        .unwrap();
+    assert_eq!(
+        (cexp1.cluster_verdict.as_ref(), cexp1.rep_llr_n),
+        (None, None)
+    );
     let (lo, hi) = (exp1.p1_lo.unwrap(), exp1.p1_hi.unwrap());
     assert!(
         lo < 1.0 && hi > 1.0,

@@ -119,7 +119,7 @@ fn the_report_is_valid_self_contained_and_deterministic() {
     let summary = text.find("<section id=\"summary\">").expect("a summary");
     assert!(summary < text.find("<figure").unwrap());
     let block = &text[summary..text[summary..].find("</section>").unwrap() + summary];
-    assert!(block.contains("preferred tail") && block.contains("cluster intervals"));
+    assert!(block.contains("preferred tail (replica clusters)") && block.contains("pooled test"));
     assert_eq!(
         block.matches("<tr>").count(),
         1 + 4,

@@ -1415,6 +1415,9 @@ impl ValidFitSpec {
                 vuong_norm_hi: None,
                 nested_lr_p: None,
                 verdict: None,
+                cluster_verdict: None,
+                rep_llr_favour: None,
+                rep_llr_n: None,
                 rep_p1_mean: None,
                 rep_p1_sd: None,
                 rep_n: 0,
@@ -1456,10 +1459,29 @@ impl ValidFitSpec {
         for (i, f) in fits.iter().enumerate() {
             let m = f.model;
             let (d, (gof_p, n_boot)) = gofs[i];
+            let (vlo, vhi) = interval(&boot.vuong[i]);
             let (mut vr, mut vn, mut vp, mut nlr) = (None, None, None, None);
+            let (mut cluster_verdict, mut llr_favour, mut llr_n) = (None, None, None);
             let verdict = match m.0.comparison() {
                 Comparison::Vuong(partner) => {
-                    let (r, z, p) = vuong(f, &fits[model_index(partner)], &tx);
+                    let g = &fits[model_index(partner)];
+                    // each replica's own log-likelihood ratio under the pooled fits
+                    let signs: Vec<bool> = by_cluster
+                        .iter()
+                        .filter(|v| v.len() >= 10)
+                        .map(|v| vuong(f, g, v).0)
+                        .filter(|r| r.is_finite())
+                        .map(|r| r > 0.0)
+                        .collect();
+                    llr_n = Some(signs.len() as i64);
+                    llr_favour = Some(signs.iter().filter(|&&s| s).count() as i64);
+                    cluster_verdict = match (vlo, vhi) {
+                        (Some(lo), Some(_)) if lo > 0.0 => Some(m.name()),
+                        (Some(_), Some(hi)) if hi < 0.0 => Some(partner),
+                        (Some(_), Some(_)) => Some("inconclusive"),
+                        _ => None,
+                    };
+                    let (r, z, p) = vuong(f, g, &tx);
                     (vr, vn, vp) = (finite(r), finite(z), finite(p));
                     match (vn, vp) {
                         (Some(_), Some(p)) if p >= 0.05 => "inconclusive",
@@ -1474,7 +1496,6 @@ impl ValidFitSpec {
                     if p < 0.05 { m.name() } else { small }
                 }
             };
-            let (vlo, vhi) = interval(&boot.vuong[i]);
             // per-replica fits of the first parameter (replicas with at least 10 tail samples)
             let reps: Vec<f64> = by_cluster
                 .iter()
@@ -1521,6 +1542,9 @@ impl ValidFitSpec {
                 vuong_norm_hi: vhi,
                 nested_lr_p: nlr,
                 verdict: (!verdict.is_empty()).then(|| Cat::from(verdict)),
+                cluster_verdict: cluster_verdict.map(Cat::from),
+                rep_llr_favour: llr_favour,
+                rep_llr_n: llr_n,
                 rep_p1_mean: rm,
                 rep_p1_sd: rsd,
                 rep_n: reps.len() as i64,

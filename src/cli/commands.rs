@@ -767,7 +767,7 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
 /// The table of one group's tail fits.
 fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
     crate::outln!(
-        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>26} {:>11}",
+        "{:>7} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>10} {:>12} {:>26} {:>14}",
         "f_min",
         "rule",
         "model",
@@ -782,8 +782,10 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
         "gof_p",
         "vs",
         "cluster 95% of z",
+        "replicas",
+        "verdict",
         "pooled z / lr p",
-        "verdict"
+        "pooled verdict"
     );
     let o = |x: Option<f64>| x.map_or_else(|| "-".into(), |v| format!("{v:.4}"));
     for r in rows {
@@ -796,13 +798,22 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             _ => "-".into(),
         };
         // the replica-cluster evidence first: a bootstrap over replicas of the normalised
-        // statistic; the pooled test treats correlated contacts as independent
+        // statistic, and how many replicas favour this model on their own; the pooled test
+        // treats correlated contacts as independent
         let cluster = match (r.vuong_norm_lo, r.vuong_norm_hi) {
             (Some(lo), Some(hi)) => format!("[{lo:.2}, {hi:.2}]"),
             _ => "-".into(),
         };
+        let replicas = match (r.rep_llr_favour, r.rep_llr_n) {
+            (Some(k), Some(n)) if n > 0 => format!("{k}/{n} for"),
+            _ => "-".into(),
+        };
+        fn cat(c: &Option<crate::io::schema::Cat>) -> &str {
+            c.as_ref().map_or("-", |v| v.0.as_str())
+        }
+        let ok = r.status == "ok";
         crate::outln!(
-            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>26} {:>11}",
+            "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>10} {:>12} {:>26} {:>14}",
             r.f_min,
             r.f_min_rule,
             r.model,
@@ -817,9 +828,15 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             crate::aggregate::fit::gof_p_text(r.gof_p, r.n_boot),
             r.vs_model,
             cluster,
+            replicas,
+            if ok {
+                cat(&r.cluster_verdict)
+            } else {
+                r.status.0.as_str()
+            },
             cmp,
-            if r.status == "ok" {
-                r.verdict.as_ref().map_or("-", |v| v.0.as_str())
+            if ok {
+                cat(&r.verdict)
             } else {
                 r.status.0.as_str()
             }

@@ -284,8 +284,14 @@ crate::table! {
         vuong_norm_hi: Option<f64> = "1",
         /// Nested likelihood-ratio p-value (cexp against exp).
         nested_lr_p: Option<f64> = "1",
-        /// The better model, or `inconclusive` when p >= 0.05 (null: no comparison was possible).
+        /// The better model by the pooled Vuong test (contacts taken as independent), or `inconclusive` when p >= 0.05 (null: no comparison was possible).
         verdict: Option<Cat> = "category" in fit::verdict_names(),
+        /// The better model by replica clusters: this row's model when the 95% cluster-bootstrap interval of vuong_r_norm lies above 0, vs_model when below, `inconclusive` when it holds 0 (null without an interval). The verdict to quote: replicas, not contacts, are independent.
+        cluster_verdict: Option<Cat> = "category" in fit::verdict_names(),
+        /// Replicas (at least 10 tail samples each) whose own log-likelihood ratio, summed over their tail samples under the pooled fits, favours this row's model over vs_model (Vuong rows only).
+        rep_llr_favour: Option<i64> = "count",
+        /// Replicas that entered rep_llr_favour.
+        rep_llr_n: Option<i64> = "count",
         /// Mean over replicas of per-replica fits of the first parameter.
         rep_p1_mean: Option<f64> = "1",
         /// Their standard deviation.

@@ -134,6 +134,19 @@ impl ColumnType for Option<i32> {
     }
 }
 
+impl ColumnType for Option<i64> {
+    fn data_type() -> DataType {
+        DataType::Int64
+    }
+    const NULLABLE: bool = true;
+    fn to_array(v: &[Self]) -> ArrayRef {
+        Arc::new(Int64Array::from(v.to_vec()))
+    }
+    fn from_array(a: &dyn Array) -> Option<Vec<Self>> {
+        (a.data_type() == &DataType::Int64).then(|| a.as_primitive::<Int64Type>().iter().collect())
+    }
+}
+
 impl ColumnType for Option<Cat> {
     fn data_type() -> DataType {
         Cat::data_type()
