@@ -10,6 +10,7 @@ mod cli_habits;
 mod common;
 mod crash_points;
 mod exit_codes;
+mod figures;
 mod finite;
 mod fit_query;
 mod fits;

@@ -433,6 +433,7 @@ impl FigureArgs {
             png: self.format.contains(&FigureFormat::Png),
             pdf: self.format.contains(&FigureFormat::Pdf),
             only: None,
+            size_given: self.size.is_some(),
         }
     }
 }
@@ -479,7 +480,8 @@ pub struct RenderArgs {
     /// What shades the membranes.
     #[arg(long, value_enum, default_value_t = crate::plot::render::Shade::Area)]
     pub color: crate::plot::render::Shade,
-    /// Output file stem (default: <DIR>/plots/packing-<replica>-<step>, or
+    /// Output file stem (default: <DIR>/plots/packing-<replica>-p<P*l0>, with the stage and
+    /// strain for compression and shear records, or
     /// packings-<replica> for a grid).
     #[arg(long)]
     pub out: Option<PathBuf>,

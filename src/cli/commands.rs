@@ -860,7 +860,7 @@ pub fn render(a: RenderArgs) -> Result<()> {
         let name = if picked.len() > 1 {
             format!("packings-{id}")
         } else {
-            format!("packing-{id}-{}", picked[0].step)
+            format!("packing-{id}-{}", render::frame_name(picked[0]))
         };
         a.dir.join("plots").join(name)
     });

@@ -72,7 +72,15 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
             format!("{}{f} E={} N={}{m}", fr[i], e[i], n[i])
         });
     }
-    Ok(seen.into_iter().collect())
+    // grid points that differ only in keys the label leaves out are told apart by their index
+    let mut labels: Vec<(u32, String)> = seen.into_iter().collect();
+    let all: Vec<String> = labels.iter().map(|l| l.1.clone()).collect();
+    for (id, lab) in &mut labels {
+        if all.iter().filter(|l| *l == lab).count() > 1 {
+            lab.push_str(&format!(" (point {id})"));
+        }
+    }
+    Ok(labels)
 }
 
 const P_AXIS: &str = "P*l0 (F)";
@@ -163,16 +171,16 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
             None => None,
         };
         let mut series = Vec::new();
-        let mut theory_lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        // (grid point label, label without friction, curve)
+        let mut theory_lines: Vec<(String, String, Vec<(f64, f64)>)> = Vec::new();
         for (k, (id, lab)) in labels.iter().enumerate() {
             let rows: Vec<usize> = (0..pt.len()).filter(|&i| pt[i] as u32 == *id).collect();
             series.push(Series {
                 label: format!("{lab}, measured (mean +- SE)"),
                 xy: rows.iter().map(|&i| (p[i], scale * m[i])).collect(),
-                err: Some(
+                err: super::figure::symmetric(
                     rows.iter()
-                        .map(|&i| if s[i].is_finite() { scale * s[i] } else { 0.0 })
-                        .collect(),
+                        .map(|&i| if s[i].is_finite() { scale * s[i] } else { 0.0 }),
                 ),
                 mark: Mark::marker(k),
                 color: k,
@@ -183,13 +191,20 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
                     .filter(|&&i| t[i].is_finite() && (name != "porosity" || t[i] > 0.0))
                     .map(|&i| (p[i], t[i]))
                     .collect();
-                // the theory does not depend on friction: one line per distinct curve
-                if !xy.is_empty() && !theory_lines.iter().any(|(_, d)| *d == xy) {
-                    theory_lines.push((theory_key(lab), xy));
+                // one line per distinct curve: the same for points that differ in friction
+                // alone where the prediction does not depend on it (F_sq, porosity), one per
+                // point where it does (F_a divides by the measured Z)
+                if !xy.is_empty() && !theory_lines.iter().any(|(_, _, d)| *d == xy) {
+                    theory_lines.push((lab.clone(), theory_key(lab), xy));
                 }
             }
         }
-        for (j, (key, xy)) in theory_lines.drain(..).enumerate() {
+        let has_theory = !theory_lines.is_empty();
+        let keys: Vec<String> = theory_lines.iter().map(|l| l.1.clone()).collect();
+        for (j, (lab, key, xy)) in theory_lines.drain(..).enumerate() {
+            // the short key where it names one line, the whole point label where it would not
+            let shared = keys.iter().filter(|k| **k == key).count() > 1;
+            let key = if shared { lab } else { key };
             series.push(Series {
                 label: format!("theory {key}: {tlabel}"),
                 xy,
@@ -216,10 +231,11 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
                     ..panel.clone()
                 }],
                 cols: 1,
-                notes: vec![
-                    "markers: measured, mean +- SE over replicas".into(),
-                    "grey lines: theory (MODEL.md section 7)".into(),
-                ],
+                notes: std::iter::once("markers: measured, mean +- SE over replicas".to_string())
+                    .chain(
+                        has_theory.then(|| "grey lines: theory (MODEL.md section 7)".to_string()),
+                    )
+                    .collect(),
             }
             .save(&out.join(format!("curves_{name}")), o)?,
         );
@@ -234,7 +250,7 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
             cols: 3,
             notes: vec![
                 "markers: measured, mean +- SE over replicas".into(),
-                "dashed: theory (MODEL.md section 7)".into(),
+                "grey dashed and dotted lines: theory (MODEL.md section 7)".into(),
             ],
         }
         .save(&out.join("curves"), &o.sized((1500, 560)))?,
@@ -314,7 +330,7 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
                 series.push(Series {
                     label: format!("{fam}: {}% of the final F_w", f * 100.0),
                     xy: rows.iter().map(|&i| (budget[i], mean[i])).collect(),
-                    err: Some(rows.iter().map(|&i| se[i].max(0.0)).collect()),
+                    err: super::figure::symmetric(rows.iter().map(|&i| se[i].max(0.0))),
                     mark: Mark::marker(m),
                     color: c,
                 });
@@ -506,6 +522,7 @@ fn force_plots(
         f64s(&h, "ccdf", &hp)?,
         f64s(&h, "n_samples", &hp)?,
     );
+    let hcount = f64s(&h, "count", &hp)?;
     let (blo, bhi) = (f64s(&h, "bin_lo", &hp)?, f64s(&h, "bin_hi", &hp)?);
     let tpt = f64s(&t, "point", &tp)?;
     let tkind = strings(&t, "bin_kind", &tp)?;
@@ -527,7 +544,10 @@ fn force_plots(
         f64s(&t, "vuong_norm_lo", &tp)?,
         f64s(&t, "vuong_norm_hi", &tp)?,
     );
-    let (vs, verdict) = (strings(&t, "vs_model", &tp)?, strings(&t, "verdict", &tp)?);
+    let (vs, verdict) = (
+        strings(&t, "vs_model", &tp)?,
+        strings(&t, "cluster_verdict", &tp)?,
+    );
     // the fit row of (point, kind, bin, model) at the fixed cut f_min = 1
     let fit_row = |id: u32, kind: &str, b: u32, m: &str| {
         (0..tpt.len()).find(|&i| {
@@ -562,14 +582,15 @@ fn force_plots(
             return None;
         }
         let n_all = hn[rows[0]];
+        let filled: Vec<usize> = rows.iter().copied().filter(|&i| hden[i] > 0.0).collect();
         let mut series = vec![Series {
             label: format!("{bl}: measured"),
-            xy: rows
+            xy: filled
                 .iter()
-                .filter(|&&i| hden[i] > 0.0)
                 .map(|&i| (0.5 * (hlo[i] + hhi[i]), hden[i]))
                 .collect(),
-            err: None,
+            // the bin's count is Poisson: its exact one-sigma interval, asymmetric when small
+            err: super::figure::poisson_bars(filled.iter().map(|&i| (hden[i], hcount[i]))),
             mark: Mark::marker(k),
             color: k,
         }];
@@ -622,16 +643,16 @@ fn force_plots(
             && !vs[r].is_empty()
         {
             note.push_str(&format!(
-                " exp vs {} Vuong z {} [{}, {}] -> {}",
+                " exp vs {}: z in [{}, {}] -> {} (pooled z {})",
                 vs[r],
-                num(vz[r]),
                 num(vlo[r]),
                 num(vhi[r]),
                 if verdict[r].is_empty() {
                     "no verdict"
                 } else {
                     verdict[r].as_str()
-                }
+                },
+                num(vz[r]),
             ));
         }
         if let Some(r) = fit_row(id, kind, b, Model::CEXP.name())
@@ -651,7 +672,18 @@ fn force_plots(
         v
     };
     let mut z_panels: Vec<Panel> = Vec::new();
-    let mut z_colours: Vec<u64> = Vec::new();
+    // every Z bin with an ok exp fit at some point, in increasing Z: its colour and its place
+    // in the legend
+    let mut z_bins: Vec<(f64, f64)> = Vec::new();
+    for (id, _) in labels {
+        for (b, lo, hi) in bins_of(*id, "z") {
+            if fit_row(*id, "z", b, Model::EXP.name()).is_some_and(|r| tstatus[r] == "ok") {
+                z_bins.push((lo, hi));
+            }
+        }
+    }
+    z_bins.sort_by(|a, b| a.0.total_cmp(&b.0));
+    z_bins.dedup_by(|a, b| a.0.to_bits() == b.0.to_bits());
     for (id, lab) in labels {
         let (mut pf, mut cc, mut notes) = (Vec::new(), Vec::new(), Vec::new());
         for (k, (b, lo, hi)) in bins_of(*id, "p_l0").into_iter().enumerate() {
@@ -673,7 +705,7 @@ fn force_plots(
                 )
                 .with_notes(
                     std::iter::once(
-                        "fits at f/<f> >= 1; Vuong z < 0 favours halfnorm, [95% cluster-bootstrap interval]".to_string(),
+                        "fits at f/<f> >= 1; verdict by replica clusters: the 95% interval of Vuong's z bootstrapped over replicas (z < 0 favours halfnorm); the pooled z takes contacts as independent; bars: Poisson one-sigma intervals of the bin counts".to_string(),
                     )
                     .chain(notes)
                     .collect(),
@@ -698,13 +730,10 @@ fn force_plots(
             if !fitted {
                 continue;
             }
-            let k = z_colours
+            let k = z_bins
                 .iter()
-                .position(|&e| e == lo.to_bits())
-                .unwrap_or_else(|| {
-                    z_colours.push(lo.to_bits());
-                    z_colours.len() - 1
-                });
+                .position(|e| e.0.to_bits() == lo.to_bits())
+                .unwrap_or(0);
             let bl = format!("Z in [{lo:.2}, {hi:.2})");
             if let Some((s, _, _)) = group(*id, "z", b, k, &bl, false) {
                 zs.extend(s);
@@ -720,6 +749,19 @@ fn force_plots(
         }
     }
     if !z_panels.is_empty() {
+        // the legend in increasing Z, whichever panel shows a bin first
+        let order: Vec<Series> = z_bins
+            .iter()
+            .enumerate()
+            .map(|(k, (lo, hi))| Series {
+                label: format!("Z in [{lo:.2}, {hi:.2}): measured"),
+                xy: vec![(f64::NAN, f64::NAN)],
+                err: None,
+                mark: Mark::marker(k),
+                color: k,
+            })
+            .collect();
+        z_panels[0].series.splice(0..0, order);
         // the fits' styles, once in the legend (each drawn in the colour of its Z bin)
         for (name, dash) in [("exp", Dash::Dashed), ("halfnorm", Dash::Dotted)] {
             let last = z_panels.len() - 1;
@@ -767,6 +809,7 @@ fn area_plot(
         f64s(&ah, "x_hi", &ahp)?,
         f64s(&ah, "density", &ahp)?,
     );
+    let acount = f64s(&ah, "count", &ahp)?;
     let (dpt, dp, dmu, dsd, dks) = (
         f64s(&ad, "point", &adp)?,
         f64s(&ad, "p_l0", &adp)?,
@@ -786,8 +829,9 @@ fn area_plot(
             continue;
         };
         let pv = dp[d];
+        // empty bins are not drawn (a marker on the zero line would be a measurement)
         let rows: Vec<usize> = (0..apt.len())
-            .filter(|&i| apt[i] as u32 == *id && ap[i].to_bits() == pv.to_bits())
+            .filter(|&i| apt[i] as u32 == *id && ap[i].to_bits() == pv.to_bits() && acount[i] > 0.0)
             .collect();
         series.push(Series {
             label: format!("{lab}, P*l0 = {pv}: measured"),
@@ -795,7 +839,7 @@ fn area_plot(
                 .iter()
                 .map(|&i| (0.5 * (alo[i] + ahi[i]), aden[i]))
                 .collect(),
-            err: None,
+            err: super::figure::poisson_bars(rows.iter().map(|&i| (aden[i], acount[i]))),
             mark: Mark::marker(k),
             color: k,
         });
@@ -842,6 +886,7 @@ fn area_plot(
 }
 
 fn moduli(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError> {
+    use super::figure::{Marker, symmetric};
     let mut files = Vec::new();
     let (b, bp) = table(dir, "bulk_modulus")?;
     if b.num_rows() == 0 {
@@ -853,21 +898,49 @@ fn moduli(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError>
         f64s(&b, "k_se", &bp)?,
         f64s(&b, "k_theory", &bp)?,
     );
+    let (kn, kflag) = (f64s(&b, "n_replicas", &bp)?, f64s(&b, "n_flagged", &bp)?);
     let fr = strings(&b, "friction", &bp)?;
     let mut series = Vec::new();
+    let mut notes = vec![
+        "filled: every replica's modulus used; open: fewer (flagged rearranged or nonlinear left out); bars: SE (none from one replica)".to_string(),
+    ];
     let mut fs: Vec<String> = fr.clone();
     fs.sort();
     fs.dedup();
-    let se = |v: &[f64], i: usize, s: f64| if v[i].is_finite() { v[i] / s } else { 0.0 };
+    let se = |v: &[f64], i: usize| if v[i].is_finite() { v[i] } else { 0.0 };
+    // one series of points that used every replica, one of points that used fewer
+    let split = |rows: &[usize], n: &[f64], run: &dyn Fn(usize) -> f64| {
+        let (all, fewer): (Vec<usize>, Vec<usize>) = rows.iter().partition(|&&i| n[i] >= run(i));
+        [(all, false), (fewer, true)]
+    };
     for (k, f) in fs.iter().enumerate() {
-        let rows: Vec<usize> = (0..be.len()).filter(|&i| &fr[i] == f).collect();
-        series.push(Series {
-            label: format!("K, friction {f} (mean +- SE)"),
-            xy: rows.iter().map(|&i| (be[i], bk[i])).collect(),
-            err: Some(rows.iter().map(|&i| se(&bse, i, 1.0)).collect()),
-            mark: Mark::marker(k),
-            color: k,
-        });
+        let mut rows: Vec<usize> = (0..be.len())
+            .filter(|&i| &fr[i] == f && bk[i].is_finite())
+            .collect();
+        rows.sort_by(|&a, &c| be[a].total_cmp(&be[c]));
+        for (part, open) in split(&rows, &kn, &|i| kn[i] + kflag[i]) {
+            if part.is_empty() {
+                continue;
+            }
+            series.push(Series {
+                label: format!(
+                    "K, friction {f}{} (mean +- SE)",
+                    if open { ", fewer replicas" } else { "" }
+                ),
+                xy: part.iter().map(|&i| (be[i], bk[i])).collect(),
+                err: symmetric(part.iter().map(|&i| se(&bse, i))),
+                mark: Mark::Points(if open { Marker::Ring } else { Marker::Circle }),
+                color: k,
+            });
+        }
+        for &i in &rows {
+            notes.push(format!(
+                "{f}, E = {}: K from {} of {} replicas",
+                be[i],
+                kn[i] as i64,
+                (kn[i] + kflag[i]) as i64
+            ));
+        }
     }
     let mut th: Vec<(f64, f64)> = (0..be.len()).map(|i| (be[i], bth[i])).collect();
     th.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -886,23 +959,53 @@ fn moduli(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError>
             Axis::linear("K (F / r0)"),
             series,
         )
+        .with_notes(notes)
         .save(&out.join("bulk_modulus"), o)?,
     );
-    // shear modulus relative to K, against E (where the sweep sheared)
-    let (bg, bgse) = (f64s(&b, "g_mean", &bp)?, f64s(&b, "g_se", &bp)?);
+    // shear modulus relative to K, against E (where the sweep sheared): the mean of each
+    // replica's own G / K over the replicas with both moduli
+    let bg = f64s(&b, "g_mean", &bp)?;
+    let (gk, gkse, gkn, gn, gflag) = (
+        f64s(&b, "g_over_k", &bp)?,
+        f64s(&b, "g_over_k_se", &bp)?,
+        f64s(&b, "g_over_k_n", &bp)?,
+        f64s(&b, "g_n_replicas", &bp)?,
+        f64s(&b, "g_n_flagged", &bp)?,
+    );
     if bg.iter().any(|g| g.is_finite()) {
         let mut series = Vec::new();
+        let mut notes = vec![
+            "per-replica G / K, mean +- SE over the replicas with both moduli used; filled: every replica; open: fewer".to_string(),
+        ];
         for (k, f) in fs.iter().enumerate() {
-            let rows: Vec<usize> = (0..be.len())
-                .filter(|&i| &fr[i] == f && bg[i].is_finite() && bk[i].is_finite())
+            let mut rows: Vec<usize> = (0..be.len())
+                .filter(|&i| &fr[i] == f && gk[i].is_finite())
                 .collect();
-            series.push(Series {
-                label: format!("G / K, friction {f} (mean +- SE of G, over K)"),
-                xy: rows.iter().map(|&i| (be[i], bg[i] / bk[i])).collect(),
-                err: Some(rows.iter().map(|&i| se(&bgse, i, bk[i])).collect()),
-                mark: Mark::marker(k),
-                color: k,
-            });
+            rows.sort_by(|&a, &c| be[a].total_cmp(&be[c]));
+            let run = |i: usize| (kn[i] + kflag[i]).max(gn[i] + gflag[i]);
+            for (part, open) in split(&rows, &gkn, &run) {
+                if part.is_empty() {
+                    continue;
+                }
+                series.push(Series {
+                    label: format!(
+                        "G / K, friction {f}{} (mean +- SE)",
+                        if open { ", fewer replicas" } else { "" }
+                    ),
+                    xy: part.iter().map(|&i| (be[i], gk[i])).collect(),
+                    err: symmetric(part.iter().map(|&i| se(&gkse, i))),
+                    mark: Mark::Points(if open { Marker::Ring } else { Marker::Circle }),
+                    color: k,
+                });
+            }
+            for &i in &rows {
+                notes.push(format!(
+                    "{f}, E = {}: G / K from {} of {} replicas",
+                    be[i],
+                    gkn[i] as i64,
+                    run(i) as i64
+                ));
+            }
         }
         let mut es: Vec<f64> = be.clone();
         es.sort_by(f64::total_cmp);
@@ -921,6 +1024,7 @@ fn moduli(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotError>
                 Axis::linear("G / K (1)"),
                 series,
             )
+            .with_notes(notes)
             .save(&out.join("shear_modulus"), o)?,
         );
     }

@@ -70,8 +70,9 @@ pub struct Series {
     pub label: String,
     /// Data.
     pub xy: Vec<(f64, f64)>,
-    /// Symmetric error bars on y (same length as `xy`).
-    pub err: Option<Vec<f64>>,
+    /// Error bars on y, (below, above) each point (same length as `xy`; see [`symmetric`] and
+    /// [`poisson_bars`]).
+    pub err: Option<Vec<(f64, f64)>>,
     /// Drawing style.
     pub mark: Mark,
     /// Palette index (series with the same index share a colour).
@@ -121,6 +122,47 @@ pub struct Panel {
     pub series: Vec<Series>,
 }
 
+/// Error bars of `e` below and above each point.
+pub fn symmetric(e: impl IntoIterator<Item = f64>) -> Option<Vec<(f64, f64)>> {
+    Some(e.into_iter().map(|e| (e, e)).collect())
+}
+
+/// The central 68.27% interval (one sigma) of a Poisson mean given `count` events: the exact
+/// (Garwood) interval from gamma quantiles, `[G(c, 1)^-1(a/2), G(c + 1, 1)^-1(1 - a/2)]`.
+/// It is asymmetric for small counts (1: [0.173, 3.300]) and tends to `c -+ sqrt(c)`.
+pub fn poisson_interval(count: f64) -> (f64, f64) {
+    use statrs::distribution::{ContinuousCDF, Gamma};
+    let a = 1.0 - 0.682_689_492_137_086;
+    if !(count >= 0.0) || !count.is_finite() {
+        return (f64::NAN, f64::NAN);
+    }
+    let lo = if count == 0.0 {
+        0.0
+    } else {
+        Gamma::new(count, 1.0).map_or(f64::NAN, |g| g.inverse_cdf(0.5 * a))
+    };
+    let hi = Gamma::new(count + 1.0, 1.0).map_or(f64::NAN, |g| g.inverse_cdf(1.0 - 0.5 * a));
+    (lo, hi)
+}
+
+/// Error bars (below, above) of histogram values `value` estimated from `count` events each:
+/// the value times the relative Poisson interval of its count.
+pub fn poisson_bars(value_count: impl IntoIterator<Item = (f64, f64)>) -> Option<Vec<(f64, f64)>> {
+    Some(
+        value_count
+            .into_iter()
+            .map(|(v, c)| {
+                if c > 0.0 {
+                    let (lo, hi) = poisson_interval(c);
+                    (v * (1.0 - lo / c), v * (hi / c - 1.0))
+                } else {
+                    (0.0, 0.0)
+                }
+            })
+            .collect(),
+    )
+}
+
 /// A figure: a title, panels on a grid, and one legend (with notes) beside them.
 #[derive(Clone, Debug)]
 pub struct Figure {
@@ -149,6 +191,9 @@ pub struct Output {
     pub pdf: bool,
     /// Write only the figures with these names (file stems); `None`: every figure.
     pub only: Option<Vec<String>>,
+    /// The size was asked for (`--size`): every figure has it, also those whose own default
+    /// differs (multi-panel figures).
+    pub size_given: bool,
 }
 
 impl Default for Output {
@@ -160,15 +205,16 @@ impl Default for Output {
             png: true,
             pdf: false,
             only: None,
+            size_given: false,
         }
     }
 }
 
 impl Output {
-    /// The same formats and DPI at another size.
+    /// The same formats and DPI at a figure's own default size (the asked-for size wins).
     pub fn sized(&self, size: (u32, u32)) -> Output {
         Output {
-            size,
+            size: if self.size_given { self.size } else { size },
             ..self.clone()
         }
     }
@@ -177,6 +223,11 @@ impl Output {
 /// Something drawn on a drawing area at a scale `k` (1 for SVG and PDF, `dpi / 96` for PNG):
 /// every length in pixels (fonts, margins, line widths, markers) is multiplied by `k`.
 pub trait Drawing {
+    /// The canvas size, in CSS pixels, for an asked-for `size`: at least what the drawing
+    /// needs to hold every text (the default: `size`).
+    fn size_for(&self, size: (u32, u32)) -> (u32, u32) {
+        size
+    }
     /// Draws on `root`.
     fn draw_on<DB: DrawingBackend>(
         &self,
@@ -202,6 +253,10 @@ pub fn save(drawing: &impl Drawing, base: &Path, out: &Output) -> Result<Vec<Pat
         }
     };
     let mut files = Vec::new();
+    let out = &Output {
+        size: drawing.size_for(out.size),
+        ..out.clone()
+    };
     if out.svg || out.pdf {
         let mut text = String::new();
         {
@@ -442,7 +497,39 @@ fn range_of(axis: &Axis, v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     })
 }
 
+impl Figure {
+    /// Height in CSS pixels that the title, the legend and the notes need (the side column
+    /// holds them all; the panels share whatever height there is).
+    pub fn text_height(&self, width: u32) -> u32 {
+        let legend = self.legend();
+        let (_, chars) = legend_layout(&legend, &self.notes, width, 1.0);
+        let mut y = TITLE_H + LEGEND_TOP;
+        for (label, _, _) in &legend {
+            y += wrap(label, chars).len().max(1) as f64 * LEGEND_LINE + LEGEND_GAP;
+        }
+        if !self.notes.is_empty() {
+            y += 0.5 * LEGEND_LINE;
+            for n in &self.notes {
+                y += wrap(n, chars + 8).len() as f64 * NOTE_LINE;
+            }
+        }
+        (y + 12.0).ceil() as u32
+    }
+}
+
+/// Layout of the side column, in CSS pixels at scale 1.
+const TITLE_H: f64 = 40.0;
+const LEGEND_TOP: f64 = 20.0;
+const LEGEND_LINE: f64 = 17.0;
+const LEGEND_GAP: f64 = 3.0;
+const NOTE_LINE: f64 = 15.0;
+
 impl Drawing for Figure {
+    /// As tall as the legend and notes need: a figure never cuts off what it says.
+    fn size_for(&self, size: (u32, u32)) -> (u32, u32) {
+        (size.0, size.1.max(self.text_height(size.0)))
+    }
+
     fn draw_on<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, Shift>,
@@ -451,7 +538,7 @@ impl Drawing for Figure {
         let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
         root.fill(&WHITE).map_err(e)?;
         let (w, _) = root.dim_in_pixel();
-        let title_h = px(k, 40.0);
+        let title_h = px(k, TITLE_H);
         let (top, body) = root.split_vertically(title_h);
         top.draw(&Text::new(
             self.title.clone(),
@@ -460,7 +547,7 @@ impl Drawing for Figure {
         ))
         .map_err(e)?;
         let legend = self.legend();
-        let lw = legend_width(&body, &legend, &self.notes, k).min((w as f64 * 0.42) as u32);
+        let (lw, chars) = legend_layout(&legend, &self.notes, w, k);
         let (plots, side) = body.split_horizontally(w.saturating_sub(lw));
         let cols = self.cols.max(1);
         let rows = self.panels.len().div_ceil(cols).max(1);
@@ -468,7 +555,7 @@ impl Drawing for Figure {
         for (p, area) in self.panels.iter().zip(&cells) {
             draw_panel(area, p, k)?;
         }
-        draw_legend(&side, &legend, &self.notes, k)?;
+        draw_legend(&side, &legend, &self.notes, chars, k)?;
         Ok(())
     }
 }
@@ -492,31 +579,51 @@ fn wrap(s: &str, n: usize) -> Vec<String> {
     out
 }
 
+/// Characters per legend line at most (notes: 8 more).
 const LEGEND_CHARS: usize = 44;
 
-fn legend_width<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+/// Width in pixels of one line at the nominal font size `size` (scale included).
+fn line_width(line: &str, size: f64) -> u32 {
+    use plotters::style::{FontDesc, FontFamily, FontStyle};
+    super::register_font();
+    FontDesc::new(FontFamily::SansSerif, size, FontStyle::Normal)
+        .box_size(line)
+        .map(|s| s.0)
+        .unwrap_or((line.chars().count() as f64 * 0.6 * size) as u32)
+}
+
+/// The legend column's width in pixels and its characters per line, on a canvas `w` pixels
+/// wide at scale `k`: lines wrapped at [`LEGEND_CHARS`], or shorter where the column would
+/// take more than 42% of the width, so that every line fits inside the canvas.
+fn legend_layout(
     legend: &[(String, Mark, usize)],
     notes: &[String],
+    w: u32,
     k: f64,
-) -> u32 {
-    let font = fnt(k, 13.0);
-    let mut widest = 0u32;
-    for line in legend
-        .iter()
-        .flat_map(|l| wrap(&l.0, LEGEND_CHARS))
-        .chain(notes.iter().flat_map(|n| wrap(n, LEGEND_CHARS + 8)))
-    {
-        let w = area
-            .estimate_text_size(&line, &font.into_text_style(area))
-            .map(|s| s.0)
-            .unwrap_or((line.chars().count() as f64 * 7.5 * k) as u32);
-        widest = widest.max(w);
+) -> (u32, usize) {
+    let cap = (w as f64 * 0.42) as u32;
+    let widest = |chars: usize| {
+        let labels = legend
+            .iter()
+            .flat_map(|l| wrap(&l.0, chars))
+            .map(|l| line_width(&l, 13.0 * k) + px(k, 44.0));
+        let notes = notes
+            .iter()
+            .flat_map(|n| wrap(n, chars + 8))
+            .map(|l| line_width(&l, 12.0 * k) + px(k, 8.0));
+        labels.chain(notes).max().unwrap_or(0)
+    };
+    if legend.is_empty() && notes.is_empty() {
+        return (px(k, 12.0), LEGEND_CHARS);
     }
-    if widest == 0 {
-        return px(k, 12.0);
+    let mut chars = LEGEND_CHARS;
+    loop {
+        let lw = widest(chars) + px(k, 16.0);
+        if lw <= cap || chars <= 12 {
+            return (lw.min(w / 2), chars);
+        }
+        chars -= 4;
     }
-    widest + px(k, 60.0)
 }
 
 fn draw_glyph<DB: DrawingBackend>(
@@ -588,16 +695,17 @@ fn draw_legend<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     legend: &[(String, Mark, usize)],
     notes: &[String],
+    chars: usize,
     k: f64,
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    let line_h = px(k, 17.0) as i32;
+    let line_h = px(k, LEGEND_LINE) as i32;
     let x0 = px(k, 8.0) as i32;
     let text_x = x0 + px(k, 36.0) as i32;
-    let mut y = px(k, 20.0) as i32;
+    let mut y = px(k, LEGEND_TOP) as i32;
     for (label, mark, color) in legend {
         draw_glyph(area, (x0, y), *mark, palette(*color), k)?;
-        for (i, line) in wrap(label, LEGEND_CHARS).iter().enumerate() {
+        for (i, line) in wrap(label, chars).iter().enumerate() {
             area.draw(&Text::new(
                 line.clone(),
                 (text_x, y - px(k, 7.0) as i32 + i as i32 * line_h),
@@ -608,15 +716,15 @@ fn draw_legend<DB: DrawingBackend>(
                 y += line_h;
             }
         }
-        y += line_h + px(k, 3.0) as i32;
+        y += line_h + px(k, LEGEND_GAP) as i32;
     }
     if !notes.is_empty() {
         y += line_h / 2;
         for n in notes {
-            for line in wrap(n, LEGEND_CHARS + 8) {
+            for line in wrap(n, chars + 8) {
                 area.draw(&Text::new(line, (x0, y - px(k, 7.0) as i32), fnt(k, 12.0)))
                     .map_err(e)?;
-                y += px(k, 15.0) as i32;
+                y += px(k, NOTE_LINE) as i32;
             }
         }
     }
@@ -631,9 +739,9 @@ fn draw_panel<DB: DrawingBackend>(
     let xr = range_of(&p.x, p.series.iter().flat_map(|s| s.xy.iter().map(|q| q.0)));
     let ys = p.series.iter().flat_map(|s| {
         s.xy.iter().enumerate().flat_map(move |(i, q)| {
-            let e = s.err.as_ref().map_or(0.0, |e| e[i]);
-            let e = if e.is_finite() { e } else { 0.0 };
-            [q.1, q.1 + e, q.1 - e]
+            let (lo, hi) = s.err.as_ref().map_or((0.0, 0.0), |e| e[i]);
+            let f = |e: f64| if e.is_finite() && e > 0.0 { e } else { 0.0 };
+            [q.1, q.1 + f(hi), q.1 - f(lo)]
         })
     });
     let yr = range_of(&p.y, ys);
@@ -734,14 +842,21 @@ where
             }
             Mark::Points(m) => {
                 if let Some(err) = &s.err {
+                    let f = |e: f64| if e.is_finite() && e > 0.0 { e } else { 0.0 };
                     let bars: Vec<_> =
                         s.xy.iter()
                             .zip(err)
-                            .filter(|(q, er)| ok(q) && er.is_finite() && **er > 0.0)
-                            .filter(|(q, er)| !ylog || q.1 - **er > 0.0)
-                            .map(|(q, er)| {
+                            .map(|(q, &(lo, hi))| (q, f(lo), f(hi)))
+                            .filter(|(q, lo, hi)| ok(q) && lo + hi > 0.0)
+                            .map(|(q, lo, hi)| {
+                                // on a log axis a bar reaching zero stops three decades down
+                                let bottom = if ylog {
+                                    (q.1 - lo).max(q.1 * 1e-3)
+                                } else {
+                                    q.1 - lo
+                                };
                                 PathElement::new(
-                                    vec![(q.0, q.1 - er), (q.0, q.1 + er)],
+                                    vec![(q.0, bottom), (q.0, q.1 + hi)],
                                     c.stroke_width(px(k, 1.0)),
                                 )
                             })
@@ -855,6 +970,25 @@ mod tests {
         let l = f.legend();
         assert_eq!(l.len(), 2);
         assert_ne!(l[0].1, l[1].1);
+    }
+
+    /// Known Garwood intervals (one sigma): 0 -> [0, 1.841], 1 -> [0.173, 3.300],
+    /// 10 -> [6.891, 14.27]; large counts approach c -+ sqrt(c).
+    #[test]
+    fn poisson_intervals_are_exact() {
+        for (c, lo, hi) in [
+            (0.0, 0.0, 1.841),
+            (1.0, 0.173, 3.300),
+            (10.0, 6.891, 14.266),
+        ] {
+            let (l, h) = poisson_interval(c);
+            assert!(
+                (l - lo).abs() < 2e-3 && (h - hi).abs() < 2e-3,
+                "{c}: [{l}, {h}]"
+            );
+        }
+        let (l, h) = poisson_interval(10_000.0);
+        assert!((10_000.0 - l - 100.0).abs() < 1.0 && (h - 10_000.0 - 100.0).abs() < 2.0);
     }
 
     #[test]

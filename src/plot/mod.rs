@@ -49,3 +49,15 @@ pub fn register_font() {
         }
     });
 }
+
+/// Width in CSS pixels of one line of `text` set in the embedded font at the SVG font size
+/// `svg_px` (what a figure's SVG says; plotters writes its nominal size divided by 1.24). The
+/// figure tests measure every text of an SVG with it.
+pub fn text_width(text: &str, svg_px: f64) -> f64 {
+    use plotters::style::{FontDesc, FontFamily, FontStyle};
+    register_font();
+    FontDesc::new(FontFamily::SansSerif, svg_px * 1.24, FontStyle::Normal)
+        .box_size(text)
+        .map(|(w, _)| w as f64)
+        .unwrap_or(0.6 * svg_px * text.chars().count() as f64)
+}

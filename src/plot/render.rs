@@ -44,6 +44,11 @@ pub struct Frame {
     pub contacts: Vec<(u32, u32, f64)>,
     /// Z of the packing.
     pub z: f64,
+    /// Protocol stage: `inflate`, `compress` or `shear`.
+    pub stage: String,
+    /// Strain of the box against the scene's: dL/L while compressing, s - 1 (pure shear by
+    /// the factor s) while shearing, 0 while inflating.
+    pub strain: f64,
 }
 
 /// All recorded frames of a replica (those with snapshots), in order.
@@ -109,6 +114,12 @@ pub fn load_frames(
         let shear = k.map_or(1.0, |k| steps.box_shear[k]);
         let sides = crate::forces::box_sides(box_size, shear);
         let z = k.map_or(0.0, |k| steps.z[k]);
+        let stage = k.map_or_else(|| "inflate".to_string(), |k| steps.stage[k].0.clone());
+        let strain = match stage.as_str() {
+            "compress" => box_size / job.scene.box_size - 1.0,
+            "shear" => shear - 1.0,
+            _ => 0.0,
+        };
         let mut area = vec![f64::NAN; nm];
         let mut n_contacts = vec![0u32; nm];
         if let Some(m) = &mem {
@@ -140,6 +151,8 @@ pub fn load_frames(
             n_contacts,
             contacts,
             z,
+            stage,
+            strain,
         });
     }
     let label = format!(
@@ -311,13 +324,28 @@ fn draw_packing<DB: DrawingBackend>(
 
 /// The caption of a frame.
 pub fn caption(f: &Frame) -> String {
+    let stage = match f.stage.as_str() {
+        "compress" => format!("compressed dL/L = {:+.4}, ", f.strain),
+        "shear" => format!("sheared s - 1 = {:+.4}, ", f.strain),
+        _ => String::new(),
+    };
     format!(
-        "P*l0 = {:.2}, Z = {:.2}, {} contacts (record {})",
+        "{stage}P*l0 = {:.2}, Z = {:.2}, {} contacts (record {})",
         f.p_l0,
         f.z,
         f.contacts.len(),
         f.step
     )
+}
+
+/// A frame's name in file names: its pressure, and its stage and strain where it is not an
+/// inflation record (`p40`, `p40-compress-0.02`, `p40-shear+0.004`).
+pub fn frame_name(f: &Frame) -> String {
+    let p = (f.p_l0 * 1e4).round() / 1e4;
+    match f.stage.as_str() {
+        "compress" | "shear" => format!("p{p}-{}{:+}", f.stage, (f.strain * 1e4).round() / 1e4),
+        _ => format!("p{p}"),
+    }
 }
 
 /// Packings on a grid of panels with one pair of colour bars (force, shading) for all of them,
@@ -353,9 +381,18 @@ impl super::figure::Drawing for Packings<'_> {
             draw_packing(cell, f, &caption(f), self.shade, &self.scales, k)?;
         }
         let (fb, mb) = bars.split_horizontally(px(k, 95.0));
-        colour_bar(&fb, "contact force (F)", 0.0, self.scales.force, viridis, k)?;
+        colour_bar(
+            &fb,
+            "contact force (F)",
+            0.0,
+            self.scales.force,
+            false,
+            viridis,
+            k,
+        )?;
         let (name, lo, hi) = self.scales.shade_range(self.shade);
-        colour_bar(&mb, name, lo, hi, blues, k)?;
+        let integer = self.shade == Shade::Contacts;
+        colour_bar(&mb, name, lo, hi, integer, blues, k)?;
         footer
             .draw(&Text::new(
                 self.label.clone(),
@@ -389,17 +426,40 @@ pub fn draw_frame<DB: DrawingBackend>(
 
 /// The tick labels of a colour bar from `lo` to `hi` (five, evenly spaced).
 pub fn colour_bar_ticks(lo: f64, hi: f64) -> Vec<String> {
-    let d = super::figure::tick_decimals(hi - lo);
-    (0..=4)
-        .map(|i| super::figure::tick_linear(lo + i as f64 / 4.0 * (hi - lo), d))
+    colour_bar_marks(lo, hi, false)
+        .into_iter()
+        .map(|t| t.1)
         .collect()
 }
 
+/// The ticks of a colour bar from `lo` to `hi`: (fraction of the bar's height, label). Five
+/// evenly spaced for a continuous quantity; for a count (`integer`), integers only, every one
+/// up to 8 and an integer step above.
+pub fn colour_bar_marks(lo: f64, hi: f64, integer: bool) -> Vec<(f64, String)> {
+    if integer && hi > lo {
+        let (a, b) = (lo.ceil() as i64, hi.floor() as i64);
+        let step = ((b - a) as f64 / 8.0).ceil().max(1.0) as i64;
+        return (a..=b)
+            .step_by(step as usize)
+            .map(|v| ((v as f64 - lo) / (hi - lo), v.to_string()))
+            .collect();
+    }
+    let d = super::figure::tick_decimals(hi - lo);
+    (0..=4)
+        .map(|i| {
+            let t = i as f64 / 4.0;
+            (t, super::figure::tick_linear(lo + t * (hi - lo), d))
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
 fn colour_bar<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
     lo: f64,
     hi: f64,
+    integer: bool,
     cmap: fn(f64) -> RGBColor,
     k: f64,
 ) -> Result<(), String> {
@@ -438,8 +498,8 @@ fn colour_bar<DB: DrawingBackend>(
         ))
         .map_err(e)?;
     }
-    for (i, t) in colour_bar_ticks(lo, hi).into_iter().enumerate() {
-        let y = bottom - ((bottom - top) as f64 * i as f64 / 4.0) as i32;
+    for (f, t) in colour_bar_marks(lo, hi, integer) {
+        let y = bottom - ((bottom - top) as f64 * f) as i32;
         area.draw(&Text::new(
             t,
             (x1 + px(k, 4.0) as i32, y - px(k, 6.0) as i32),
