@@ -106,7 +106,34 @@ fn the_report_is_valid_self_contained_and_deterministic() {
     // two packings (one per grid point with snapshots), the curves, P(f) of both points, areas
     let svgs = text.matches("<svg").count();
     assert!(svgs >= 6, "{svgs} inline figures");
-    // the verdict table has a row per grid point and P*l0 bin
+    // the verdict table has a row per grid point and P*l0 bin with tail fits (a bin where a
+    // point had no contact has none), the summary one per friction and bin
+    let tf = dir.join("agg").join("tail_fits.parquet");
+    let t = softgrain::io::read::read_table(&tf).unwrap();
+    let col = |n: &str| softgrain::aggregate::columns::strings(&t, n, &tf).unwrap();
+    let num = |n: &str| softgrain::aggregate::columns::f64s(&t, n, &tf).unwrap();
+    let (kind, norm, rule, model, fr) = (
+        col("bin_kind"),
+        col("normalisation"),
+        col("f_min_rule"),
+        col("model"),
+        col("friction"),
+    );
+    let (fmin, pt, bin) = (num("f_min"), num("point"), num("bin_index"));
+    let headline: Vec<usize> = (0..t.num_rows())
+        .filter(|&i| {
+            kind[i] == "p_l0"
+                && norm[i] == "mean"
+                && rule[i] == "fixed"
+                && fmin[i] == 1.0
+                && model[i] == "exp"
+        })
+        .collect();
+    let points: BTreeSet<(i64, i64)> =
+        headline.iter().map(|&i| (pt[i] as i64, bin[i] as i64)).collect();
+    let fr_bins: BTreeSet<(String, i64)> =
+        headline.iter().map(|&i| (fr[i].clone(), bin[i] as i64)).collect();
+    assert!(points.len() >= 3 && fr_bins.len() >= 3, "{points:?}");
     let rows = text.split("<th>verdict</th>").nth(1).unwrap();
     let rows = rows
         .split("</table>")
@@ -114,7 +141,7 @@ fn the_report_is_valid_self_contained_and_deterministic() {
         .unwrap()
         .matches("<tr>")
         .count();
-    assert_eq!(rows, 4, "2 points x 2 bins");
+    assert_eq!(rows, points.len(), "a row per point and bin: {points:?}");
     // the answer first: the summary before any figure, with a line per friction and bin
     let summary = text.find("<section id=\"summary\">").expect("a summary");
     assert!(summary < text.find("<figure").unwrap());
@@ -122,8 +149,8 @@ fn the_report_is_valid_self_contained_and_deterministic() {
     assert!(block.contains("preferred tail (replica clusters)") && block.contains("pooled test"));
     assert_eq!(
         block.matches("<tr>").count(),
-        1 + 4,
-        "header + 2 frictions x 2 bins"
+        1 + fr_bins.len(),
+        "header + a row per friction and bin: {fr_bins:?}"
     );
     // no stray rows from the dictionary's tables, no p-value printed at its bootstrap floor
     assert!(!text.contains("<td>---"), "stray table rows");

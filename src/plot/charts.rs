@@ -110,6 +110,29 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
     let pt = f64s(&c, "point", &cp)?;
     let p = f64s(&c, "p_l0", &cp)?;
     let col = |n: &str| f64s(&c, n, &cp);
+    let n_used = col("n_replicas")?;
+    // replicas run per grid point: a mean over fewer (unconverged or failed replicas left out)
+    // gets an open marker
+    let plan = crate::io::dataset::load_plan(dir)?;
+    let mut planned: BTreeMap<u32, f64> = BTreeMap::new();
+    for j in &plan.replicas {
+        *planned.entry(j.point as u32).or_default() += 1.0;
+    }
+    let fewer = |i: usize| n_used[i] < planned.get(&(pt[i] as u32)).copied().unwrap_or(0.0);
+    let mut counts: Vec<i64> = planned.values().map(|&n| n as i64).collect();
+    counts.dedup();
+    let run_note = if counts.len() == 1 {
+        format!("{} replicas per grid point", counts[0])
+    } else {
+        format!(
+            "replicas per grid point: {}",
+            labels
+                .iter()
+                .map(|(id, lab)| format!("{lab}: {}", planned.get(id).copied().unwrap_or(0.0)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
     // (name, panel title, y label, mean, se, scale of the mean, theory, theory label)
     type Curve<'a> = (
         &'a str,
@@ -173,18 +196,35 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
         let mut series = Vec::new();
         // (grid point label, label without friction, curve)
         let mut theory_lines: Vec<(String, String, Vec<(f64, f64)>)> = Vec::new();
+        let mut any_fewer = false;
         for (k, (id, lab)) in labels.iter().enumerate() {
             let rows: Vec<usize> = (0..pt.len()).filter(|&i| pt[i] as u32 == *id).collect();
-            series.push(Series {
-                label: format!("{lab}, measured (mean +- SE)"),
-                xy: rows.iter().map(|&i| (p[i], scale * m[i])).collect(),
-                err: super::figure::symmetric(
-                    rows.iter()
-                        .map(|&i| if s[i].is_finite() { scale * s[i] } else { 0.0 }),
-                ),
-                mark: Mark::marker(k),
-                color: k,
-            });
+            let (all, few): (Vec<usize>, Vec<usize>) = rows.iter().partition(|&&i| !fewer(i));
+            any_fewer |= !few.is_empty();
+            for (part, open) in [(all, false), (few, true)] {
+                if part.is_empty() {
+                    continue;
+                }
+                series.push(Series {
+                    // one legend entry per point; the open markers share one entry below
+                    label: if open {
+                        String::new()
+                    } else {
+                        format!("{lab}, measured (mean +- SE)")
+                    },
+                    xy: part.iter().map(|&i| (p[i], scale * m[i])).collect(),
+                    err: super::figure::symmetric(
+                        part.iter()
+                            .map(|&i| if s[i].is_finite() { scale * s[i] } else { 0.0 }),
+                    ),
+                    mark: if open {
+                        Mark::Points(super::figure::Marker::Ring)
+                    } else {
+                        Mark::marker(k)
+                    },
+                    color: k,
+                });
+            }
             if let Some(t) = &th {
                 let xy: Vec<(f64, f64)> = rows
                     .iter()
@@ -198,6 +238,15 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
                     theory_lines.push((lab.clone(), theory_key(lab), xy));
                 }
             }
+        }
+        if any_fewer {
+            series.push(Series {
+                label: "open: mean over fewer replicas than run (agg/curves n_replicas)".into(),
+                xy: vec![(f64::NAN, f64::NAN)],
+                err: None,
+                mark: Mark::Points(super::figure::Marker::Ring),
+                color: THEORY,
+            });
         }
         let has_theory = !theory_lines.is_empty();
         let keys: Vec<String> = theory_lines.iter().map(|l| l.1.clone()).collect();
@@ -231,8 +280,12 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
                     ..panel.clone()
                 }],
                 cols: 1,
-                notes: std::iter::once("markers: measured, mean +- SE over replicas".to_string())
-                    .chain(
+                notes: [
+                    "markers: measured, mean +- SE over replicas".to_string(),
+                    run_note.clone(),
+                ]
+                .into_iter()
+                .chain(
                         has_theory.then(|| "grey lines: theory (MODEL.md section 7)".to_string()),
                     )
                     .collect(),
@@ -250,6 +303,7 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
             cols: 3,
             notes: vec![
                 "markers: measured, mean +- SE over replicas".into(),
+                run_note.clone(),
                 "grey dashed and dotted lines: theory (MODEL.md section 7)".into(),
             ],
         }
