@@ -84,6 +84,48 @@ pub fn text_boxes(svg: &str) -> (f64, f64, Vec<TextBox>) {
     (w, h, out)
 }
 
+/// The data areas of an SVG's panels: the bounding boxes of their grid lines (plotters draws
+/// the mesh in #EBEBEB and #CDCDCD inside the plotting area), merged where they overlap.
+pub fn data_areas(svg: &str) -> Vec<[f64; 4]> {
+    let doc = roxmltree::Document::parse(svg).unwrap();
+    let num = |n: &roxmltree::Node, k: &str| n.attribute(k).and_then(|v| v.parse::<f64>().ok());
+    let mut boxes: Vec<[f64; 4]> = Vec::new();
+    for n in doc.descendants().filter(|n| n.has_tag_name("line")) {
+        let stroke = n.attribute("stroke").unwrap_or("");
+        if stroke != "#EBEBEB" && stroke != "#CDCDCD" {
+            continue;
+        }
+        let (Some(x1), Some(y1), Some(x2), Some(y2)) =
+            (num(&n, "x1"), num(&n, "y1"), num(&n, "x2"), num(&n, "y2"))
+        else {
+            continue;
+        };
+        boxes.push([x1.min(x2), y1.min(y2), x1.max(x2), y1.max(y2)]);
+    }
+    // merge boxes that touch until none do: one box per panel
+    let touch = |a: &[f64; 4], b: &[f64; 4]| {
+        a[0] <= b[2] + 0.5 && b[0] <= a[2] + 0.5 && a[1] <= b[3] + 0.5 && b[1] <= a[3] + 0.5
+    };
+    let mut merged: Vec<[f64; 4]> = Vec::new();
+    for b in boxes {
+        let mut cur = b;
+        loop {
+            let Some(k) = merged.iter().position(|m| touch(m, &cur)) else {
+                break;
+            };
+            let m = merged.swap_remove(k);
+            cur = [
+                m[0].min(cur[0]),
+                m[1].min(cur[1]),
+                m[2].max(cur[2]),
+                m[3].max(cur[3]),
+            ];
+        }
+        merged.push(cur);
+    }
+    merged
+}
+
 /// The figure checks over every SVG of `dir`; returns how many files it read.
 pub fn check_figures(dir: &Path) -> usize {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -96,6 +138,21 @@ pub fn check_figures(dir: &Path) -> usize {
         let svg = std::fs::read_to_string(p).unwrap();
         let (w, h, boxes) = text_boxes(&svg);
         let name = p.file_name().unwrap().to_string_lossy();
+        // no text over a panel's data area (tick labels, titles and notes sit outside it)
+        let areas = data_areas(&svg);
+        for b in &boxes {
+            for a in &areas {
+                let inside = b.x0 < a[2] - 1.0
+                    && a[0] + 1.0 < b.x1
+                    && b.y0 < a[3] - 1.0
+                    && a[1] + 1.0 < b.y1;
+                assert!(
+                    !inside,
+                    "{name}: '{}' at ({:.0}, {:.0})-({:.0}, {:.0}) lies over the data area {a:?}",
+                    b.text, b.x0, b.y0, b.x1, b.y1
+                );
+            }
+        }
         for b in &boxes {
             assert!(
                 b.x0 >= -0.5 && b.y0 >= -0.5 && b.x1 <= w + 0.5 && b.y1 <= h + 0.5,

@@ -444,13 +444,22 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
         .iter()
         .find(|f| f.file_name().is_some_and(|n| n == "onset.svg"))
         .expect("an onset figure");
-    let text = std::fs::read_to_string(svg).unwrap();
+    // the figure's texts, the lines of a wrapped legend entry joined by spaces
+    let svg_text = std::fs::read_to_string(svg).unwrap();
+    let doc = roxmltree::Document::parse(&svg_text).unwrap();
+    let text = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .filter_map(|n| n.text())
+        .map(str::trim)
+        .collect::<Vec<_>>()
+        .join(" ");
     for label in [
         "budget (steps per pressure)",
         "quasi-static limit",
         "5% of the final F_w",
     ] {
-        assert!(text.contains(label), "{label} missing");
+        assert!(text.contains(label), "{label} missing in {text}");
     }
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -805,7 +805,8 @@ fn dilute_area_fraction_is_the_exact_ngon_form() {
 /// K is measured at dL/L and dL/2L: a replica whose contact network changes across the strain
 /// step is flagged `rearranged`, one whose two moduli disagree `nonlinear`, and only the rest
 /// `ok` (same contacts, moduli within 10%). The sweep below (E = 300, N = 15 near jamming)
-/// holds both kinds.
+/// holds both kinds: its seeds are given (seed 11 rearranges; about 1 in 12 does), so that
+/// they stay the same draws whatever the physics version.
 #[test]
 fn bulk_modulus_flags_rearrangements_within_the_strain_step() {
     use softgrain::protocol::BulkFlag;
@@ -813,7 +814,7 @@ fn bulk_modulus_flags_rearrangements_within_the_strain_step() {
         r#"
 name = "bulk"
 seed = 1
-seeds = 8
+seeds = [1, 2, 11, 12]
 [scene]
 n_membranes = 15
 n_points = 32

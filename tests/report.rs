@@ -129,10 +129,14 @@ fn the_report_is_valid_self_contained_and_deterministic() {
                 && model[i] == "exp"
         })
         .collect();
-    let points: BTreeSet<(i64, i64)> =
-        headline.iter().map(|&i| (pt[i] as i64, bin[i] as i64)).collect();
-    let fr_bins: BTreeSet<(String, i64)> =
-        headline.iter().map(|&i| (fr[i].clone(), bin[i] as i64)).collect();
+    let points: BTreeSet<(i64, i64)> = headline
+        .iter()
+        .map(|&i| (pt[i] as i64, bin[i] as i64))
+        .collect();
+    let fr_bins: BTreeSet<(String, i64)> = headline
+        .iter()
+        .map(|&i| (fr[i].clone(), bin[i] as i64))
+        .collect();
     assert!(points.len() >= 3 && fr_bins.len() >= 3, "{points:?}");
     let rows = text.split("<th>verdict</th>").nth(1).unwrap();
     let rows = rows

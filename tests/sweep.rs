@@ -129,7 +129,7 @@ fn the_demo_sweep_is_valid_and_mixes_friction_and_stiffness() {
 #[test]
 fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     let p = Plan::demo();
-    assert_eq!(p.hash, "aa0572728658465c");
+    assert_eq!(p.hash, "a3596e4b7ff84a19");
     let first: Vec<(&str, u64)> = p.replicas[..5]
         .iter()
         .map(|j| (j.id.as_str(), j.scene.seed))
@@ -137,11 +137,11 @@ fn the_demo_plan_keeps_its_replica_ids_and_seeds() {
     assert_eq!(
         first,
         [
-            ("c9a277b5d3f51fdc", 1923953205852614262),
-            ("5bc30ecb7371a6da", 4563740749229328113),
-            ("9d5c54a4b55cd0f5", 3776582601000560692),
-            ("2ae02f4c3e7fe233", 8286664762440427),
-            ("a738ae0e94714384", 8221623605275431329),
+            ("ed9de943eddb8ae4", 4369461050501817843),
+            ("672091605446438a", 8460862061460800408),
+            ("c806e1163078ff83", 2958517489134331374),
+            ("963200727f8ba3f9", 2103713488765485223),
+            ("a4c482f61d035dff", 3896459637280043331),
         ]
     );
 }

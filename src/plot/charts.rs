@@ -285,10 +285,8 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
                     run_note.clone(),
                 ]
                 .into_iter()
-                .chain(
-                        has_theory.then(|| "grey lines: theory (MODEL.md section 7)".to_string()),
-                    )
-                    .collect(),
+                .chain(has_theory.then(|| "grey lines: theory (MODEL.md section 7)".to_string()))
+                .collect(),
             }
             .save(&out.join(format!("curves_{name}")), o)?,
         );
@@ -350,7 +348,12 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
     let label_of: BTreeMap<u32, &str> = labels.iter().map(|(k, l)| (*k, l.as_str())).collect();
     // a point's family: its label without the budget (quasi-static points keep theirs whole)
     let family = |i: usize| -> String {
+        // the point's label without its budget and without the index that tells apart points
+        // differing only in keys the label leaves out (max_steps here)
         label_of[&(pt[i] as u32)]
+            .split(" (point ")
+            .next()
+            .unwrap_or("")
             .split(' ')
             .filter(|w| !w.starts_with("budget="))
             .collect::<Vec<_>>()
