@@ -551,7 +551,7 @@ mod tests {
             };
             let mut got = vec![false; w.nx * w.ny];
             near_ring(&ring, &g, w, radius, |k| got[k] = true);
-            for k in 0..w.nx * w.ny {
+            for (k, &got) in got.iter().enumerate() {
                 let (i, j) = (k % w.nx + w.i0, k / w.nx + w.j0);
                 let p = Vec2::new((i as Real + 0.5) * g.hx, (j as Real + 0.5) * g.hy);
                 let want = (0..ring.len()).any(|s| {
@@ -561,7 +561,7 @@ mod tests {
                     let d = p - a - ab * t;
                     d.dot(d) < radius * radius
                 });
-                assert_eq!(got[k], want, "trial {trial} cell ({i}, {j})");
+                assert_eq!(got, want, "trial {trial} cell ({i}, {j})");
             }
         }
     }

@@ -443,9 +443,9 @@ fn summary(
 ) -> Result<(), ReportError> {
     use crate::aggregate::columns::{f64s, strings};
     h.push_str("<section id=\"summary\">\n<h2>Summary</h2>\n");
-    let _ = write!(
+    let _ = writeln!(
         h,
-        "<p>{} replicas planned: <strong>{} done</strong>, <span class=\"{}\">{} failed</span>, {} pending, <span class=\"{}\">{} damaged</span>{}.</p>\n",
+        "<p>{} replicas planned: <strong>{} done</strong>, <span class=\"{}\">{} failed</span>, {} pending, <span class=\"{}\">{} damaged</span>{}.</p>",
         st.planned,
         st.done,
         if st.failed > 0 { "bad" } else { "ok" },

@@ -109,10 +109,7 @@ pub fn data_areas(svg: &str) -> Vec<[f64; 4]> {
     let mut merged: Vec<[f64; 4]> = Vec::new();
     for b in boxes {
         let mut cur = b;
-        loop {
-            let Some(k) = merged.iter().position(|m| touch(m, &cur)) else {
-                break;
-            };
+        while let Some(k) = merged.iter().position(|m| touch(m, &cur)) {
             let m = merged.swap_remove(k);
             cur = [
                 m[0].min(cur[0]),

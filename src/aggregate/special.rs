@@ -163,7 +163,8 @@ mod tests {
 
     #[test]
     fn erfc_has_its_known_values_to_1e_14() {
-        // erfc to 20 digits (Abramowitz and Stegun, table 7.1; DLMF 7.2)
+        // erfc to 20 digits (Abramowitz and Stegun, table 7.1; DLMF 7.2), quoted as published
+        #[allow(clippy::excessive_precision)]
         let known = [
             (-1.0, 1.842_700_792_949_714_869_3),
             (0.0, 1.0),

@@ -85,6 +85,24 @@ fn point_labels(b: &arrow_array::RecordBatch, p: &Path) -> Result<Vec<(u32, Stri
 
 const P_AXIS: &str = "P*l0 (F)";
 
+/// A note on the replica counts behind a plot's means: `what: n` when every mean has the same
+/// count, `what: lo to hi` otherwise.
+fn count_note(what: &str, n: &[f64]) -> String {
+    let (lo, hi) = n
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        format!("{what}: none")
+    } else if lo.to_bits() == hi.to_bits() {
+        format!("{what}: {lo}")
+    } else {
+        format!("{what}: {lo} to {hi}")
+    }
+}
+
 /// A grid point's label without its friction (theory lines do not depend on it).
 fn theory_key(label: &str) -> String {
     label
@@ -195,7 +213,8 @@ pub fn plot_dataset(dir: &Path, opts: &PlotOptions) -> Result<Vec<PathBuf>, Plot
         };
         let mut series = Vec::new();
         // (grid point label, label without friction, curve)
-        let mut theory_lines: Vec<(String, String, Vec<(f64, f64)>)> = Vec::new();
+        type TheoryLine = (String, String, Vec<(f64, f64)>);
+        let mut theory_lines: Vec<TheoryLine> = Vec::new();
         let mut any_fewer = false;
         for (k, (id, lab)) in labels.iter().enumerate() {
             let rows: Vec<usize> = (0..pt.len()).filter(|&i| pt[i] as u32 == *id).collect();
@@ -339,6 +358,7 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
         col("p_l0_mean")?,
         col("p_l0_se")?,
     );
+    let (on, onone) = (col("n_replicas")?, col("n_none")?);
     let finite: Vec<usize> = (0..pt.len())
         .filter(|&i| mode[i] == "finite" && budget[i].is_finite())
         .collect();
@@ -423,6 +443,8 @@ fn onset_plot(dir: &Path, out: &Path, o: &Output) -> Result<Vec<PathBuf>, PlotEr
         notes: vec![
             "markers: mean +- SE over replicas of the first crossing of each fraction of the final wall force".into(),
             "dashed: the quasi-static points (relaxed at every pressure)".into(),
+            count_note("replicas with an onset per point and fraction", &on),
+            count_note("replicas without one (no wall force at the end)", &onone),
         ],
     }
     .save(&out.join("onset"), o)
@@ -489,6 +511,7 @@ fn open_channels(
         )
         .with_notes(vec![
             "a path joins two opposite walls; open contacts carry less than record.open_force times the mean contact force".into(),
+            count_note("replicas analysed per pressure", &pn),
         ])
         .save(&out.join("open_channels"), o)?,
     );
