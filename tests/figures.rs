@@ -222,19 +222,9 @@ snapshot_seeds = 1
 /// distinct, also at a size given on the command line (the multi-panel figures take it too).
 #[test]
 fn every_text_of_every_plot_is_inside_its_figure() {
-    use softgrain::aggregate::fit::FitSpec;
-    use softgrain::aggregate::{AggregateOptions, aggregate};
+    use softgrain::aggregate::aggregate;
     let dir = common::run_sweep(SWEEP, "figures", "texts");
-    let opts = AggregateOptions {
-        fit: FitSpec {
-            n_boot: 5,
-            n_cluster_boot: 5,
-            min_tail: 10,
-            ..Default::default()
-        },
-        p_bins: 6,
-        ..Default::default()
-    };
+    let opts = common::quick_aggregate(6);
     aggregate(&dir, &opts).unwrap();
     for (tag, size) in [("default", None), ("small", Some((640u32, 420u32)))] {
         let out = dir.join(format!("plots-{tag}"));

@@ -5,8 +5,7 @@
 use crate::common;
 
 use common::png_stats;
-use softgrain::aggregate::fit::FitSpec;
-use softgrain::aggregate::{AggregateOptions, aggregate};
+use softgrain::aggregate::aggregate;
 use softgrain::plot::charts::{PlotOptions, plot_dataset};
 use softgrain::plot::figure::Output;
 use softgrain::plot::render::{Scales, Shade, draw_frame, load_frames, movie, pick, render};
@@ -139,16 +138,7 @@ fn render_movie_and_plots_of_a_small_sweep() {
     // by prefix
     assert_eq!(load_frames(&dir, Some(&id[..6])).unwrap().0, id);
     // the standard plots
-    let opts = AggregateOptions {
-        fit: FitSpec {
-            n_boot: 5,
-            n_cluster_boot: 5,
-            min_tail: 10,
-            ..Default::default()
-        },
-        p_bins: 2,
-        ..Default::default()
-    };
+    let opts = common::quick_aggregate(2);
     aggregate(&dir, &opts).unwrap();
     let files = plot_dataset(&dir, &PlotOptions::default()).unwrap();
     for name in [

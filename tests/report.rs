@@ -6,8 +6,7 @@
 
 use crate::common;
 
-use softgrain::aggregate::fit::FitSpec;
-use softgrain::aggregate::{AggregateOptions, aggregate};
+use softgrain::aggregate::aggregate;
 use softgrain::report::report;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -73,16 +72,7 @@ fn the_report_is_valid_self_contained_and_deterministic() {
     );
     assert!(early.contains("<td class=\"ok\">4</td>"), "4 done replicas");
     assert!(html_errors(&early).is_empty(), "{:?}", html_errors(&early));
-    let opts = AggregateOptions {
-        fit: FitSpec {
-            n_boot: 5,
-            n_cluster_boot: 5,
-            min_tail: 10,
-            ..Default::default()
-        },
-        p_bins: 2,
-        ..Default::default()
-    };
+    let opts = common::quick_aggregate(2);
     aggregate(&dir, &opts).unwrap();
     report(&dir).unwrap();
     let text = std::fs::read_to_string(&p).unwrap();

@@ -147,3 +147,18 @@ pub fn replica_rows(
     }
     v
 }
+
+/// Aggregation options for small test datasets: `p_bins` pressure bins, few bootstrap draws
+/// (5 each) and tails of at least 10 samples.
+pub fn quick_aggregate(p_bins: usize) -> softgrain::aggregate::AggregateOptions {
+    softgrain::aggregate::AggregateOptions {
+        fit: softgrain::aggregate::fit::FitSpec {
+            n_boot: 5,
+            n_cluster_boot: 5,
+            min_tail: 10,
+            ..Default::default()
+        },
+        p_bins,
+        ..Default::default()
+    }
+}
