@@ -1,12 +1,22 @@
 //! Progress of long commands on stderr: a bar with an ETA on a terminal, log lines with an ETA
 //! otherwise (indicatif draws nothing when stderr is not a terminal), or nothing.
 
-use crate::runner::Progress;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::IsTerminal;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+/// How progress is shown.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Progress {
+    /// A bar on a terminal, log lines otherwise.
+    Auto,
+    /// Log lines on stderr every `interval`.
+    Log,
+    /// Nothing.
+    Quiet,
+}
 
 /// Progress over a known amount of work, safe to advance from any thread.
 pub struct Meter {

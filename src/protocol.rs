@@ -287,7 +287,7 @@ impl Runner<'_> {
 pub fn scene_force_field(scene: &SceneParams, fp: ForceParams, skin: Real) -> ForceField {
     let mut ff = ForceField::new(fp, skin);
     if scene.friction == crate::params::Friction::Mixed {
-        ff.set_mixed_laws(scene.mixed_laws());
+        ff.set_mixed_laws(crate::forces::MixedLaws::of_scene(scene));
     }
     ff
 }

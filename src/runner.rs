@@ -21,16 +21,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-/// How progress is shown.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Progress {
-    /// A bar on a terminal, log lines otherwise.
-    Auto,
-    /// Log lines on stderr every `interval`.
-    Log,
-    /// Nothing.
-    Quiet,
-}
+pub use crate::progress::Progress;
 
 /// Options of one run.
 #[derive(Clone, Debug)]

@@ -7,7 +7,7 @@
 use crate::common;
 
 use common::*;
-use softgrain::forces::{ForceField, ForceParams, Isa, Kick, inflation_net_force};
+use softgrain::forces::{ForceField, ForceParams, Isa, Kick, MixedLaws, inflation_net_force};
 use softgrain::protocol::{ProtocolParams, run_replica, scene_force_field};
 use softgrain::relax::RelaxParams;
 use softgrain::{Friction, PressureLaw, Real, SceneParams, Vec2};
@@ -299,7 +299,7 @@ fn recorded_laws_follow_the_membranes() {
     assert!(laws[0] > 0 && laws[1] > 0, "both laws must occur: {laws:?}");
     // the scene's force field carries the same flags
     let ff = scene_force_field(&scene, ForceParams::new(&scene, 15.0), 0.1);
-    assert_eq!(ff.mixed_laws(), &scene.mixed_laws());
+    assert_eq!(ff.mixed_laws(), &MixedLaws::of_scene(&scene));
 }
 
 /// Every rule at fractions 0, 0.5 and 1 in a run: each contact's law is the rule's (all `zero`
@@ -314,7 +314,7 @@ fn recorded_laws_follow_each_rule() {
                 mixed_rule: rule,
                 ..mixed_scene(fraction, 4)
             };
-            let laws = scene.mixed_laws();
+            let laws = softgrain::forces::MixedLaws::of_scene(&scene);
             let proto = ProtocolParams {
                 schedule: vec![15.0].into(),
                 ..Default::default()
@@ -355,7 +355,6 @@ fn recorded_laws_follow_each_rule() {
 /// fraction, and close to it over many pairs.
 #[test]
 fn the_rules_decide_as_documented() {
-    use softgrain::forces::MixedLaws;
     use softgrain::forces::laws::pair_uniform;
     let flags = vec![true, false, true, false];
     let both = MixedLaws::Membranes {

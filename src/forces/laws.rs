@@ -18,6 +18,7 @@
 //!   the pair.
 
 use crate::math::Real;
+use crate::params::{MixedRule, SceneParams};
 
 /// The law of every membrane pair under friction `mixed`.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,6 +50,20 @@ impl Default for MixedLaws {
 }
 
 impl MixedLaws {
+    /// The law of every membrane pair of `scene` under friction `mixed` (by its `mixed_rule`).
+    pub fn of_scene(scene: &SceneParams) -> MixedLaws {
+        match scene.mixed_rule {
+            MixedRule::Both | MixedRule::Either => MixedLaws::Membranes {
+                flags: scene.frictional_membranes(),
+                either: scene.mixed_rule == MixedRule::Either,
+            },
+            MixedRule::Pairs => MixedLaws::Pairs {
+                fraction: scene.high_fraction.unwrap_or(0.0),
+                seed: scene.seed ^ 0xF1C7_10A1_0000_0005,
+            },
+        }
+    }
+
     /// True when the contact of membranes `a` and `b` uses law `high`.
     #[inline]
     pub fn high(&self, a: usize, b: usize) -> bool {

@@ -281,21 +281,6 @@ impl SceneParams {
     pub fn kw(&self) -> Real {
         self.wall_stiffness * self.eps()
     }
-    /// The law of every membrane pair under friction `mixed` (by `mixed_rule`).
-    pub fn mixed_laws(&self) -> crate::forces::MixedLaws {
-        use crate::forces::MixedLaws;
-        match self.mixed_rule {
-            MixedRule::Both | MixedRule::Either => MixedLaws::Membranes {
-                flags: self.frictional_membranes(),
-                either: self.mixed_rule == MixedRule::Either,
-            },
-            MixedRule::Pairs => MixedLaws::Pairs {
-                fraction: self.high_fraction.unwrap_or(0.0),
-                seed: self.seed ^ 0xF1C7_10A1_0000_0005,
-            },
-        }
-    }
-
     /// Which membranes are frictional: all for friction `high`, none for `zero`, and for
     /// `mixed` (rules `both` and `either`; none under `pairs`) exactly `round(high_fraction N)` of them, chosen uniformly by the scene's seed
     /// (a stream of its own, so the placement is the same whatever the fraction; a membrane
