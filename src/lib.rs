@@ -6,22 +6,40 @@
 //! doi:10.1103/PhysRevE.73.062301. The model is specified in [`doc::model`] (`src/doc/MODEL.md`)
 //! and the tail-fit method in [`doc::fits`] (`src/doc/FITS.md`), both shipped in the crate.
 //!
-//! ## Module map (physics core first; nothing in it knows about files or the CLI)
+//! ## Module map, by layer
 //!
-//! * [`math`]: `Real`, `Vec2`, polygon helpers; the units convention.
-//! * [`params`]: the validated parameters ([`SceneParams`], [`Scenario`], ...) and the
-//!   [parameter registry](params::registry) that declares every input key once.
-//! * [`model`]: [`Packing`] (SoA state), seeded placement.
-//! * [`forces`]: springs, both pressure laws, contacts of both friction types, walls; the Verlet
-//!   list with a skin built from a cell list.
-//! * [`relax`]: FIRE 2.0 and damped Verlet; [`StopReason`] as data.
-//! * [`topology`]: tangle detection (point inside another membrane, self-crossing).
-//! * [`observables`]: wall forces, areas, porosity, contacts, Z, energies.
-//! * [`protocol`]: inflation (quasi-static or ramped) and compression; [`run_replica`].
-//! * [`theory`]: the free-energy predictions, paper forms and exact discrete forms.
+//! Lowest first. A module uses only modules of the rows above its own (`tests/layers.rs`
+//! checks every `crate::` path of the source against this list), so there are no import
+//! circles and the physics core knows nothing of files, sweeps or the command line.
 //!
-//! Above the core: [`spec`] (TOML input with positions), [`runner`] (a sweep into a dataset),
-//! [`aggregate`], [`plot`], [`report`], [`results`] (all three after a run) and [`cli`].
+//! <!-- layers -->
+//! 1. [`math`]: `Real`, `Vec2`, polygon helpers; the units convention.
+//! 1. [`progress`]: progress bars and log lines on stderr.
+//! 1. [`tails`]: the truncated tail models of a force distribution (pure statistics).
+//! 1. [`params`]: the validated parameters ([`SceneParams`], [`Scenario`], ...), the
+//!    [parameter registry](params::registry) that declares every input key once, and
+//!    [`PHYSICS_VERSION`] (re-exported here).
+//! 1. [`theory`]: the free-energy predictions, paper forms and exact discrete forms.
+//! 1. [`forces`]: springs, both pressure laws, contacts of both friction types and their mixed
+//!    laws, walls; the Verlet list with a skin built from a cell list.
+//! 1. [`model`]: [`Packing`] (SoA state), seeded placement.
+//! 1. [`topology`]: tangle detection (point inside another membrane, self-crossing).
+//! 1. [`channels`]: the open channels of the pore space.
+//! 1. [`relax`]: FIRE 2.0 and damped Verlet; [`StopReason`] as data.
+//! 1. [`observables`]: wall forces, areas, porosity, contacts, Z, energies.
+//! 1. [`protocol`]: inflation (quasi-static, finite or ramped), compression and shear;
+//!    [`run_replica`].
+//! 1. [`spec`]: TOML input with positions.
+//! 1. [`sweep`]: sweep files, the plan of replicas, ids and seeds.
+//! 1. [`io`]: the dataset: tables, schema, the crash-safe store, readers.
+//! 1. [`runner`]: a plan into a dataset, replicas in parallel.
+//! 1. [`aggregate`]: P(f) histograms, tail fits, curves, moduli, areas (`agg/`); `fit`.
+//! 1. [`plot`]: figures and pictures of a dataset.
+//! 1. [`accuracy`]: the relaxers' accuracy against their cost.
+//! 1. [`report`]: `report.html`.
+//! 1. [`results`]: aggregate, plots and report after a run, resumably.
+//! 1. [`cli`]: the command line (`main.rs` only calls it).
+//! <!-- /layers -->
 //!
 //! ## Units
 //! Reduced units: `r0` sets the length unit and the point mass `m` the mass unit; forces are in
@@ -60,6 +78,7 @@ pub mod results;
 pub mod runner;
 pub mod spec;
 pub mod sweep;
+pub mod tails;
 pub mod theory;
 pub mod topology;
 
@@ -73,5 +92,4 @@ pub use protocol::{
 pub use relax::{Method, RelaxParams, StopReason};
 pub use spec::SpecError;
 
-/// Version of the physics: bump by hand whenever results of a replica would change.
-pub const PHYSICS_VERSION: u32 = 9;
+pub use params::PHYSICS_VERSION;

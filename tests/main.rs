@@ -16,6 +16,7 @@ mod fit_query;
 mod fits;
 mod hard_cases;
 mod input_ranges;
+mod layers;
 mod mixed;
 mod neighbors;
 mod physics;

@@ -21,7 +21,7 @@ use crate::io::store::{ReplicaState, Verify};
 use crate::io::tables::encode;
 use crate::io::{DataTable, IoError, StagedDir, write_atomic};
 use crate::progress::Meter;
-use crate::runner::Progress;
+use crate::progress::Progress;
 use crate::sweep::ReplicaJob;
 use crate::sweep::seed::sha256_hex;
 use crate::theory;

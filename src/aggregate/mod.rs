@@ -6,6 +6,7 @@ pub mod columns;
 pub mod dataset;
 pub mod fit;
 pub mod query;
-pub mod special;
+/// The special functions of the tail models (they live with the models in [`crate::tails`]).
+pub use crate::tails::special;
 
 pub use dataset::{AggregateOptions, AggregateReport, aggregate};

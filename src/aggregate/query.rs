@@ -604,7 +604,7 @@ pub fn fit_sources(
     sources: &[Source],
     q: &FitQuery,
     spec: &ValidFitSpec,
-    progress: crate::runner::Progress,
+    progress: crate::progress::Progress,
     interval: std::time::Duration,
 ) -> Result<QueryFit, IoError> {
     let mut c = Collector {

@@ -6,7 +6,7 @@
 //! columns (which pressure or Z bin, which normalisation), followed by their own.
 
 use super::schema::{Cat, Table};
-use crate::aggregate::fit;
+use crate::tails;
 
 /// The aggregate tables.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -229,13 +229,13 @@ crate::table! {
         /// `fixed` or `ks_min` (the quantile cut minimising cexp's KS distance).
         f_min_rule: Cat = "category" in ["fixed", "ks_min"],
         /// `exp`, `halfnorm`, `truncnorm` or `cexp`.
-        model: Cat = "category" in fit::model_names(),
+        model: Cat = "category" in tails::model_names(),
         /// Samples in the tail.
         n_tail: i64 = "count",
         /// Replicas (clusters) in the tail.
         n_replicas: i64 = "count",
         /// Name of the first parameter (lambda, sigma, mu, f0).
-        p1_name: Cat = "category" in fit::param_names(),
+        p1_name: Cat = "category" in tails::param_names(),
         /// First parameter.
         p1: Option<f64> = "1",
         /// Its standard error from the observed Fisher information.
@@ -245,7 +245,7 @@ crate::table! {
         /// Upper end of that interval.
         p1_hi: Option<f64> = "1",
         /// Name of the second parameter (sigma, beta; null for one-parameter models).
-        p2_name: Option<Cat> = "category" in fit::param_names(),
+        p2_name: Option<Cat> = "category" in tails::param_names(),
         /// Second parameter.
         p2: Option<f64> = "1",
         /// Its standard error.
@@ -271,7 +271,7 @@ crate::table! {
         /// Parametric-bootstrap draws the p-value used.
         n_boot: i64 = "count",
         /// The model this row is compared with.
-        vs_model: Cat = "category" in fit::model_names(),
+        vs_model: Cat = "category" in tails::model_names(),
         /// Vuong's log-likelihood ratio R against vs_model.
         vuong_r: Option<f64> = "1",
         /// Normalised Vuong statistic R / (sigma sqrt n).
@@ -285,9 +285,9 @@ crate::table! {
         /// Nested likelihood-ratio p-value (cexp against exp).
         nested_lr_p: Option<f64> = "1",
         /// The better model by the pooled Vuong test (contacts taken as independent), or `inconclusive` when p >= 0.05 (null: no comparison was possible).
-        verdict: Option<Cat> = "category" in fit::verdict_names(),
+        verdict: Option<Cat> = "category" in tails::verdict_names(),
         /// The better model by replica clusters: this row's model when the 95% cluster-bootstrap interval of vuong_r_norm lies above 0, vs_model when below, `inconclusive` when it holds 0 (null without an interval). The verdict to quote: replicas, not contacts, are independent.
-        cluster_verdict: Option<Cat> = "category" in fit::verdict_names(),
+        cluster_verdict: Option<Cat> = "category" in tails::verdict_names(),
         /// Replicas (at least 10 tail samples each) whose own log-likelihood ratio, summed over their tail samples under the pooled fits, favours this row's model over vs_model (Vuong rows only).
         rep_llr_favour: Option<i64> = "count",
         /// Replicas that entered rep_llr_favour.
@@ -299,7 +299,7 @@ crate::table! {
         /// Replicas fitted (at least 10 tail samples each).
         rep_n: i64 = "count",
         /// `ok`, `too_few`, `bound_hit` or `no_converge`.
-        status: Cat = "category" in fit::FitStatus::NAMES,
+        status: Cat = "category" in tails::FitStatus::NAMES,
     }
 }
 

@@ -23,6 +23,10 @@ use std::f64::consts::PI;
 use std::fmt;
 use std::sync::Arc;
 
+/// Version of the physics: bump by hand whenever results of a replica would change (the
+/// parameters' canonical form and every replica id include it; CHANGELOG.md lists the versions).
+pub const PHYSICS_VERSION: u32 = 9;
+
 /// Declares a choice parameter: an enum whose variants have fixed lowercase names, used in input
 /// files, in replica ids (serde) and as column values.
 macro_rules! choice {
