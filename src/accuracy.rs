@@ -32,7 +32,7 @@ crate::table! {
     pub struct Accuracy / AccuracyRow ("accuracy", "one row per knob value and seed") {
         /// The numerical knob varied (`numerics` for the shared reference).
         knob: Cat = "category" in KNOBS,
-        /// Its value (0 and 1 for the two methods).
+        /// Its value (for `method`: the relaxer's place in the list of methods, 0 fire, 1 damped).
         value: f64 = "1",
         /// The variant as text.
         label: String = "text",
@@ -313,10 +313,11 @@ pub fn accuracy(
         scene.clone(),
         tight.clone(),
     );
-    for m in [Method::Fire, Method::Damped] {
+    // every relaxer, by construction
+    for (i, &m) in Method::ALL.iter().enumerate() {
         push(
             "method",
-            if m == Method::Fire { 0.0 } else { 1.0 },
+            i as f64,
             m.to_string(),
             false,
             scene.clone(),

@@ -1,11 +1,12 @@
 //! The sweep runner: rayon across replicas, each replica single-threaded and deterministic.
 //!
 //! For each selected replica (its shard, not yet done unless `force`): simulate, build its tables,
-//! write them atomically (`replicas` last: its file marks the replica as done), and report
-//! progress. A replica that bursts, tangles, diverges or cannot be placed is written with
-//! `status = failed` and its stop reason, and the sweep goes on. A write error (full disk,
-//! permissions) stops the run at once with the path and cause; everything written before it
-//! stays. An interrupted run loses only the replicas in flight: rerunning skips what is done.
+//! hand them to the store ([`crate::io::store`]: staged, then committed in batches, so that a
+//! replica reported done survives any kill), and report progress. A replica that bursts,
+//! tangles, diverges or cannot be placed is written with `status = failed` and its stop reason,
+//! and the sweep goes on. A write error (full disk, permissions) stops the run at once with the
+//! path and cause; everything committed before it stays. An interrupted run loses only the
+//! replicas in flight: rerunning skips what is done.
 
 use crate::io::dataset::{check_owner, tables_for, write_manifest, write_plan};
 use crate::io::store::{self, Lock, LockError, ReplicaState, StoreState, Verify};

@@ -10,7 +10,7 @@ use softgrain::aggregate::{AggregateOptions, aggregate};
 use softgrain::io::read::read_table;
 use softgrain::runner::{Progress, RunOptions, run_plan};
 use softgrain::sweep::Plan;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const SWEEP: &str = r#"
 name = "agg"
@@ -27,12 +27,6 @@ compress = 0.02
 [axes]
 friction = ["high", "zero"]
 "#;
-
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-agg-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
 
 fn opts() -> AggregateOptions {
     AggregateOptions {
@@ -72,7 +66,10 @@ fn agg_bytes(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn aggregation_is_reproducible_and_shard_independent() {
-    let (a, b) = (tmp("full"), tmp("sharded"));
+    let (a, b) = (
+        common::tmp_dir("agg", "full"),
+        common::tmp_dir("agg", "sharded"),
+    );
     run(&a, None);
     run(&b, Some((0, 2)));
     run(&b, Some((1, 2)));
@@ -269,7 +266,7 @@ fn check_tables(dir: &Path) {
 /// dataset damaged under a finished agg/ fails without touching it.
 #[test]
 fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
-    let d = tmp("empty");
+    let d = common::tmp_dir("agg", "empty");
     let plan = Plan::from_str(SWEEP, Path::new("agg.toml")).unwrap();
     std::fs::create_dir_all(&d).unwrap();
     softgrain::io::dataset::write_plan(&d, &plan, "test").unwrap();

@@ -15,7 +15,7 @@ use softgrain::io::schema::texts;
 use softgrain::io::store::{ReplicaState, Verify, read_replica_batch};
 use softgrain::io::{DataTable, read};
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use crate::common;
@@ -24,13 +24,6 @@ use common::{TINY_SWEEP as SWEEP, copy_dir, replica_rows as contents};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_softgrain")
-}
-
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-crash-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 /// Runs the binary; `crash_at`: abort at that crash point. Returns (exit code, stderr).
@@ -152,7 +145,7 @@ fn status_code(out: &str) -> Option<i32> {
 
 #[test]
 fn every_crash_point_of_a_run_loses_no_finished_replica() {
-    let dir = tmp("run");
+    let dir = common::new_dir("crash", "run");
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
     let s = sweep.to_str().unwrap();
@@ -204,7 +197,7 @@ fn every_crash_point_of_a_run_loses_no_finished_replica() {
 
 #[test]
 fn every_crash_point_of_a_merge_keeps_every_replica_visible_once() {
-    let dir = tmp("merge");
+    let dir = common::new_dir("crash", "merge");
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
     let s = sweep.to_str().unwrap();
@@ -266,7 +259,7 @@ fn every_crash_point_of_a_merge_keeps_every_replica_visible_once() {
 fn every_crash_point_of_a_repair_keeps_the_intact_replicas() {
     // one replica's rows damaged in a compacted file: `run` re-stages the others, removes the
     // commit and runs the damaged one again; a crash anywhere in that loses no intact replica
-    let dir = tmp("salvage");
+    let dir = common::new_dir("crash", "salvage");
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
     let s = sweep.to_str().unwrap();

@@ -3,6 +3,8 @@
 //! skip shards refused), errors printed once with control characters escaped, `run` naming the
 //! next commands, completions and the version.
 
+use crate::common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -38,13 +40,6 @@ fn bin() -> Command {
     c
 }
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-codes-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn sweep(dir: &Path, text: &str) -> PathBuf {
     let p = dir.join("sweep.toml");
     std::fs::write(&p, text).unwrap();
@@ -67,7 +62,7 @@ fn status_json(out: &Path) -> (i32, serde_json::Value) {
 
 #[test]
 fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
-    let d = tmp("status");
+    let d = common::new_dir("codes", "status");
     // the area-law replicas burst at P*l0 = 40 (E = 60, n = 12): 2 done, 2 failed
     let s = sweep(&d, SWEEP);
     let out = d.join("burst");
@@ -150,7 +145,7 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
         "pressure_law = [\"l0\", \"area\"]",
         "pressure_law = [\"l0\"]",
     );
-    let s2 = sweep(&tmp("good"), &good);
+    let s2 = sweep(&common::new_dir("codes", "good"), &good);
     let out2 = d.join("good");
     let o = bin()
         .arg("run")
@@ -204,7 +199,7 @@ fn run_and_status_exit_codes_say_complete_pending_failed_and_damaged() {
 
 #[test]
 fn shards_come_from_the_array_and_gapped_arrays_are_refused() {
-    let d = tmp("array");
+    let d = common::new_dir("codes", "array");
     let good = SWEEP.replace(
         "pressure_law = [\"l0\", \"area\"]",
         "pressure_law = [\"l0\"]",
@@ -273,7 +268,7 @@ fn shards_come_from_the_array_and_gapped_arrays_are_refused() {
 
 #[test]
 fn errors_once_controls_escaped_completions_and_version() {
-    let d = tmp("cli");
+    let d = common::new_dir("codes", "cli");
     // an OS error is said once
     let o = bin()
         .args(["status"])

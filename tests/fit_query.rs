@@ -2,6 +2,8 @@
 //! `--where` conditions and `--by` groups. A group's fits depend only on its own rows (not on the
 //! file layout, other groups or the thread count), and bad queries are refused by name.
 
+use crate::common;
+
 use arrow_array::Array;
 use softgrain::aggregate::columns::{f64s, strings};
 use softgrain::aggregate::fit::{FitSpec, ValidFitSpec};
@@ -28,12 +30,6 @@ p_l0 = [0.0, 10.0, 20.0, 30.0]
 [axes]
 friction = ["high", "zero"]
 "#;
-
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-fitq-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
 
 fn run(out: &Path, shard: Option<(usize, usize)>) {
     let plan = Plan::from_str(SWEEP, Path::new("fitq.toml")).unwrap();
@@ -87,7 +83,10 @@ fn group<'a>(f: &'a QueryFit, key: &str) -> &'a softgrain::aggregate::query::Gro
 
 #[test]
 fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() {
-    let (a, b) = (tmp("one"), tmp("sharded"));
+    let (a, b) = (
+        common::tmp_dir("fitq", "one"),
+        common::tmp_dir("fitq", "sharded"),
+    );
     run(&a, None);
     run(&b, Some((0, 2)));
     run(&b, Some((1, 2)));
@@ -175,7 +174,7 @@ fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() 
 
     // Parquet files written elsewhere: one file per friction in a directory, read by directory
     // and by pattern, give the dataset's fits
-    let export = tmp("export");
+    let export = common::tmp_dir("fitq", "export");
     std::fs::create_dir_all(export.join("nested")).unwrap();
     for (g, name) in [("high", "high.parquet"), ("zero", "nested/zero.parquet")] {
         let mut rows = Vec::new();
@@ -296,7 +295,7 @@ fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() 
 
 #[test]
 fn bad_queries_are_refused_by_name() {
-    let a = tmp("bad");
+    let a = common::tmp_dir("fitq", "bad");
     run(&a, None);
     let table = a.join("data").join("contacts");
     let err = |q: FitQuery| {

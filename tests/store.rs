@@ -33,12 +33,6 @@ p_l0 = [0.0, 30.0, 60.0]
 friction = ["high", "zero"]
 "#;
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-store-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
 fn plan() -> Plan {
     Plan::from_str(SWEEP, Path::new("tiny.toml")).unwrap()
 }
@@ -125,7 +119,10 @@ enum Hit {
 }
 
 fn damage_is_found_and_redone(tag: &str, damage: impl Fn(&Path), hit: Hit) {
-    let (out, fresh) = (tmp(&format!("{tag}-d")), tmp(&format!("{tag}-f")));
+    let (out, fresh) = (
+        common::tmp_dir("store", &format!("{tag}-d")),
+        common::tmp_dir("store", &format!("{tag}-f")),
+    );
     run(&out);
     run(&fresh);
     let want = contents(&fresh);
@@ -240,7 +237,7 @@ fn flipped_bytes_anywhere_in_the_file() {
 
 #[test]
 fn a_file_rewritten_with_the_same_values_is_intact() {
-    let out = tmp("same-values");
+    let out = common::tmp_dir("store", "same-values");
     run(&out);
     let p = &files(&out, DataTable::Contacts)[0];
     let before = std::fs::metadata(p).unwrap().len();
@@ -292,7 +289,10 @@ fn one_edited_value_damages_exactly_its_replica() {
 fn missing_file_and_swapped_files() {
     damage_is_found_and_redone("missing", |p| std::fs::remove_file(p).unwrap(), Hit::All);
     // shards write separate commits: a file of one shard copied over another's
-    let (out, fresh) = (tmp("swap-d"), tmp("swap-f"));
+    let (out, fresh) = (
+        common::tmp_dir("store", "swap-d"),
+        common::tmp_dir("store", "swap-f"),
+    );
     run_into(&out, Some((0, 2))).unwrap();
     run_into(&out, Some((1, 2))).unwrap();
     run(&fresh);
@@ -315,7 +315,7 @@ fn missing_file_and_swapped_files() {
 
 #[test]
 fn damaged_staged_replicas_are_found_and_redone() {
-    let dir = tmp("staged");
+    let dir = common::tmp_dir("store", "staged");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
@@ -393,7 +393,7 @@ fn damaged_staged_replicas_are_found_and_redone() {
 
 #[test]
 fn leftovers_of_killed_writes_are_removed_and_never_read() {
-    let out = tmp("leftovers");
+    let out = common::tmp_dir("store", "leftovers");
     run(&out);
     // temporary files a killed writer of this host left (pid 4194303 does not run)
     let dead = |p: PathBuf| {
@@ -442,7 +442,7 @@ fn leftovers_of_killed_writes_are_removed_and_never_read() {
 
 #[test]
 fn writers_lock_their_selection_and_stale_locks_are_taken_over() {
-    let out = tmp("locks");
+    let out = common::tmp_dir("store", "locks");
     std::fs::create_dir_all(&out).unwrap();
     let p = plan();
     {
@@ -483,7 +483,7 @@ fn writers_lock_their_selection_and_stale_locks_are_taken_over() {
 
 #[test]
 fn a_directory_belongs_to_one_sweep() {
-    let out = tmp("owner");
+    let out = common::tmp_dir("store", "owner");
     run(&out);
     let other = Plan::from_str(
         &SWEEP.replace("name = \"tiny\"", "name = \"other\""),
@@ -501,7 +501,7 @@ fn a_directory_belongs_to_one_sweep() {
 fn kill_9_mid_run_loses_only_replicas_in_flight() {
     // a real SIGKILL at an arbitrary moment of a run: nothing visible is partial, nothing
     // damaged, and the resumed dataset equals one run without interruption
-    let dir = tmp("kill9");
+    let dir = common::tmp_dir("store", "kill9");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP.replace("seeds = 3", "seeds = 24")).unwrap();
@@ -629,7 +629,7 @@ fn a_full_disk_during_compaction_loses_nothing() {
 fn no_single_byte_flip_is_read_back_as_other_numbers() {
     // every 61st byte of a compacted file flipped in turn: each flip is either found (the replica
     // is damaged) or changes no value that a reader gets back
-    let out = tmp("flips");
+    let out = common::tmp_dir("store", "flips");
     run(&out);
     let f = files(&out, DataTable::Replicas)[0].clone();
     let original = std::fs::read(&f).unwrap();

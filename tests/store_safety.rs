@@ -19,12 +19,6 @@ use crate::common;
 
 use common::{TINY_SWEEP as SWEEP, copy_dir};
 
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-safety-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
 fn plan() -> Plan {
     Plan::from_str(SWEEP, Path::new("tiny.toml")).unwrap()
 }
@@ -120,7 +114,7 @@ fn every_flip_is_named_and_repaired(base: &Path, rel: &str, spread: usize, tail:
 
 #[test]
 fn every_bit_flip_of_a_commit_record_is_named_and_repaired() {
-    let base = tmp("flip-commit");
+    let base = common::tmp_dir("safety", "flip-commit");
     run(&base);
     let rec = std::fs::read_dir(base.join("_commits"))
         .unwrap()
@@ -129,7 +123,7 @@ fn every_bit_flip_of_a_commit_record_is_named_and_repaired() {
         .unwrap();
     every_flip_is_named_and_repaired(&base, &format!("_commits/{rec}"), 200, 100);
     // a missing record is rebuilt from the files' own metadata
-    let work = tmp("missing-commit");
+    let work = common::tmp_dir("safety", "missing-commit");
     copy_dir(&base, &work);
     let want = contents(&base);
     std::fs::remove_file(work.join("_commits").join(&rec)).unwrap();
@@ -149,7 +143,7 @@ fn every_bit_flip_of_a_commit_record_is_named_and_repaired() {
 
 #[test]
 fn every_bit_flip_of_the_plan_and_derived_files_is_named_and_repaired() {
-    let base = tmp("flip-plan");
+    let base = common::tmp_dir("safety", "flip-plan");
     run(&base);
     for rel in [
         "_plan.json",
@@ -160,7 +154,7 @@ fn every_bit_flip_of_the_plan_and_derived_files_is_named_and_repaired() {
         every_flip_is_named_and_repaired(&base, rel, 25, 90);
     }
     // `{}` as the plan is damage, not another physics version
-    let work = tmp("empty-plan");
+    let work = common::tmp_dir("safety", "empty-plan");
     copy_dir(&base, &work);
     std::fs::write(work.join("_plan.json"), b"{}").unwrap();
     let s = status(&work, Verify::Full).unwrap();
@@ -178,7 +172,7 @@ fn every_bit_flip_of_the_plan_and_derived_files_is_named_and_repaired() {
 
 #[test]
 fn every_bit_flip_of_a_staged_record_is_named_and_repaired() {
-    let dir = tmp("flip-staged");
+    let dir = common::tmp_dir("safety", "flip-staged");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
@@ -232,7 +226,7 @@ fn edited_fields_of_a_resealed_record_are_caught_by_the_data_files() {
     // a record edited and sealed again (not a random flip): done -> failed, or a replica id
     // that walks out of the dataset. The names are validated; the status is checked against the
     // copy of the record in the data files.
-    let out = tmp("traversal");
+    let out = common::tmp_dir("safety", "traversal");
     run(&out);
     let outside = out.with_extension("outside");
     std::fs::create_dir_all(&outside).unwrap();
@@ -263,10 +257,10 @@ fn edited_fields_of_a_resealed_record_are_caught_by_the_data_files() {
 
 #[test]
 fn links_inside_a_dataset_are_refused_and_nothing_outside_is_touched() {
-    let base = tmp("links");
+    let base = common::tmp_dir("safety", "links");
     run(&base);
     for sub in ["data", "data/steps", "_staging", "_commits", "_locks"] {
-        let out = tmp(&format!("link-{}", sub.replace('/', "-")));
+        let out = common::tmp_dir("safety", &format!("link-{}", sub.replace('/', "-")));
         copy_dir(&base, &out);
         let target = out.with_extension("target");
         let _ = std::fs::remove_dir_all(&target);
@@ -320,7 +314,7 @@ fn walk(d: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 
 #[test]
 fn outputs_replace_links_and_refuse_special_files() {
-    let out = tmp("outputs");
+    let out = common::tmp_dir("safety", "outputs");
     run(&out);
     let o = agg_opts();
     aggregate(&out, &o).unwrap();
@@ -430,7 +424,7 @@ impl FifoLike for std::fs::FileType {
 
 #[test]
 fn locks_go_with_their_process_and_garbage_is_no_lock() {
-    let out = tmp("locks");
+    let out = common::tmp_dir("safety", "locks");
     std::fs::create_dir_all(out.join("_locks")).unwrap();
     // an empty or garbage lock file that nobody holds locks nothing
     for junk in [&b""[..], b"{not json", b"\0\0\0"] {
@@ -439,7 +433,7 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
         let _l = Lock::acquire(&out, &plan(), (0, 1)).unwrap();
     }
     // a held lock refuses an overlapping writer, and a killed holder's lock is free at once
-    let dir = tmp("locks-kill");
+    let dir = common::tmp_dir("safety", "locks-kill");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP.replace("seeds = 2", "seeds = 40")).unwrap();
@@ -476,7 +470,7 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
 
 #[test]
 fn damaged_aggregates_and_foreign_files_are_named() {
-    let out = tmp("agg");
+    let out = common::tmp_dir("safety", "agg");
     run(&out);
     let o = agg_opts();
     aggregate(&out, &o).unwrap();
@@ -552,7 +546,7 @@ fn damaged_aggregates_and_foreign_files_are_named() {
 
 #[test]
 fn aggregate_refuses_while_a_writer_runs() {
-    let out = tmp("writer");
+    let out = common::tmp_dir("safety", "writer");
     run(&out);
     let _held = Lock::acquire(&out, &plan(), (1, 2)).unwrap();
     let mut o = agg_opts();

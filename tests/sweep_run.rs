@@ -3,6 +3,8 @@
 //! metadata read back with the parquet crate, and an unusable output directory rejected before
 //! any work.
 
+use crate::common;
+
 use arrow_array::Array;
 use arrow_schema::DataType;
 use softgrain::io::dataset::{Dataset, status};
@@ -31,12 +33,6 @@ pressure_law = ["l0", "area"]
 [record]
 snapshots_every = 2
 "#;
-
-fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("softgrain-run-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
 
 fn plan() -> Plan {
     Plan::from_str(SWEEP, Path::new("tiny.toml")).unwrap()
@@ -113,7 +109,11 @@ fn files(out: &Path, t: DataTable) -> Vec<PathBuf> {
 
 #[test]
 fn threads_and_shards_give_bitwise_identical_data() {
-    let (a, b, c) = (tmp("t1"), tmp("t2"), tmp("sh"));
+    let (a, b, c) = (
+        common::tmp_dir("run", "t1"),
+        common::tmp_dir("run", "t2"),
+        common::tmp_dir("run", "sh"),
+    );
     let r1 = run(&a, 1, None);
     assert_eq!(
         (r1.done, r1.failed),
@@ -146,7 +146,7 @@ fn threads_and_shards_give_bitwise_identical_data() {
 
 #[test]
 fn an_interrupted_run_resumes_to_the_same_dataset() {
-    let dir = tmp("resume");
+    let dir = common::tmp_dir("run", "resume");
     std::fs::create_dir_all(&dir).unwrap();
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP).unwrap();
@@ -209,7 +209,7 @@ fn an_interrupted_run_resumes_to_the_same_dataset() {
 
 #[test]
 fn files_read_back_with_schema_units_and_provenance() {
-    let out = tmp("schema");
+    let out = common::tmp_dir("run", "schema");
     let rep = run(&out, 2, None);
     let p = plan();
     let steps = files(&out, DataTable::Steps);
@@ -324,7 +324,7 @@ fn failed_replicas_are_recorded_and_the_sweep_goes_on() {
         "{:?}",
         p.warnings
     );
-    let out = tmp("burst");
+    let out = common::tmp_dir("run", "burst");
     let mut o = RunOptions::new(&out);
     o.progress = Progress::Quiet;
     let r = run_plan(&p, &o).unwrap();
@@ -362,7 +362,7 @@ fn failed_replicas_are_recorded_and_the_sweep_goes_on() {
 
 #[test]
 fn unusable_output_directory_is_an_error_before_any_work() {
-    let base = tmp("unwritable");
+    let base = common::tmp_dir("run", "unwritable");
     std::fs::create_dir_all(&base).unwrap();
     let file = base.join("a-file");
     std::fs::write(&file, b"x").unwrap();
@@ -381,7 +381,7 @@ fn unusable_output_directory_is_an_error_before_any_work() {
 /// `status` and `aggregate` of it refuse, naming the version, and leave it as it was.
 #[test]
 fn a_dataset_of_another_physics_version_is_refused() {
-    let out = tmp("oldversion");
+    let out = common::tmp_dir("run", "oldversion");
     run(&out, 1, None);
     // a plan as version 5 wrote it: no physics_version field
     let p = out.join("_plan.json");

@@ -100,13 +100,19 @@ pub fn plan(a: PlanArgs) -> Result<()> {
         crate::sweep::plan::STEPS_PER_RELAXATION
     );
     let r = &plan.record;
-    let mut records = vec!["steps", "replicas"];
-    if r.membranes {
-        records.push("membranes");
-    }
-    if r.contacts {
-        records.push("contacts");
-    }
+    // the tables some replica writes, from the list the store writes by (snapshots below)
+    use crate::io::schema::DataTable;
+    let records: Vec<&str> = DataTable::ALL
+        .into_iter()
+        .rev()
+        .filter(|&t| t != DataTable::Snapshots)
+        .filter(|t| {
+            plan.replicas
+                .iter()
+                .any(|j| crate::io::dataset::tables_for(j, r).contains(t))
+        })
+        .map(DataTable::name)
+        .collect();
     let snaps = if r.snapshots_every > 0 {
         format!(
             ", snapshots every {} records for {} replicas",

@@ -1,13 +1,12 @@
-//! Data on disk: the dataset schema ([`schema`]), writing a replica's tables ([`tables`]),
-//! reading them back ([`read`]), the dataset directory with its plan and manifest
-//! ([`dataset`]), atomic writes and provenance.
+//! Data on disk: the schema of the data tables ([`schema`]) and of the aggregate tables
+//! ([`agg_schema`]), a replica's tables built from its records ([`tables`]), reading Parquet
+//! back ([`read`]), the dataset directory with its plan, manifest and data dictionary
+//! ([`dataset`]), and the crash-safe store that stages, commits and compacts replicas
+//! ([`store`]; its protocol is `docs/store.md`, the directory layout `docs/layout.md`).
 //!
-//! Layout: `<out>/data/<table>/part-<replica_id>.parquet` for the tables `replicas`, `steps`,
-//! `membranes`, `contacts`, `snapshots`; `<out>/_plan.json` (the expanded plan) and
-//! `<out>/_manifest.json` (plan hash and the status of every replica). Every file is written to a
-//! dot-prefixed temporary name in the same directory, synced, renamed, and the directory synced:
-//! a crash leaves either the old state or the complete new file, never a partial one. Readers
-//! (pandas, Polars, DuckDB, and [`read`]) ignore dot- and underscore-prefixed names.
+//! Readers (pandas, Polars, DuckDB, and [`read`]) ignore dot- and underscore-prefixed names, so
+//! the store's metadata and temporaries never show up as data. This layer knows the physics'
+//! records and the plan, never the runner, the aggregation or the command line.
 
 pub mod agg_schema;
 pub mod dataset;

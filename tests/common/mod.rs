@@ -162,3 +162,10 @@ pub fn quick_aggregate(p_bins: usize) -> softgrain::aggregate::AggregateOptions 
         ..Default::default()
     }
 }
+
+/// [`tmp_dir`], created empty.
+pub fn new_dir(file: &str, tag: &str) -> std::path::PathBuf {
+    let d = tmp_dir(file, tag);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
