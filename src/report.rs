@@ -431,7 +431,10 @@ fn packings(h: &mut String, dir: &Path, plan: &crate::sweep::Plan) -> Result<(),
 /// The headline rows of `tail_fits`: P*l0 bins, forces over the packing's mean, the fixed cut
 /// f/<f> >= 1 (the cut the verdict table and the summary report).
 fn headline(kind: &str, norm: &str, rule: &str, f_min: f64) -> bool {
-    kind == "p_l0" && norm == "mean" && rule == "fixed" && (f_min - 1.0).abs() < 1e-12
+    kind == "p_l0"
+        && norm == "mean"
+        && rule == "fixed"
+        && (f_min - crate::aggregate::HEADLINE_F_MIN).abs() < 1e-12
 }
 
 /// The first screen: what ran, what failed, and per friction and pressure bin which tail the

@@ -255,22 +255,37 @@ pub fn write_parquet(path: &Path, batch: &RecordBatch, provenance: &str) -> Resu
     super::write_atomic(path, &bytes)
 }
 
+/// The writer properties of every Parquet file softgrain writes: zstd at `level`, the key-value
+/// metadata `meta` (the provenance first), `created_by` naming this build, and row groups of at
+/// most `max_group_rows` rows where given (else the writer's default).
+pub fn parquet_props(
+    level: i32,
+    meta: Vec<(&str, &str)>,
+    max_group_rows: Option<usize>,
+) -> WriterProperties {
+    let mut b = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(
+            ZstdLevel::try_new(level).expect("valid level"),
+        ))
+        .set_key_value_metadata(Some(
+            meta.into_iter()
+                .map(|(k, v)| KeyValue::new(k.to_string(), v.to_string()))
+                .collect(),
+        ))
+        .set_created_by(format!("softgrain {}", env!("CARGO_PKG_VERSION")));
+    if let Some(n) = max_group_rows {
+        b = b.set_max_row_group_row_count(Some(n));
+    }
+    b.build()
+}
+
 /// Encodes a batch as a zstd-compressed Parquet file with the provenance in its metadata.
 pub fn encode(
     batch: &RecordBatch,
     provenance: &str,
     path_for_errors: &Path,
 ) -> Result<Vec<u8>, IoError> {
-    let props = WriterProperties::builder()
-        .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(3).expect("valid level"),
-        ))
-        .set_key_value_metadata(Some(vec![KeyValue::new(
-            "softgrain.provenance".to_string(),
-            provenance.to_string(),
-        )]))
-        .set_created_by(format!("softgrain {}", env!("CARGO_PKG_VERSION")))
-        .build();
+    let props = parquet_props(3, vec![("softgrain.provenance", provenance)], None);
     let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
         path: path_for_errors.to_path_buf(),
         message: e.to_string(),

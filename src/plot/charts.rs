@@ -637,7 +637,7 @@ fn force_plots(
                 && tbin[i] as u32 == b
                 && tmodel[i] == m
                 && trule[i] == "fixed"
-                && (tfmin[i] - 1.0).abs() < 1e-12
+                && (tfmin[i] - crate::aggregate::HEADLINE_F_MIN).abs() < 1e-12
         })
     };
     let num = |v: f64| {

@@ -15,8 +15,6 @@ use crate::io::{IoError, read};
 use crate::sweep::{Plan, ReplicaJob};
 use arrow_array::RecordBatch;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
-use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -181,17 +179,11 @@ pub fn locate(out: &Path, c: &Commit, table: &str) -> PathBuf {
 }
 
 pub(super) fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterProperties {
-    WriterProperties::builder()
-        .set_compression(Compression::ZSTD(
-            ZstdLevel::try_new(1).expect("valid level"),
-        ))
-        .set_max_row_group_row_count(Some(sorted_rows.clamp(1, ROW_GROUP_ROWS)))
-        .set_key_value_metadata(Some(vec![
-            KeyValue::new("softgrain.provenance".to_string(), provenance.to_string()),
-            KeyValue::new(COMMIT_KEY.to_string(), core.to_string()),
-        ]))
-        .set_created_by(format!("softgrain {}", env!("CARGO_PKG_VERSION")))
-        .build()
+    crate::io::tables::parquet_props(
+        1,
+        vec![("softgrain.provenance", provenance), (COMMIT_KEY, core)],
+        Some(sorted_rows.clamp(1, ROW_GROUP_ROWS)),
+    )
 }
 
 /// The rows of replica `k` of a commit being written, in `table` (`None`: it has none there).
