@@ -36,7 +36,7 @@
 //! 1. [`aggregate`]: P(f) histograms, tail fits, curves, moduli, areas (`agg/`); `fit`.
 //! 1. [`plot`]: figures and pictures of a dataset.
 //! 1. [`accuracy`]: the relaxers' accuracy against their cost.
-//! 1. [`report`]: `report.html`.
+//! 1. [`report`]: the morning report, `report.html`.
 //! 1. [`results`]: aggregate, plots and report after a run, resumably.
 //! 1. [`cli`]: the command line (`main.rs` only calls it).
 //! <!-- /layers -->

@@ -718,14 +718,12 @@ fn compact_selection(
 
 /// What every compacted file says of where it comes from.
 fn provenance(plan: &Plan, git: &str) -> serde_json::Value {
-    serde_json::json!({
-        "engine": "softgrain",
-        "engine_version": env!("CARGO_PKG_VERSION"),
+    crate::io::provenance(serde_json::json!({
         "physics_version": crate::PHYSICS_VERSION,
         "git_commit": git,
         "sweep": plan.name,
         "plan_hash": plan.hash,
-    })
+    }))
 }
 
 /// What `softgrain compact` did.

@@ -576,16 +576,14 @@ pub fn aggregate(dir: &Path, opts: &AggregateOptions) -> Result<AggregateReport,
             &meter,
         )
     };
-    let prov = serde_json::json!({
-        "engine": "softgrain",
-        "engine_version": env!("CARGO_PKG_VERSION"),
+    let prov = crate::io::provenance(serde_json::json!({
         "aggregate_of": plan.name,
         "plan_hash": plan.hash,
-        "fit": { "cuts": opts.fit.cuts, "ks_min_cut": opts.fit.ks_min_cut, "min_tail": opts.fit.min_tail, "n_boot": opts.fit.n_boot, "boot_exceed": opts.fit.boot_exceed, "n_cluster_boot": opts.fit.n_cluster_boot, "seed": opts.fit.seed },
+        "fit": opts.fit.provenance(),
         "p_bins": opts.p_bins, "z_bin_width": opts.z_bin_width,
         "include_unconverged": opts.include_unconverged, "onset": onset, "unconverged_records": report.unconverged_records,
         "replicas_used": report.replicas, "contacts": report.contacts, "zero_contacts_dropped": report.zero_contacts,
-    })
+    }))
     .to_string();
     let agg = opts.out.clone().unwrap_or_else(|| dir.join("agg"));
     let staged = StagedDir::new(&agg)?;

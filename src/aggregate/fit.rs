@@ -162,6 +162,21 @@ impl FitSpec {
     }
 }
 
+impl FitSpec {
+    /// The settings as they are recorded in the provenance of every file fitted with them.
+    pub fn provenance(&self) -> serde_json::Value {
+        serde_json::json!({
+            "cuts": self.cuts,
+            "ks_min_cut": self.ks_min_cut,
+            "min_tail": self.min_tail,
+            "n_boot": self.n_boot,
+            "boot_exceed": self.boot_exceed,
+            "n_cluster_boot": self.n_cluster_boot,
+            "seed": self.seed,
+        })
+    }
+}
+
 /// A checked [`FitSpec`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct ValidFitSpec(FitSpec);

@@ -763,7 +763,7 @@ pub fn fit(a: FitFileArgs) -> Result<()> {
     }
     if let Some(out) = &a.out {
         let filters: Vec<String> = a.filters.iter().map(|f| f.to_string()).collect();
-        let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "fit_of": names, "column": a.column, "where": filters, "by": a.by, "cluster": r.cluster_column, "normalize": a.normalize, "fit": { "cuts": spec.spec().cuts, "ks_min_cut": spec.spec().ks_min_cut, "min_tail": spec.spec().min_tail, "n_boot": spec.spec().n_boot, "boot_exceed": spec.spec().boot_exceed, "n_cluster_boot": spec.spec().n_cluster_boot, "seed": spec.spec().seed } }).to_string();
+        let prov = crate::io::provenance(serde_json::json!({ "fit_of": names, "column": a.column, "where": filters, "by": a.by, "cluster": r.cluster_column, "normalize": a.normalize, "fit": spec.spec().provenance() })).to_string();
         crate::io::tables::write_parquet(out, &crate::aggregate::query::batch(&r), &prov)?;
         crate::logln!("wrote {}", out.display());
     }
@@ -952,7 +952,9 @@ pub fn accuracy(a: AccuracyArgs) -> Result<()> {
         t.elapsed().as_secs_f64()
     );
     crate::out!("{}", markdown(&summarise(&rows)));
-    let prov = serde_json::json!({ "engine": "softgrain", "engine_version": env!("CARGO_PKG_VERSION"), "scene": sc.scene, "protocol": sc.protocol, "relax": sc.relax, "seeds": seeds });
+    let prov = crate::io::provenance(
+        serde_json::json!({ "scene": sc.scene, "protocol": sc.protocol, "relax": sc.relax, "seeds": seeds }),
+    );
     for p in save(&a.out, &rows, &prov)? {
         crate::logln!("wrote {}", p.display());
     }

@@ -18,6 +18,20 @@ pub mod tables;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+/// The provenance of a file softgrain writes: `engine` and `engine_version` with the fields of
+/// `what` (an object: what the file is of and how it was made). Every Parquet file carries one
+/// under the key `softgrain.provenance`.
+pub fn provenance(what: serde_json::Value) -> serde_json::Value {
+    let mut v = serde_json::json!({
+        "engine": "softgrain",
+        "engine_version": env!("CARGO_PKG_VERSION"),
+    });
+    if let (Some(map), serde_json::Value::Object(extra)) = (v.as_object_mut(), what) {
+        map.extend(extra);
+    }
+    v
+}
+
 /// A data-layer failure, naming the file.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
