@@ -4,7 +4,7 @@
 //!
 //! Scenes: the first seed of each friction of `sweeps/open-channels.toml` (N = 36, n = 32,
 //! E = 300, probe 0.05 r0), inflated through P*l0 = 0..56. At every record the open fraction is
-//! computed at the default spacing R / 4 and at R / 8 and R / 16 (R = (d_c + w) / 2; R / 16 is
+//! computed at the default spacing (R / 6) and at R / 8 and R / 16 (R = (d_c + w) / 2; R / 16 is
 //! the finest grid within the analysis's cell limit for this box). The table gives each value's
 //! relative difference from the R / 16 one and the wall time of one analysis, single-threaded.
 
@@ -23,12 +23,12 @@ fn main() {
         "{:>8} {:>6} {:>10} {:>10} {:>10} {:>9} {:>9} {:>8} {:>8}",
         "friction",
         "P*l0",
-        "open R/4",
+        "default",
         "open R/8",
         "open R/16",
-        "err R/4",
+        "err dflt",
         "err R/8",
-        "ms R/4",
+        "ms dflt",
         "ms R/16"
     );
     let mut worst: f64 = 0.0;
@@ -71,5 +71,8 @@ fn main() {
         })
         .expect("the scene runs");
     }
-    println!("largest |err| at R/4: {:.2}%", 100.0 * worst);
+    println!(
+        "largest |err| at the default spacing: {:.2}%",
+        100.0 * worst
+    );
 }

@@ -5,7 +5,7 @@
 //! range `d_c` (two membranes in contact keep their polygons up to `d_c` apart, so the gap of a
 //! contact is not pore space). A probe of diameter `w` can stand where its centre lies outside
 //! every membrane polygon and at least `R = (d_c + w) / 2` from every membrane segment. On a
-//! grid that tiles the box with spacings at most `h = R / 4` every cell centre is classified exactly: inside a
+//! grid that tiles the box with spacings at most `h = R / 6` every cell centre is classified exactly: inside a
 //! polygon by scanlines (even-odd rule), near a segment by its exact point-to-segment distance
 //! (each segment visits only the cells of its bounding box widened by `R`). A cell is open when
 //! its centre is; the open area is the open cells' area (the midpoint rule, unbiased: the error
@@ -17,6 +17,10 @@
 use crate::math::{Real, Vec2};
 use crate::model::Packing;
 use std::cell::Cell;
+
+/// Grid cells per probe radius R of the default analysis: at R / 6 the open fraction agrees
+/// with a grid-converged one to about 0.5% on dense packings (`cargo bench --bench pores`).
+pub const DEFAULT_CELLS_PER_R: f64 = 6.0;
 
 /// Largest number of grid cells of one analysis (the spacing grows beyond it).
 pub const MAX_CELLS: usize = 1 << 22;
@@ -141,11 +145,17 @@ pub fn analyses_on_this_thread() -> u64 {
 /// pair of neighbouring membranes, open contacts and near misses alike (neither carries
 /// force, so a solute can pass by pushing them apart).
 pub fn analyse(pack: &Packing, dc: Real, probe: Real, closed: &[(u32, u32)]) -> Channels {
-    analyse_on_grid(pack, dc, probe, closed, 0.25 * 0.5 * (dc + probe))
+    analyse_on_grid(
+        pack,
+        dc,
+        probe,
+        closed,
+        0.5 * (dc + probe) / DEFAULT_CELLS_PER_R,
+    )
 }
 
 /// [`analyse`] on a grid of spacing at most `cell` (and coarser where it would exceed
-/// [`MAX_CELLS`]): [`analyse`] uses `R / 4`; a finer grid converges the open area further (the
+/// [`MAX_CELLS`]): [`analyse`] uses `R / DEFAULT_CELLS_PER_R`; a finer grid converges the open area further (the
 /// grid-refinement tests compare the two).
 pub fn analyse_on_grid(
     pack: &Packing,

@@ -283,7 +283,8 @@ fn a_packing_with_every_contact_open_is_passable_in_the_joint_view() {
 /// A known answer: isolated convex regular polygons, away from the walls and from each other.
 /// The closed region of each is the polygon grown by R (its Minkowski sum with a disc), of
 /// area A + P R + pi R^2, so the open fraction is exact. The exact-distance classification
-/// gets it to a small fraction of a cell along the boundary at R / 4, and closer on finer grids.
+/// gets it to a small fraction of a cell along the boundary at the default spacing, and closer
+/// on finer grids.
 #[test]
 fn the_open_area_of_isolated_polygons_is_exact() {
     use softgrain::channels::analyse_on_grid;
@@ -330,8 +331,8 @@ fn the_open_area_of_isolated_polygons_is_exact() {
 
 /// Grid refinement on real packings: a frictional and a frictionless inflation through dense
 /// pressures (the scene of `sweeps/open-channels.toml` at N = 16), where the pore space is thin
-/// slivers between membranes. At every record the open fraction at the default spacing R / 4
-/// agrees with that of a grid four times finer to 1% (or to one cell of area where the pores
+/// slivers between membranes. At every record the open fraction at the default spacing (R / 6)
+/// agrees with that at R / 16 to 1% (or to one cell of area where the pores
 /// have all but closed).
 #[test]
 fn the_open_fraction_converges_under_grid_refinement() {
@@ -362,7 +363,7 @@ fn the_open_fraction_converges_under_grid_refinement() {
             let err = (coarse.open_fraction - fine.open_fraction).abs();
             assert!(
                 err <= 0.01 * fine.open_fraction || err <= cell,
-                "{friction:?} P*l0 = {}: {} at R/4 against {} at R/16",
+                "{friction:?} P*l0 = {}: {} by default against {} at R/16",
                 rec.p_l0,
                 coarse.open_fraction,
                 fine.open_fraction
