@@ -17,33 +17,16 @@ use crate::relax::{
     RelaxContext, RelaxParams, StopReason, damped_step, damping_rate, md_step, relax, relax_budget,
 };
 use crate::topology::find_tangle;
-use serde::{Deserialize, Serialize};
-use std::fmt;
 
-/// Which part of the protocol a record belongs to.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// The inflation schedule.
-    Inflate,
-    /// Compression at the last pressure (box L(1 +- dL/L)).
-    Compress,
-    /// Pure shear at the last pressure (box L(1 +- g/2) x L/(1 +- g/2)).
-    Shear,
-}
-
-impl Stage {
-    /// Every stage's name.
-    pub const NAMES: &'static [&'static str] = &["inflate", "compress", "shear"];
-}
-
-impl fmt::Display for Stage {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Stage::Inflate => "inflate",
-            Stage::Compress => "compress",
-            Stage::Shear => "shear",
-        })
+crate::choice! {
+    /// Which part of the protocol a record belongs to.
+    Stage {
+        /// The inflation schedule.
+        Inflate = "inflate",
+        /// Compression at the last pressure (box L(1 +- dL/L)).
+        Compress = "compress",
+        /// Pure shear at the last pressure (box L(1 +- g/2) x L/(1 +- g/2)).
+        Shear = "shear",
     }
 }
 
@@ -105,23 +88,22 @@ pub struct ReplicaSummary {
     pub shear_flag: Option<BulkFlag>,
 }
 
-/// Whether a bulk modulus measures the linear response of one packing.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BulkFlag {
-    /// Linear (the two strains agree) with the same contacts at both ends.
-    Ok,
-    /// The contact network changed across the strain step: a rearrangement, not elasticity.
-    Rearranged,
-    /// The two strains disagree by more than [`BulkFlag::LINEAR_TOLERANCE`].
-    Nonlinear,
+crate::choice! {
+    /// Whether a bulk modulus measures the linear response of one packing.
+    BulkFlag {
+        /// Linear (the two strains agree) with the same contacts at both ends.
+        Ok = "ok",
+        /// The contact network changed across the strain step: a rearrangement, not elasticity.
+        Rearranged = "rearranged",
+        /// The two strains disagree by more than [`BulkFlag::LINEAR_TOLERANCE`].
+        Nonlinear = "nonlinear",
+    }
 }
 
 impl BulkFlag {
     /// Largest relative difference of K at the strain and at half of it that still counts as
     /// linear.
     pub const LINEAR_TOLERANCE: Real = 0.1;
-    /// Every flag's name.
-    pub const NAMES: &'static [&'static str] = &["ok", "rearranged", "nonlinear"];
 
     /// The flag of K measured at a strain (`k`) and at half of it (`k_half`), with `changes`
     /// contact changes across the step.
@@ -144,15 +126,6 @@ impl BulkFlag {
             BulkFlag::Nonlinear
         } else {
             BulkFlag::Ok
-        }
-    }
-
-    /// The flag's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            BulkFlag::Ok => "ok",
-            BulkFlag::Rearranged => "rearranged",
-            BulkFlag::Nonlinear => "nonlinear",
         }
     }
 }

@@ -259,7 +259,7 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
         let st: Steps = ds.read(job, DataTable::Steps).unwrap().unwrap();
         let mut curve = Vec::new();
         for i in 0..st.len() {
-            if st.stage[i] != "inflate" {
+            if st.stage[i] != softgrain::Stage::Inflate {
                 continue;
             }
             curve.push((st.p_l0[i], st.f_wall[i], st.z[i]));
@@ -287,7 +287,7 @@ fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_ons
         // (zero-force contacts, below the tolerance, left out)
         let ct: Contacts = ds.read(job, DataTable::Contacts).unwrap().unwrap();
         for i in 0..st.len() {
-            if st.stage[i] != "inflate" || st.stop[i] == "max_steps" {
+            if st.stage[i] != softgrain::Stage::Inflate || st.stop[i] == "max_steps" {
                 continue;
             }
             let zero = job.relax.tol * st.p_l0[i].max(1e-3 * job.scene.eps_l0);

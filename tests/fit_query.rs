@@ -114,7 +114,11 @@ fn fits_on_a_dataset_filter_group_and_do_not_depend_on_layout_or_other_groups() 
     for g in &all.groups {
         assert_eq!(g.clusters, 3, "three seeds per friction");
         assert!(g.n > 20, "the test needs contacts: {}", g.n);
-        assert!(g.rows.iter().any(|r| r.status == "ok"));
+        assert!(
+            g.rows
+                .iter()
+                .any(|r| r.status == softgrain::tails::FitStatus::Ok)
+        );
         assert!(g.rows.iter().all(|r| r.n_replicas <= 3));
     }
     // a group's rows do not change when a condition removes the other group

@@ -110,7 +110,11 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
     assert_eq!(rows.len(), 4 * 5, "4 fixed cuts + ks_min, 4 models each");
     let exp1 = rows
         .iter()
-        .find(|r| r.model == "exp" && r.f_min_rule == "fixed" && r.f_min == 1.0)
+        .find(|r| {
+            r.model == "exp"
+                && r.f_min_rule == softgrain::io::agg_schema::CutRule::Fixed
+                && r.f_min == 1.0
+        })
         .unwrap();
     assert_eq!(exp1.verdict.as_ref().map(|v| v.0.as_str()), Some("exp"));
     assert_eq!(exp1.n_replicas, 10);
@@ -125,7 +129,11 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
     // the nested comparison has no cluster verdict
     let cexp1 = rows
         .iter()
-        .find(|r| r.model == "cexp" && r.f_min_rule == "fixed" && r.f_min == 1.0)
+        .find(|r| {
+            r.model == "cexp"
+                && r.f_min_rule == softgrain::io::agg_schema::CutRule::Fixed
+                && r.f_min == 1.0
+        })
         .unwrap();
     assert_eq!(
         (cexp1.cluster_verdict.as_ref(), cexp1.rep_llr_n),
@@ -161,7 +169,10 @@ fn spec_rows_verdicts_bootstrap_and_reruns() {
     .check()
     .unwrap();
     let rows = spec.fit(&xs, &cluster, 1);
-    assert!(rows.iter().all(|r| r.status == "too_few" && r.n_tail == 0));
+    assert!(
+        rows.iter()
+            .all(|r| r.status == softgrain::tails::FitStatus::TooFew && r.n_tail == 0)
+    );
     // bad specs are rejected with the key
     let e = FitSpec {
         cuts: vec![-1.0],

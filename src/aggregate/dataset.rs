@@ -15,13 +15,15 @@ use crate::io::agg_schema::{
     CurvesRow, FitGroups, FitGroupsRow, ForceHist, ForceHistRow, Onset, OnsetRow, TailFits,
     TailFitsRow,
 };
+use crate::io::agg_schema::{BinKind, HistScale, Normalisation as Norm};
 use crate::io::dataset::Dataset;
-use crate::io::schema::{Cat, Contacts, Membranes, Replicas, Steps, Table, part, point_batch};
+use crate::io::schema::{Contacts, Membranes, Replicas, Steps, Table, part, point_batch};
 use crate::io::store::{ReplicaState, Verify};
 use crate::io::tables::encode;
 use crate::io::{DataTable, IoError, StagedDir, write_atomic};
 use crate::progress::Meter;
 use crate::progress::Progress;
+use crate::protocol::Stage;
 use crate::sweep::ReplicaJob;
 use crate::sweep::seed::sha256_hex;
 use crate::theory;
@@ -212,41 +214,7 @@ impl ResidualStats {
     }
 }
 
-/// How the contacts of a grid point are binned for P(f).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum BinKind {
-    /// Equal-width bins of the recorded pressures.
-    Pressure,
-    /// Bins of Z.
-    Z,
-}
-
-impl BinKind {
-    fn name(self) -> &'static str {
-        match self {
-            BinKind::Pressure => "p_l0",
-            BinKind::Z => "z",
-        }
-    }
-}
-
-/// The force scale of a group.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-enum Norm {
-    /// f / <f> of its packing.
-    Mean,
-    /// f / F_a.
-    Fa,
-}
-
 impl Norm {
-    const ALL: [Norm; 2] = [Norm::Mean, Norm::Fa];
-    fn name(self) -> &'static str {
-        match self {
-            Norm::Mean => "mean",
-            Norm::Fa => "fa",
-        }
-    }
     fn of(self, s: &Sample) -> f64 {
         match self {
             Norm::Mean => s.by_mean,
@@ -285,11 +253,11 @@ impl Group {
 
     fn row(&self) -> FitGroupsRow {
         FitGroupsRow {
-            bin_kind: Cat::from(self.kind.name()),
+            bin_kind: self.kind,
             bin_index: i32::from(self.bin),
             bin_lo: self.lo,
             bin_hi: self.hi,
-            normalisation: Cat::from(self.norm.name()),
+            normalisation: self.norm,
             n_samples: self.xs.len() as i64,
             residual_mean: self.residual.mean,
             residual_max: self.residual.max,
@@ -666,7 +634,7 @@ fn contribution(
     // `include_unconverged` those that ran out of relax.max_steps
     let mut usable: BTreeMap<i32, Usable> = BTreeMap::new();
     for i in 0..st.len() {
-        if st.stage[i] != "inflate" {
+        if st.stage[i] != Stage::Inflate {
             continue;
         }
         let stop = st.stop[i].as_str();
@@ -726,7 +694,7 @@ fn contribution(
         .first()
         .cloned()
         .flatten()
-        .is_some_and(|f| f == "ok");
+        .is_some_and(|f| f == crate::protocol::BulkFlag::Ok);
     out.shear = reps
         .shear_modulus
         .first()
@@ -738,11 +706,11 @@ fn contribution(
         .first()
         .cloned()
         .flatten()
-        .is_some_and(|f| f == "ok");
+        .is_some_and(|f| f == crate::protocol::BulkFlag::Ok);
     // the onsets, from every inflation record as the runner computes them for the replicas
     // table (so that other fractions need no rerun, and older datasets have them too)
     let curve: Vec<(f64, f64, f64)> = (0..st.len())
-        .filter(|&i| st.stage[i] == "inflate")
+        .filter(|&i| st.stage[i] == Stage::Inflate)
         .map(|i| (st.p_l0[i], st.f_wall[i], st.z[i]))
         .collect();
     out.onsets = crate::observables::wall_force_onsets(&curve, onset);
@@ -898,7 +866,7 @@ fn curves_table(
 
 /// One histogram of a sample (all finite, > 0).
 struct Hist {
-    scale: &'static str,
+    scale: HistScale,
     lo: Vec<f64>,
     hi: Vec<f64>,
     count: Vec<u64>,
@@ -923,7 +891,7 @@ fn histograms(xs: &[f64], width: f64, per_decade: usize) -> [Hist; 2] {
     let log_edges: Vec<f64> = (0..=nb)
         .map(|i| 10f64.powf(d0 + i as f64 / per_decade as f64))
         .collect();
-    let mk = |scale: &'static str, e: &[f64]| {
+    let mk = |scale: HistScale, e: &[f64]| {
         let mut h = Hist {
             scale,
             lo: Vec::new(),
@@ -947,7 +915,10 @@ fn histograms(xs: &[f64], width: f64, per_decade: usize) -> [Hist; 2] {
         }
         h
     };
-    [mk("lin", &lin_edges), mk("log", &log_edges)]
+    [
+        mk(HistScale::Lin, &lin_edges),
+        mk(HistScale::Log, &log_edges),
+    ]
 }
 
 /// The force groups of every grid point: point x {P*l0 bin, Z bin} x {mean, fa}, in sorted order.
@@ -976,7 +947,7 @@ fn groups(
                 BinKind::Pressure => r.p_bin == bin,
                 BinKind::Z => r.z_bin == bin,
             }));
-            for norm in Norm::ALL {
+            for &norm in Norm::ALL {
                 let (xs, clusters): (Vec<f64>, Vec<u32>) = ss
                     .iter()
                     .map(|s| (norm.of(s), s.replica))
@@ -1032,7 +1003,7 @@ fn force_tables(
         for hh in h {
             for b in 0..hh.lo.len() {
                 hist.push(ForceHistRow {
-                    scale: Cat::from(hh.scale),
+                    scale: hh.scale,
                     bin: b as i32,
                     x_lo: hh.lo[b],
                     x_hi: hh.hi[b],

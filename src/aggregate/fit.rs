@@ -13,7 +13,7 @@
 
 pub use crate::tails::*;
 
-use crate::io::agg_schema::TailFitsRow;
+use crate::io::agg_schema::{CutRule, TailFitsRow};
 use crate::io::schema::Cat;
 use crate::sweep::seed::sha256_hex;
 use rand::{RngExt, SeedableRng};
@@ -242,11 +242,11 @@ impl ValidFitSpec {
         assert_eq!(xs.len(), cluster.len(), "one cluster id per sample");
         let key = self.stream_key(stream);
         let s = &self.0;
-        let mut cuts: Vec<(f64, &'static str)> = s.cuts.iter().map(|&c| (c, "fixed")).collect();
+        let mut cuts: Vec<(f64, CutRule)> = s.cuts.iter().map(|&c| (c, CutRule::Fixed)).collect();
         if s.ks_min_cut
             && let Some(c) = self.ks_min_cut(xs)
         {
-            cuts.push((c, "ks_min"));
+            cuts.push((c, CutRule::KsMin));
         }
         let per_cut: Vec<Vec<TailFitsRow>> = cuts
             .par_iter()
@@ -389,7 +389,7 @@ impl ValidFitSpec {
     fn fit_at(
         &self,
         a: f64,
-        rule: &'static str,
+        rule: CutRule,
         xs: &[f64],
         cluster: &[u32],
         key: u64,
@@ -415,7 +415,7 @@ impl ValidFitSpec {
             };
             TailFitsRow {
                 f_min: a,
-                f_min_rule: Cat::from(rule),
+                f_min_rule: rule,
                 model: Cat::from(m.name()),
                 n_tail: n as i64,
                 n_replicas: clusters.len() as i64,
@@ -451,7 +451,7 @@ impl ValidFitSpec {
                 rep_p1_mean: None,
                 rep_p1_sd: None,
                 rep_n: 0,
-                status: Cat::from(status.name()),
+                status,
             }
         };
         if n < s.min_tail {
@@ -508,13 +508,13 @@ impl ValidFitSpec {
                     cluster_verdict = match (vlo, vhi) {
                         (Some(lo), Some(_)) if lo > 0.0 => Some(m.name()),
                         (Some(_), Some(hi)) if hi < 0.0 => Some(partner),
-                        (Some(_), Some(_)) => Some("inconclusive"),
+                        (Some(_), Some(_)) => Some(INCONCLUSIVE),
                         _ => None,
                     };
                     let (r, z, p) = vuong(f, g, &tx);
                     (vr, vn, vp) = (finite(r), finite(z), finite(p));
                     match (vn, vp) {
-                        (Some(_), Some(p)) if p >= 0.05 => "inconclusive",
+                        (Some(_), Some(p)) if p >= 0.05 => INCONCLUSIVE,
                         (Some(z), Some(_)) if z > 0.0 => m.name(),
                         (Some(_), Some(_)) => partner,
                         _ => "",

@@ -817,7 +817,7 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
         fn cat(c: &Option<crate::io::schema::Cat>) -> &str {
             c.as_ref().map_or("-", |v| v.0.as_str())
         }
-        let ok = r.status == "ok";
+        let ok = r.status == crate::tails::FitStatus::Ok;
         crate::outln!(
             "{:>7.3} {:>7} {:>9} {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8} {:>9} {:>9} {:>19} {:>10} {:>12} {:>26} {:>14}",
             r.f_min,
@@ -838,14 +838,10 @@ fn print_fits(rows: &[crate::io::agg_schema::TailFitsRow]) {
             if ok {
                 cat(&r.cluster_verdict)
             } else {
-                r.status.0.as_str()
+                r.status.name()
             },
             cmp,
-            if ok {
-                cat(&r.verdict)
-            } else {
-                r.status.0.as_str()
-            }
+            if ok { cat(&r.verdict) } else { r.status.name() }
         );
     }
 }

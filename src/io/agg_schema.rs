@@ -8,90 +8,82 @@
 use super::schema::{Cat, Table};
 use crate::tails;
 
-/// The aggregate tables.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum AggTable {
-    /// Ensemble curves against P*l0 with theory.
-    Curves,
-    /// P(f) histograms.
-    ForceHist,
-    /// Tail fits.
-    TailFits,
-    /// Reduced-area distributions.
-    AreaDist,
-    /// Reduced-area histograms.
-    AreaHist,
-    /// Bulk moduli.
-    BulkModulus,
-    /// Onsets of wall force.
-    Onset,
+crate::table_list! {
+    /// The aggregate tables, in write order.
+    pub enum AggTable {
+        /// Ensemble curves against P*l0 with theory.
+        Curves = Curves,
+        /// P(f) histograms.
+        ForceHist = ForceHist [grouped],
+        /// Tail fits.
+        TailFits = TailFits [grouped],
+        /// Reduced-area distributions.
+        AreaDist = AreaDist,
+        /// Reduced-area histograms.
+        AreaHist = AreaHist,
+        /// Bulk moduli.
+        BulkModulus = BulkModulus,
+        /// Onsets of wall force.
+        Onset = Onset,
+    }
 }
 
 impl AggTable {
-    /// Every aggregate table, in write order.
-    pub const ALL: [AggTable; 7] = [
-        AggTable::Curves,
-        AggTable::ForceHist,
-        AggTable::TailFits,
-        AggTable::AreaDist,
-        AggTable::AreaHist,
-        AggTable::BulkModulus,
-        AggTable::Onset,
-    ];
-
-    /// The file stem under `agg/`.
-    pub fn name(self) -> &'static str {
-        match self {
-            AggTable::Curves => "curves",
-            AggTable::ForceHist => "force_hist",
-            AggTable::TailFits => "tail_fits",
-            AggTable::AreaDist => "area_dist",
-            AggTable::AreaHist => "area_hist",
-            AggTable::BulkModulus => "bulk_modulus",
-            AggTable::Onset => "onset",
-        }
-    }
-
-    /// What one row is.
-    pub fn row(self) -> &'static str {
-        match self {
-            AggTable::Curves => Curves::ROW,
-            AggTable::ForceHist => ForceHist::ROW,
-            AggTable::TailFits => TailFits::ROW,
-            AggTable::AreaDist => AreaDist::ROW,
-            AggTable::AreaHist => AreaHist::ROW,
-            AggTable::BulkModulus => BulkModulus::ROW,
-            AggTable::Onset => Onset::ROW,
-        }
-    }
-
     /// The columns after the grid point's: the force tables' start with the [`FitGroups`]
     /// columns.
     pub fn columns(self) -> Vec<super::schema::ColumnDef> {
-        let group = |mut own: Vec<super::schema::ColumnDef>| {
-            let mut v = FitGroups::columns();
-            v.append(&mut own);
-            v
+        let mut v = if self.has_groups() {
+            FitGroups::columns()
+        } else {
+            Vec::new()
         };
-        match self {
-            AggTable::Curves => Curves::columns(),
-            AggTable::ForceHist => group(ForceHist::columns()),
-            AggTable::TailFits => group(TailFits::columns()),
-            AggTable::AreaDist => AreaDist::columns(),
-            AggTable::AreaHist => AreaHist::columns(),
-            AggTable::BulkModulus => BulkModulus::columns(),
-            AggTable::Onset => Onset::columns(),
-        }
-    }
-
-    /// Whether its rows carry the [`FitGroups`] columns.
-    pub fn has_groups(self) -> bool {
-        matches!(self, AggTable::ForceHist | AggTable::TailFits)
+        v.extend(self.own_columns());
+        v
     }
 
     /// The file of this table in the dataset `dir`.
     pub fn path(self, dir: &std::path::Path) -> std::path::PathBuf {
         dir.join("agg").join(format!("{}.parquet", self.name()))
+    }
+}
+
+crate::choice! {
+    /// How the contacts of a force group are binned (`bin_kind`).
+    BinKind {
+        /// Equal-width bins of the recorded pressures.
+        Pressure = "p_l0",
+        /// Bins of Z.
+        Z = "z",
+    }
+}
+
+crate::choice! {
+    /// The force scale of a group (`normalisation`).
+    Normalisation {
+        /// f / <f> of its packing.
+        Mean = "mean",
+        /// f / F_a.
+        Fa = "fa",
+    }
+}
+
+crate::choice! {
+    /// The bin edges of a force histogram (`scale`).
+    HistScale {
+        /// Equal widths.
+        Lin = "lin",
+        /// Equal widths in log f.
+        Log = "log",
+    }
+}
+
+crate::choice! {
+    /// How a tail fit's cut f_min was chosen (`f_min_rule`).
+    CutRule {
+        /// One of the configured cuts.
+        Fixed = "fixed",
+        /// The cut that minimises the KS distance of the exp fit (FITS.md).
+        KsMin = "ks_min",
     }
 }
 
@@ -180,7 +172,7 @@ crate::table! {
     /// normalisation.
     pub struct FitGroups / FitGroupsRow ("fit_groups", "one row per force group") {
         /// `p_l0` (bins of the recorded pressures) or `z` (bins of Z).
-        bin_kind: Cat = "category" in ["p_l0", "z"],
+        bin_kind: BinKind = "category",
         /// Bin index.
         bin_index: i32 = "index",
         /// Lower bin edge (P*l0 or Z).
@@ -188,7 +180,7 @@ crate::table! {
         /// Upper bin edge.
         bin_hi: f64 = "F or contacts/membrane",
         /// `mean` (f / <f> of its packing) or `fa` (f / F_a of its two membranes).
-        normalisation: Cat = "category" in ["mean", "fa"],
+        normalisation: Normalisation = "category",
         /// Contacts in the group (zero-force contacts dropped).
         n_samples: i64 = "count",
         /// Mean residual (largest point force) of the group's records (every record that gave a force to the group).
@@ -204,7 +196,7 @@ crate::table! {
     /// `force_hist` (after the grid-point and [`FitGroups`] columns): P(f) histograms.
     pub struct ForceHist / ForceHistRow ("force_hist", "one row per force group, scale and bin") {
         /// `lin` (equal-width bins) or `log` (equal bins per decade).
-        scale: Cat = "category" in ["lin", "log"],
+        scale: HistScale = "category",
         /// Bin index.
         bin: i32 = "index",
         /// Lower bin edge (normalised force).
@@ -227,7 +219,7 @@ crate::table! {
         /// Cut a of the tail x >= a (normalised force).
         f_min: f64 = "1",
         /// `fixed` or `ks_min` (the quantile cut minimising cexp's KS distance).
-        f_min_rule: Cat = "category" in ["fixed", "ks_min"],
+        f_min_rule: CutRule = "category",
         /// `exp`, `halfnorm`, `truncnorm` or `cexp`.
         model: Cat = "category" in tails::model_names(),
         /// Samples in the tail.
@@ -299,7 +291,7 @@ crate::table! {
         /// Replicas fitted (at least 10 tail samples each).
         rep_n: i64 = "count",
         /// `ok`, `too_few`, `bound_hit` or `no_converge`.
-        status: Cat = "category" in tails::FitStatus::NAMES,
+        status: tails::FitStatus = "category",
     }
 }
 

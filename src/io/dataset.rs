@@ -5,24 +5,11 @@
 use super::schema::{ColumnDef, DataTable, Table, replica_table_columns};
 use super::store::{self, ReplicaState, StoreState, Verify};
 use super::{IoError, write_atomic};
-use crate::params::RecordParams;
 use crate::sweep::{Plan, ReplicaJob};
 use serde_json::json;
-use std::path::{Path, PathBuf};
 
-/// Tables a job writes, in write order.
-pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
-    DataTable::ALL
-        .into_iter()
-        .filter(|t| match t {
-            DataTable::Snapshots => job.snapshots,
-            DataTable::Contacts => record.contacts,
-            DataTable::Membranes => record.membranes,
-            DataTable::Channels => record.channels,
-            DataTable::Steps | DataTable::Replicas => true,
-        })
-        .collect()
-}
+pub use super::tables::tables_for;
+use std::path::{Path, PathBuf};
 
 /// The plan's second copy (sealed like `_plan.json`): either repairs the other.
 pub const PLAN_COPY: &str = "_plan.copy.json";

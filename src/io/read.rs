@@ -1,5 +1,6 @@
 //! Reading the dataset back: list part files (ignoring dot- and underscore-prefixed names) and
-//! read them as typed tables ([`read`]) or as plain Arrow record batches ([`read_table`]).
+//! read them as typed tables ([`read`]) or as plain Arrow record batches ([`read_table`]); an
+//! aggregate file as typed columns with their grid points ([`AggFile`]).
 
 use super::IoError;
 use super::schema::{DataTable, Table};
@@ -145,4 +146,57 @@ pub fn file_metadata(path: &Path, key: &str) -> Result<Option<String>, IoError> 
             .find(|k| k.key == key)
             .and_then(|k| k.value.clone())
     }))
+}
+
+/// One aggregate table file under `agg/`, read once: its rows' grid points and its own columns
+/// as the typed table that [`crate::table!`] declares (a renamed column fails to compile).
+#[derive(Debug)]
+pub struct AggFile {
+    /// The file.
+    pub path: PathBuf,
+    batch: RecordBatch,
+}
+
+impl AggFile {
+    /// Reads `table` of the dataset `dir`; `None` when the dataset has no such file.
+    pub fn open(
+        dir: &Path,
+        table: super::agg_schema::AggTable,
+    ) -> Result<Option<AggFile>, IoError> {
+        let path = table.path(dir);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let batch = read_table(&path)?;
+        Ok(Some(AggFile { path, batch }))
+    }
+
+    /// Rows.
+    pub fn len(&self) -> usize {
+        self.batch.num_rows()
+    }
+
+    /// No rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The grid point of every row.
+    pub fn points(&self) -> Result<Vec<usize>, IoError> {
+        let v = super::schema::column::<i32>(&self.batch, super::schema::POINT, &self.path)?;
+        v.into_iter()
+            .map(|p| {
+                usize::try_from(p).map_err(|_| IoError::Format {
+                    path: self.path.clone(),
+                    message: format!("negative grid point {p}"),
+                })
+            })
+            .collect()
+    }
+
+    /// The columns of `T` (the table's own, or [`super::agg_schema::FitGroups`] of a force
+    /// table).
+    pub fn read<T: Table>(&self) -> Result<T, IoError> {
+        T::from_batch(&self.batch, &self.path)
+    }
 }

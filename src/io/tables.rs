@@ -11,6 +11,7 @@ use super::schema::{
     Replicas, ReplicasRow, Snapshots, SnapshotsRow, Steps, StepsRow, Utc, replica_batch,
 };
 use crate::Vec2;
+use crate::params::RecordParams;
 use crate::protocol::{ReplicaSummary, StepRecord};
 use crate::sweep::ReplicaJob;
 use arrow_array::RecordBatch;
@@ -71,7 +72,7 @@ impl StepsRow {
         let o = &r.obs;
         StepsRow {
             step: r.step as i32,
-            stage: Cat(r.stage.to_string()),
+            stage: r.stage,
             p_l0: r.p_l0,
             box_current: r.box_size,
             box_shear: r.box_shear,
@@ -136,14 +137,14 @@ pub fn replicas_table(o: &ReplicaOutput) -> Replicas {
         bulk_modulus: sum.and_then(|s| s.bulk_modulus),
         bulk_modulus_half: sum.and_then(|s| s.bulk_modulus_half),
         bulk_contact_changes: sum.and_then(|s| s.bulk_contact_changes).map(|c| c as i32),
-        bulk_flag: sum.and_then(|s| s.bulk_flag).map(|f| Cat::from(f.name())),
+        bulk_flag: sum.and_then(|s| s.bulk_flag),
         onset_fraction: o.onsets.iter().map(|(f, _)| Some(*f)).collect(),
         onset_p_l0: o.onsets.iter().map(|(_, x)| x.map(|x| x.p_l0)).collect(),
         onset_z: o.onsets.iter().map(|(_, x)| x.map(|x| x.z)).collect(),
         shear_modulus: sum.and_then(|s| s.shear_modulus),
         shear_modulus_half: sum.and_then(|s| s.shear_modulus_half),
         shear_contact_changes: sum.and_then(|s| s.shear_contact_changes).map(|c| c as i32),
-        shear_flag: sum.and_then(|s| s.shear_flag).map(|f| Cat::from(f.name())),
+        shear_flag: sum.and_then(|s| s.shear_flag),
         physics_version: crate::PHYSICS_VERSION as i32,
         wall_time_s: o.wall_time_s,
         finished_at: Utc(o.finished_at_us),
@@ -295,6 +296,20 @@ pub fn encode(
     w.write(batch).map_err(perr)?;
     w.close().map_err(perr)?;
     Ok(buf)
+}
+
+/// Tables a job writes, in write order.
+pub fn tables_for(job: &ReplicaJob, record: &RecordParams) -> Vec<DataTable> {
+    DataTable::ALL
+        .into_iter()
+        .filter(|t| match t {
+            DataTable::Snapshots => job.snapshots,
+            DataTable::Contacts => record.contacts,
+            DataTable::Membranes => record.membranes,
+            DataTable::Channels => record.channels,
+            DataTable::Steps | DataTable::Replicas => true,
+        })
+        .collect()
 }
 
 /// The record batch of `table` for one replica: identity and parameter columns, then the

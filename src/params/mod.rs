@@ -27,12 +27,24 @@ use std::sync::Arc;
 /// parameters' canonical form and every replica id include it; CHANGELOG.md lists the versions).
 pub const PHYSICS_VERSION: u32 = 9;
 
-/// Declares a choice parameter: an enum whose variants have fixed lowercase names, used in input
-/// files, in replica ids (serde) and as column values.
+/// A value out of a fixed list of names, as declared by [`choice!`](crate::choice): the
+/// category columns of the tables hold these names, and readers compare the enum values.
+pub trait Choice: Copy + Eq + fmt::Debug + fmt::Display + 'static {
+    /// Every name, in declaration order (the dictionary of its columns).
+    const NAMES: &'static [&'static str];
+    /// The name used in files and columns.
+    fn name(self) -> &'static str;
+    /// The value of a name.
+    fn from_name(s: &str) -> Option<Self>;
+}
+
+/// Declares a choice: an enum whose variants have fixed lowercase names, used in input files,
+/// in replica ids (serde) and as column values, with its [`Choice`] implementation.
+#[macro_export]
 macro_rules! choice {
     ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $var:ident = $s:literal),+ $(,)? }) => {
         $(#[$m])*
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
         pub enum $name {
             $($(#[$vm])* #[serde(rename = $s)] $var),+
         }
@@ -50,9 +62,18 @@ macro_rules! choice {
                 match s { $($s => Some($name::$var),)+ _ => None }
             }
         }
-        impl fmt::Display for $name {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str(self.name())
+        impl $crate::params::Choice for $name {
+            const NAMES: &'static [&'static str] = $name::NAMES;
+            fn name(self) -> &'static str {
+                $name::name(self)
+            }
+            fn from_name(s: &str) -> Option<Self> {
+                $name::from_name(s)
+            }
+        }
+        impl std::fmt::Display for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.pad(self.name())
             }
         }
     };

@@ -10,6 +10,7 @@ use crate::io::DataTable;
 use crate::io::dataset::{Dataset, load_plan};
 use crate::io::schema::{Contacts, Membranes, Snapshots, Steps, Table};
 use crate::io::store::Verify;
+use crate::protocol::Stage;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -114,11 +115,11 @@ pub fn load_frames(
         let shear = k.map_or(1.0, |k| steps.box_shear[k]);
         let sides = crate::forces::box_sides(box_size, shear);
         let z = k.map_or(0.0, |k| steps.z[k]);
-        let stage = k.map_or_else(|| "inflate".to_string(), |k| steps.stage[k].0.clone());
-        let strain = match stage.as_str() {
-            "compress" => box_size / job.scene.box_size - 1.0,
-            "shear" => shear - 1.0,
-            _ => 0.0,
+        let stage = k.map_or(Stage::Inflate, |k| steps.stage[k]);
+        let strain = match stage {
+            Stage::Compress => box_size / job.scene.box_size - 1.0,
+            Stage::Shear => shear - 1.0,
+            Stage::Inflate => 0.0,
         };
         let mut area = vec![f64::NAN; nm];
         let mut n_contacts = vec![0u32; nm];
@@ -151,7 +152,7 @@ pub fn load_frames(
             n_contacts,
             contacts,
             z,
-            stage,
+            stage: stage.to_string(),
             strain,
         });
     }

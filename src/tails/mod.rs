@@ -150,38 +150,27 @@ pub fn param_names() -> Vec<&'static str> {
     v
 }
 
+/// The verdict of a comparison the data do not decide.
+pub const INCONCLUSIVE: &str = "inconclusive";
+
 /// The values of the `verdict` column: a model or `inconclusive` (null: no comparison).
 pub fn verdict_names() -> Vec<&'static str> {
     let mut v = model_names();
-    v.push("inconclusive");
+    v.push(INCONCLUSIVE);
     v
 }
 
-/// Why a fit cannot be trusted (or `Ok`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum FitStatus {
-    /// A proper maximum.
-    Ok,
-    /// Fewer tail samples than the minimum.
-    TooFew,
-    /// The maximum lies on a parameter bound (truncnorm's mu, cexp's beta).
-    BoundHit,
-    /// The optimiser did not converge.
-    NoConverge,
-}
-
-impl FitStatus {
-    /// Every status's name.
-    pub const NAMES: &'static [&'static str] = &["ok", "too_few", "bound_hit", "no_converge"];
-
-    /// Output name.
-    pub fn name(self) -> &'static str {
-        match self {
-            FitStatus::Ok => "ok",
-            FitStatus::TooFew => "too_few",
-            FitStatus::BoundHit => "bound_hit",
-            FitStatus::NoConverge => "no_converge",
-        }
+crate::choice! {
+    /// Why a fit cannot be trusted (or `Ok`).
+    FitStatus {
+        /// A proper maximum.
+        Ok = "ok",
+        /// Fewer tail samples than the minimum.
+        TooFew = "too_few",
+        /// The maximum lies on a parameter bound (truncnorm's mu, cexp's beta).
+        BoundHit = "bound_hit",
+        /// The optimiser did not converge.
+        NoConverge = "no_converge",
     }
 }
 
