@@ -39,7 +39,7 @@ fn tiny_accuracy_study() {
         "contact_stiffness",
         "n_points",
     ] {
-        assert!(rows.iter().any(|r| r.knob == knob), "{knob} missing");
+        assert!(rows.iter().any(|r| r.knob.name() == knob), "{knob} missing");
     }
     // the rows are what independent runs of their settings give: the shared start (the
     // schedule but its last pressure, relaxed by the tight reference), then the last step from
@@ -77,7 +77,7 @@ fn tiny_accuracy_study() {
     });
     let row = |knob: &str, value: f64| {
         rows.iter()
-            .find(|r| r.knob == knob && r.value.to_bits() == value.to_bits())
+            .find(|r| r.knob.name() == knob && r.value.to_bits() == value.to_bits())
             .unwrap_or_else(|| panic!("no row {knob} = {value}"))
     };
     assert_eq!(
@@ -95,7 +95,7 @@ fn tiny_accuracy_study() {
     assert_eq!(r.err_z.to_bits(), (loose.z - reference.z).abs().to_bits());
     let tol = |t: f64| {
         rows.iter()
-            .find(|r| r.knob == "tol" && r.value == t)
+            .find(|r| r.knob.name() == "tol" && r.value == t)
             .unwrap()
             .err_f_wall
     };
