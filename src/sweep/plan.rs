@@ -183,67 +183,14 @@ fn axis_from(
 }
 
 impl Plan {
-    /// Parses, validates and expands sweep-file text.
+    /// Parses, validates and expands sweep-file text: the top-level keys, the base scenario
+    /// and record settings, the axes, then every grid point and seed.
     pub fn from_str(text: &str, path: &Path) -> Result<Plan, SpecError> {
         let raw: SweepFile = parse_toml(text, path)?;
         let mut pos = Positions::new(text, path);
-        let name = match &raw.name {
-            Some(n) => {
-                let v = n.get_ref();
-                if v.is_empty()
-                    || v.len() > 100
-                    || !v
-                        .chars()
-                        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-                {
-                    return Err(pos.invalid_span(&n.span(), "name", format!("must be 1-100 characters of [A-Za-z0-9_-] (it names a directory), got \"{v}\"")));
-                }
-                v.clone()
-            }
-            None => {
-                return Err(
-                    pos.invalid("name", "a sweep needs a 'name' (it names results/<name>/)")
-                );
-            }
-        };
-        let master_seed = match &raw.seed {
-            Some(s) if *s.get_ref() < 0 => {
-                return Err(pos.invalid_span(
-                    &s.span(),
-                    "seed",
-                    format!("must be a non-negative integer, got {}", s.get_ref()),
-                ));
-            }
-            Some(s) => *s.get_ref() as u64,
-            None => 0,
-        };
-        // seeds: a count (derived seeds) or an explicit list of scene seeds
-        let explicit: Option<Vec<u64>>;
-        let per_point: usize;
-        match &raw.seeds {
-            None => {
-                explicit = None;
-                per_point = 1;
-            }
-            Some(sv) => match sv.get_ref() {
-                toml::Value::Integer(k) if (1..=1_000_000).contains(k) => {
-                    explicit = None;
-                    per_point = *k as usize;
-                }
-                toml::Value::Array(a) if !a.is_empty() => {
-                    let mut v = Vec::new();
-                    for x in a {
-                        match x.as_integer() {
-                            Some(i) if i >= 0 => v.push(i as u64),
-                            _ => return Err(pos.invalid_span(&sv.span(), "seeds", format!("list entries must be non-negative integers, got {x}"))),
-                        }
-                    }
-                    per_point = v.len();
-                    explicit = Some(v);
-                }
-                other => return Err(pos.invalid_span(&sv.span(), "seeds", format!("must be a count in [1, 1000000] or a non-empty list of integers, got {other}"))),
-            },
-        }
+        let name = sweep_name(&raw, &pos)?;
+        let master_seed = master_seed(&raw, &pos)?;
+        let seeds = Seeds::of(&raw, &pos)?;
         let scene_tables = SceneFile {
             scene: raw.scene.clone(),
             protocol: raw.protocol.clone(),
@@ -265,175 +212,41 @@ impl Plan {
             &mut record,
             RecordParams::validate,
         )?;
-        // axes: sorted keys, then zip groups in order
-        let mut axes: Vec<Axis> = Vec::new();
-        let mut seen: Vec<&str> = Vec::new();
-        for (k, v) in &raw.axes {
-            axes.push(axis_from(&pos, &[(k, v)], "axes")?);
-        }
-        for (gi, g) in raw.zip.iter().enumerate() {
-            let group: Vec<(&String, &AxisSpec)> = g.iter().collect();
-            if group.is_empty() {
-                return Err(pos.invalid("zip", format!("zip group {} is empty", gi + 1)));
-            }
-            axes.push(axis_from(&pos, &group, "zip")?);
-        }
-        for a in &axes {
-            for (k, sp) in a.keys.iter().zip(&a.key_spans) {
-                if seen.contains(&k.name()) {
-                    return Err(pos.invalid_span(
-                        sp,
-                        k.name(),
-                        "appears in more than one axis or zip group",
-                    ));
-                }
-                seen.push(k.name());
-            }
-        }
-        let n_points = axes
-            .iter()
-            .try_fold(1usize, |acc, a| acc.checked_mul(a.rows.len()))
-            .filter(|&n| n <= 10_000_000);
-        let total = n_points
-            .and_then(|n| n.checked_mul(per_point))
-            .filter(|&t| t <= 10_000_000);
-        let (Some(n_points), Some(total)) = (n_points, total) else {
-            let sizes: Vec<String> = axes.iter().map(|a| a.rows.len().to_string()).collect();
-            return Err(pos.invalid("axes", format!("the grid has {} points x {per_point} seeds, more than the 1e7 replicas allowed", sizes.join(" x "))));
+        let axes = axes_of(&raw, &pos)?;
+        let (n_points, total) = grid_size(&axes, seeds.per_point, &pos)?;
+        let mut x = Expansion {
+            text,
+            path,
+            pos: &pos,
+            base: &base,
+            record: &record,
+            master_seed,
+            seeds: &seeds,
+            replicas: Vec::with_capacity(total),
+            digest: None,
+            total_records: 0,
+            warnings: Vec::new(),
         };
-        let mut replicas = Vec::with_capacity(total);
-        let mut digest: Option<(ProtocolParams, String)> = None;
-        let mut total_records = 0u64;
-        let mut warnings = Vec::new();
         for point in 0..n_points {
-            // mixed-radix digits, last axis fastest
-            let mut digits = vec![0usize; axes.len()];
-            let mut rem = point;
-            for (d, a) in digits.iter_mut().zip(&axes).rev() {
-                *d = rem % a.rows.len();
-                rem /= a.rows.len();
-            }
-            let mut sc = base.clone();
-            let mut axis_values = Vec::new();
-            let mut vpos = Positions::new(text, path);
-            for (a, &d) in axes.iter().zip(&digits) {
-                for (k, (v, sp)) in a.keys.iter().zip(&a.rows[d]) {
-                    let value = k
-                        .parse(v)
-                        .map_err(|m| pos.invalid_span(sp, k.dotted(), m))?;
-                    k.set(&mut sc, value);
-                    vpos.set_span(k.dotted(), sp.clone());
-                    axis_values.push((k.name().to_string(), value_text(v)));
-                }
-            }
-            sc.validate().map_err(|e| vpos.from_param(e))?;
-            let Scenario {
-                scene: s,
-                protocol: p,
-                relax: r,
-            } = sc;
-            for w in scene_warnings(&s, &p) {
-                let label = if axis_values.is_empty() {
-                    String::new()
-                } else {
-                    format!(
-                        " ({})",
-                        axis_values
-                            .iter()
-                            .map(|(k, v)| format!("{k} = {v}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    )
-                };
-                let w = format!("{w}{label}");
-                if !warnings.contains(&w) {
-                    warnings.push(w);
-                }
-            }
-            // the protocol (a schedule may hold 1e5 pressures) is hashed once per distinct
-            // protocol, not once per replica
-            if digest.as_ref().is_none_or(|(q, _)| *q != p) {
-                digest = Some((p.clone(), protocol_digest(&p)));
-            }
-            let pd = &digest.as_ref().expect("just set").1;
-            let point_hash = canonical_hash(&s, pd, &r, None);
-            for k in 0..per_point {
-                let seed = match &explicit {
-                    Some(v) => v[k],
-                    None => derive_seed(master_seed, &point_hash, k as u64),
-                };
-                let scene = SceneParams { seed, ..s.clone() };
-                let id = canonical_hash(&scene, pd, &r, Some(seed))[..16].to_string();
-                let snapshots = record.snapshots_every > 0
-                    && record.snapshot_seeds.is_none_or(|m| (k as u32) < m);
-                let bytes = buffered_bytes(&scene, &p, &record, snapshots);
-                if bytes > MAX_REPLICA_BUFFER {
-                    return Err(vpos.invalid(
-                        "protocol.p_l0",
-                        format!(
-                            "a replica holds its records in memory until it is staged: {} records of {} membranes{} need about {:.1} GiB, at most {} GiB per replica; record fewer pressures, turn off record.contacts or record.membranes, or raise record.snapshots_every",
-                            records_of(&p),
-                            scene.n_membranes,
-                            if snapshots { " with snapshots" } else { "" },
-                            bytes / GIB,
-                            MAX_REPLICA_BUFFER / GIB
-                        ),
-                    ));
-                }
-                total_records += records_of(&p) as u64;
-                if total_records > MAX_PLAN_RECORDS {
-                    return Err(pos.invalid(
-                        "seeds",
-                        format!(
-                            "the plan records more than 1e8 pressures in all (replicas x pressures; {} replicas of {} pressures so far): split it into several sweeps",
-                            replicas.len() + 1,
-                            records_of(&p)
-                        ),
-                    ));
-                }
-                replicas.push(ReplicaJob {
-                    index: replicas.len(),
-                    id,
-                    point,
-                    seed_index: k as u32,
-                    scene,
-                    protocol: p.clone(),
-                    relax: r.clone(),
-                    axis_values: axis_values.clone(),
-                    snapshots,
-                });
-            }
+            x.point(point, &axes)?;
         }
-        {
-            let mut ids: Vec<&str> = replicas.iter().map(|j| j.id.as_str()).collect();
-            ids.sort_unstable();
-            if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
-                return Err(pos.invalid("seeds", format!("two replicas have identical parameters and seed (id {}): repeated axis values or seeds?", w[0])));
-            }
+        let (replicas, warnings) = (x.replicas, x.warnings);
+        let mut ids: Vec<&str> = replicas.iter().map(|j| j.id.as_str()).collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(pos.invalid("seeds", format!("two replicas have identical parameters and seed (id {}): repeated axis values or seeds?", w[0])));
         }
         let hash = {
             let ids: Vec<&str> = replicas.iter().map(|j| j.id.as_str()).collect();
             let doc = serde_json::json!({ "name": name, "record": record, "ids": ids });
             sha256_hex(doc.to_string().as_bytes())[..16].to_string()
         };
-        let summaries = axes
-            .iter()
-            .map(|a| AxisSummary {
-                keys: a.keys.iter().map(|k| k.name().to_string()).collect(),
-                len: a.rows.len(),
-                values: a
-                    .rows
-                    .iter()
-                    .map(|row| row.iter().map(|(v, _)| value_text(v)).collect())
-                    .collect(),
-            })
-            .collect();
         Ok(Plan {
             name,
             description: raw.description.clone().unwrap_or_default(),
             master_seed,
-            seeds_per_point: per_point,
-            axes: summaries,
+            seeds_per_point: seeds.per_point,
+            axes: axes.iter().map(Axis::summary).collect(),
             n_points,
             record,
             replicas,
@@ -467,6 +280,302 @@ impl Plan {
     /// The replicas of shard `i` of `n` (plan index modulo n).
     pub fn shard(&self, i: usize, n: usize) -> impl Iterator<Item = &ReplicaJob> {
         self.replicas.iter().filter(move |j| j.index % n == i)
+    }
+}
+
+/// The sweep's `name`: 1-100 characters of [A-Za-z0-9_-] (it names a directory).
+fn sweep_name(raw: &SweepFile, pos: &Positions) -> Result<String, SpecError> {
+    let Some(n) = &raw.name else {
+        return Err(pos.invalid("name", "a sweep needs a 'name' (it names results/<name>/)"));
+    };
+    let v = n.get_ref();
+    if v.is_empty()
+        || v.len() > 100
+        || !v
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(pos.invalid_span(
+            &n.span(),
+            "name",
+            format!(
+                "must be 1-100 characters of [A-Za-z0-9_-] (it names a directory), got \"{v}\""
+            ),
+        ));
+    }
+    Ok(v.clone())
+}
+
+/// The master `seed` (default 0).
+fn master_seed(raw: &SweepFile, pos: &Positions) -> Result<u64, SpecError> {
+    match &raw.seed {
+        Some(s) if *s.get_ref() < 0 => Err(pos.invalid_span(
+            &s.span(),
+            "seed",
+            format!("must be a non-negative integer, got {}", s.get_ref()),
+        )),
+        Some(s) => Ok(*s.get_ref() as u64),
+        None => Ok(0),
+    }
+}
+
+/// `seeds`: a count (seeds derived from the master seed and the grid point) or an explicit
+/// list of scene seeds.
+struct Seeds {
+    explicit: Option<Vec<u64>>,
+    per_point: usize,
+}
+
+impl Seeds {
+    fn of(raw: &SweepFile, pos: &Positions) -> Result<Seeds, SpecError> {
+        let Some(sv) = &raw.seeds else {
+            return Ok(Seeds {
+                explicit: None,
+                per_point: 1,
+            });
+        };
+        match sv.get_ref() {
+            toml::Value::Integer(k) if (1..=1_000_000).contains(k) => Ok(Seeds {
+                explicit: None,
+                per_point: *k as usize,
+            }),
+            toml::Value::Array(a) if !a.is_empty() => {
+                let mut v = Vec::new();
+                for x in a {
+                    match x.as_integer() {
+                        Some(i) if i >= 0 => v.push(i as u64),
+                        _ => {
+                            return Err(pos.invalid_span(
+                                &sv.span(),
+                                "seeds",
+                                format!("list entries must be non-negative integers, got {x}"),
+                            ));
+                        }
+                    }
+                }
+                Ok(Seeds {
+                    per_point: v.len(),
+                    explicit: Some(v),
+                })
+            }
+            other => Err(pos.invalid_span(
+                &sv.span(),
+                "seeds",
+                format!(
+                    "must be a count in [1, 1000000] or a non-empty list of integers, got {other}"
+                ),
+            )),
+        }
+    }
+
+    /// The scene seed of seed index `k` at a grid point.
+    fn seed(&self, master: u64, point_hash: &str, k: usize) -> u64 {
+        match &self.explicit {
+            Some(v) => v[k],
+            None => derive_seed(master, point_hash, k as u64),
+        }
+    }
+}
+
+/// The axes: `[axes]` by sorted key, then the `[[zip]]` groups in order; no key in two.
+fn axes_of(raw: &SweepFile, pos: &Positions) -> Result<Vec<Axis>, SpecError> {
+    let mut axes: Vec<Axis> = Vec::new();
+    for (k, v) in &raw.axes {
+        axes.push(axis_from(pos, &[(k, v)], "axes")?);
+    }
+    for (gi, g) in raw.zip.iter().enumerate() {
+        let group: Vec<(&String, &AxisSpec)> = g.iter().collect();
+        if group.is_empty() {
+            return Err(pos.invalid("zip", format!("zip group {} is empty", gi + 1)));
+        }
+        axes.push(axis_from(pos, &group, "zip")?);
+    }
+    let mut seen: Vec<&str> = Vec::new();
+    for a in &axes {
+        for (k, sp) in a.keys.iter().zip(&a.key_spans) {
+            if seen.contains(&k.name()) {
+                return Err(pos.invalid_span(
+                    sp,
+                    k.name(),
+                    "appears in more than one axis or zip group",
+                ));
+            }
+            seen.push(k.name());
+        }
+    }
+    Ok(axes)
+}
+
+/// Grid points and replicas, refused above 1e7 replicas before anything is built.
+fn grid_size(
+    axes: &[Axis],
+    per_point: usize,
+    pos: &Positions,
+) -> Result<(usize, usize), SpecError> {
+    let n_points = axes
+        .iter()
+        .try_fold(1usize, |acc, a| acc.checked_mul(a.rows.len()))
+        .filter(|&n| n <= 10_000_000);
+    let total = n_points
+        .and_then(|n| n.checked_mul(per_point))
+        .filter(|&t| t <= 10_000_000);
+    let (Some(n_points), Some(total)) = (n_points, total) else {
+        let sizes: Vec<String> = axes.iter().map(|a| a.rows.len().to_string()).collect();
+        return Err(pos.invalid(
+            "axes",
+            format!(
+                "the grid has {} points x {per_point} seeds, more than the 1e7 replicas allowed",
+                sizes.join(" x ")
+            ),
+        ));
+    };
+    Ok((n_points, total))
+}
+
+impl Axis {
+    fn summary(&self) -> AxisSummary {
+        AxisSummary {
+            keys: self.keys.iter().map(|k| k.name().to_string()).collect(),
+            len: self.rows.len(),
+            values: self
+                .rows
+                .iter()
+                .map(|row| row.iter().map(|(v, _)| value_text(v)).collect())
+                .collect(),
+        }
+    }
+}
+
+/// The expansion of a plan's grid into replicas.
+struct Expansion<'a> {
+    text: &'a str,
+    path: &'a Path,
+    pos: &'a Positions<'a>,
+    base: &'a Scenario,
+    record: &'a RecordParams,
+    master_seed: u64,
+    seeds: &'a Seeds,
+    replicas: Vec<ReplicaJob>,
+    /// The last protocol and its digest (a schedule may hold 1e5 pressures: hashed once per
+    /// distinct protocol, not once per replica).
+    digest: Option<(ProtocolParams, String)>,
+    total_records: u64,
+    warnings: Vec<String>,
+}
+
+impl Expansion<'_> {
+    /// The replicas of grid point `point` (mixed-radix digits over the axes, last fastest).
+    fn point(&mut self, point: usize, axes: &[Axis]) -> Result<(), SpecError> {
+        let mut digits = vec![0usize; axes.len()];
+        let mut rem = point;
+        for (d, a) in digits.iter_mut().zip(axes).rev() {
+            *d = rem % a.rows.len();
+            rem /= a.rows.len();
+        }
+        let mut sc = self.base.clone();
+        let mut axis_values = Vec::new();
+        let mut vpos = Positions::new(self.text, self.path);
+        for (a, &d) in axes.iter().zip(&digits) {
+            for (k, (v, sp)) in a.keys.iter().zip(&a.rows[d]) {
+                let value = k
+                    .parse(v)
+                    .map_err(|m| self.pos.invalid_span(sp, k.dotted(), m))?;
+                k.set(&mut sc, value);
+                vpos.set_span(k.dotted(), sp.clone());
+                axis_values.push((k.name().to_string(), value_text(v)));
+            }
+        }
+        sc.validate().map_err(|e| vpos.from_param(e))?;
+        let Scenario {
+            scene: s,
+            protocol: p,
+            relax: r,
+        } = sc;
+        self.warn(&s, &p, &axis_values);
+        if self.digest.as_ref().is_none_or(|(q, _)| *q != p) {
+            self.digest = Some((p.clone(), protocol_digest(&p)));
+        }
+        let pd = self.digest.as_ref().expect("just set").1.clone();
+        let point_hash = canonical_hash(&s, &pd, &r, None);
+        for k in 0..self.seeds.per_point {
+            let seed = self.seeds.seed(self.master_seed, &point_hash, k);
+            let scene = SceneParams { seed, ..s.clone() };
+            let id = canonical_hash(&scene, &pd, &r, Some(seed))[..16].to_string();
+            let snapshots = self.record.snapshots_every > 0
+                && self.record.snapshot_seeds.is_none_or(|m| (k as u32) < m);
+            self.check_size(&scene, &p, snapshots, &vpos)?;
+            self.replicas.push(ReplicaJob {
+                index: self.replicas.len(),
+                id,
+                point,
+                seed_index: k as u32,
+                scene,
+                protocol: p.clone(),
+                relax: r.clone(),
+                axis_values: axis_values.clone(),
+                snapshots,
+            });
+        }
+        Ok(())
+    }
+
+    /// The physics warnings of a grid point, once each, named by its axis values.
+    fn warn(&mut self, s: &SceneParams, p: &ProtocolParams, axis_values: &[(String, String)]) {
+        for w in scene_warnings(s, p) {
+            let label = if axis_values.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " ({})",
+                    axis_values
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {v}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            };
+            let w = format!("{w}{label}");
+            if !self.warnings.contains(&w) {
+                self.warnings.push(w);
+            }
+        }
+    }
+
+    /// Refuses a replica whose records do not fit its buffer, and a plan past the records
+    /// limit.
+    fn check_size(
+        &mut self,
+        scene: &SceneParams,
+        p: &ProtocolParams,
+        snapshots: bool,
+        vpos: &Positions,
+    ) -> Result<(), SpecError> {
+        let bytes = buffered_bytes(scene, p, self.record, snapshots);
+        if bytes > MAX_REPLICA_BUFFER {
+            return Err(vpos.invalid(
+                "protocol.p_l0",
+                format!(
+                    "a replica holds its records in memory until it is staged: {} records of {} membranes{} need about {:.1} GiB, at most {} GiB per replica; record fewer pressures, turn off record.contacts or record.membranes, or raise record.snapshots_every",
+                    records_of(p),
+                    scene.n_membranes,
+                    if snapshots { " with snapshots" } else { "" },
+                    bytes / GIB,
+                    MAX_REPLICA_BUFFER / GIB
+                ),
+            ));
+        }
+        self.total_records += records_of(p) as u64;
+        if self.total_records > MAX_PLAN_RECORDS {
+            return Err(self.pos.invalid(
+                "seeds",
+                format!(
+                    "the plan records more than 1e8 pressures in all (replicas x pressures; {} replicas of {} pressures so far): split it into several sweeps",
+                    self.replicas.len() + 1,
+                    records_of(p)
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
