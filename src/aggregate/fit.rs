@@ -386,6 +386,8 @@ impl ValidFitSpec {
         (Some((exceed + 1) as f64 / (nb + 1) as f64), nb)
     }
 
+    /// The rows of every model at cut `a`: the fits, their information criteria, bootstrap
+    /// intervals and goodness of fit, and each model's comparison with its partner.
     fn fit_at(
         &self,
         a: f64,
@@ -408,52 +410,7 @@ impl ValidFitSpec {
         clusters.sort_unstable();
         clusters.dedup();
         let n = tx.len();
-        let blank = |m: Model, status: FitStatus| {
-            let names = m.0.param_names();
-            let vs = match m.0.comparison() {
-                Comparison::Vuong(p) | Comparison::Nested(p) => p,
-            };
-            TailFitsRow {
-                f_min: a,
-                f_min_rule: rule,
-                model: Cat::from(m.name()),
-                n_tail: n as i64,
-                n_replicas: clusters.len() as i64,
-                p1_name: Cat::from(names[0]),
-                p1: None,
-                p1_se: None,
-                p1_lo: None,
-                p1_hi: None,
-                p2_name: names.get(1).copied().map(Cat::from),
-                p2: None,
-                p2_se: None,
-                p2_lo: None,
-                p2_hi: None,
-                loglik: None,
-                aic: None,
-                bic: None,
-                d_aic: None,
-                d_bic: None,
-                ks_d: None,
-                gof_p: None,
-                n_boot: 0,
-                vs_model: Cat::from(vs),
-                vuong_r: None,
-                vuong_r_norm: None,
-                vuong_p: None,
-                vuong_norm_lo: None,
-                vuong_norm_hi: None,
-                nested_lr_p: None,
-                verdict: None,
-                cluster_verdict: None,
-                rep_llr_favour: None,
-                rep_llr_n: None,
-                rep_p1_mean: None,
-                rep_p1_sd: None,
-                rep_n: 0,
-                status,
-            }
-        };
+        let blank = |m: Model, status: FitStatus| blank_row(a, rule, n, clusters.len(), m, status);
         if n < s.min_tail {
             return MODELS
                 .iter()
@@ -489,58 +446,8 @@ impl ValidFitSpec {
         for (i, f) in fits.iter().enumerate() {
             let m = f.model;
             let (d, (gof_p, n_boot)) = gofs[i];
-            let (vlo, vhi) = interval(&boot.vuong[i]);
-            let (mut vr, mut vn, mut vp, mut nlr) = (None, None, None, None);
-            let (mut cluster_verdict, mut llr_favour, mut llr_n) = (None, None, None);
-            let verdict = match m.0.comparison() {
-                Comparison::Vuong(partner) => {
-                    let g = &fits[model_index(partner)];
-                    // each replica's own log-likelihood ratio under the pooled fits
-                    let signs: Vec<bool> = by_cluster
-                        .iter()
-                        .filter(|v| v.len() >= 10)
-                        .map(|v| vuong(f, g, v).0)
-                        .filter(|r| r.is_finite())
-                        .map(|r| r > 0.0)
-                        .collect();
-                    llr_n = Some(signs.len() as i64);
-                    llr_favour = Some(signs.iter().filter(|&&s| s).count() as i64);
-                    cluster_verdict = match (vlo, vhi) {
-                        (Some(lo), Some(_)) if lo > 0.0 => Some(m.name()),
-                        (Some(_), Some(hi)) if hi < 0.0 => Some(partner),
-                        (Some(_), Some(_)) => Some(INCONCLUSIVE),
-                        _ => None,
-                    };
-                    let (r, z, p) = vuong(f, g, &tx);
-                    (vr, vn, vp) = (finite(r), finite(z), finite(p));
-                    match (vn, vp) {
-                        (Some(_), Some(p)) if p >= 0.05 => INCONCLUSIVE,
-                        (Some(z), Some(_)) if z > 0.0 => m.name(),
-                        (Some(_), Some(_)) => partner,
-                        _ => "",
-                    }
-                }
-                Comparison::Nested(small) => {
-                    let p = nested_lr_p(f, &fits[model_index(small)]);
-                    nlr = Some(p);
-                    if p < 0.05 { m.name() } else { small }
-                }
-            };
-            // per-replica fits of the first parameter (replicas with at least 10 tail samples)
-            let reps: Vec<f64> = by_cluster
-                .iter()
-                .filter(|v| v.len() >= 10)
-                .map(|v| fit_model(m, a, v).theta[0])
-                .filter(|x| x.is_finite())
-                .collect();
-            let (rm, rsd) = if reps.len() >= 2 {
-                let mean = reps.iter().sum::<f64>() / reps.len() as f64;
-                let var =
-                    reps.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (reps.len() - 1) as f64;
-                (Some(mean), Some(var.sqrt()))
-            } else {
-                (reps.first().copied(), None)
-            };
+            let c = compare(f, &fits, &by_cluster, &tx, interval(&boot.vuong[i]));
+            let (rep_p1_mean, rep_p1_sd, rep_n) = replica_spread(m, a, &by_cluster);
             let two = m.k() == 2;
             let (p1_lo, p1_hi) = interval(&boot.params[i][0]);
             let (p2_lo, p2_hi) = if two {
@@ -565,23 +472,169 @@ impl ValidFitSpec {
                 ks_d: finite(d),
                 gof_p,
                 n_boot: n_boot as i64,
-                vuong_r: vr,
-                vuong_r_norm: vn,
-                vuong_p: vp,
-                vuong_norm_lo: vlo,
-                vuong_norm_hi: vhi,
-                nested_lr_p: nlr,
-                verdict: (!verdict.is_empty()).then(|| Cat::from(verdict)),
-                cluster_verdict: cluster_verdict.map(Cat::from),
-                rep_llr_favour: llr_favour,
-                rep_llr_n: llr_n,
-                rep_p1_mean: rm,
-                rep_p1_sd: rsd,
-                rep_n: reps.len() as i64,
+                vuong_r: c.vuong_r,
+                vuong_r_norm: c.vuong_r_norm,
+                vuong_p: c.vuong_p,
+                vuong_norm_lo: c.interval.0,
+                vuong_norm_hi: c.interval.1,
+                nested_lr_p: c.nested_lr_p,
+                verdict: (!c.verdict.is_empty()).then(|| Cat::from(c.verdict)),
+                cluster_verdict: c.cluster_verdict.map(Cat::from),
+                rep_llr_favour: c.llr_favour,
+                rep_llr_n: c.llr_n,
+                rep_p1_mean,
+                rep_p1_sd,
+                rep_n: rep_n as i64,
                 ..blank(m, f.status)
             });
         }
         rows
+    }
+}
+
+/// A row of model `m` at cut `a` with no fitted values (fewer tail samples than the minimum,
+/// or the base of a fitted row).
+fn blank_row(
+    a: f64,
+    rule: CutRule,
+    n: usize,
+    n_clusters: usize,
+    m: Model,
+    status: FitStatus,
+) -> TailFitsRow {
+    let names = m.0.param_names();
+    let vs = match m.0.comparison() {
+        Comparison::Vuong(p) | Comparison::Nested(p) => p,
+    };
+    TailFitsRow {
+        f_min: a,
+        f_min_rule: rule,
+        model: Cat::from(m.name()),
+        n_tail: n as i64,
+        n_replicas: n_clusters as i64,
+        p1_name: Cat::from(names[0]),
+        p1: None,
+        p1_se: None,
+        p1_lo: None,
+        p1_hi: None,
+        p2_name: names.get(1).copied().map(Cat::from),
+        p2: None,
+        p2_se: None,
+        p2_lo: None,
+        p2_hi: None,
+        loglik: None,
+        aic: None,
+        bic: None,
+        d_aic: None,
+        d_bic: None,
+        ks_d: None,
+        gof_p: None,
+        n_boot: 0,
+        vs_model: Cat::from(vs),
+        vuong_r: None,
+        vuong_r_norm: None,
+        vuong_p: None,
+        vuong_norm_lo: None,
+        vuong_norm_hi: None,
+        nested_lr_p: None,
+        verdict: None,
+        cluster_verdict: None,
+        rep_llr_favour: None,
+        rep_llr_n: None,
+        rep_p1_mean: None,
+        rep_p1_sd: None,
+        rep_n: 0,
+        status,
+    }
+}
+
+/// A model's comparison with its partner (FITS.md): Vuong's test pooled and by replica
+/// clusters with each replica's own sign, or the nested likelihood-ratio test.
+struct Compared {
+    vuong_r: Option<f64>,
+    vuong_r_norm: Option<f64>,
+    vuong_p: Option<f64>,
+    /// The cluster-bootstrap interval of the normalised statistic.
+    interval: (Option<f64>, Option<f64>),
+    nested_lr_p: Option<f64>,
+    /// The pooled verdict ("" where there is none).
+    verdict: &'static str,
+    cluster_verdict: Option<&'static str>,
+    llr_favour: Option<i64>,
+    llr_n: Option<i64>,
+}
+
+fn compare(
+    f: &Fitted,
+    fits: &[Fitted],
+    by_cluster: &[Vec<f64>],
+    tx: &[f64],
+    (vlo, vhi): (Option<f64>, Option<f64>),
+) -> Compared {
+    let m = f.model;
+    let mut c = Compared {
+        vuong_r: None,
+        vuong_r_norm: None,
+        vuong_p: None,
+        interval: (vlo, vhi),
+        nested_lr_p: None,
+        verdict: "",
+        cluster_verdict: None,
+        llr_favour: None,
+        llr_n: None,
+    };
+    match m.0.comparison() {
+        Comparison::Vuong(partner) => {
+            let g = &fits[model_index(partner)];
+            // each replica's own log-likelihood ratio under the pooled fits
+            let signs: Vec<bool> = by_cluster
+                .iter()
+                .filter(|v| v.len() >= 10)
+                .map(|v| vuong(f, g, v).0)
+                .filter(|r| r.is_finite())
+                .map(|r| r > 0.0)
+                .collect();
+            c.llr_n = Some(signs.len() as i64);
+            c.llr_favour = Some(signs.iter().filter(|&&s| s).count() as i64);
+            c.cluster_verdict = match (vlo, vhi) {
+                (Some(lo), Some(_)) if lo > 0.0 => Some(m.name()),
+                (Some(_), Some(hi)) if hi < 0.0 => Some(partner),
+                (Some(_), Some(_)) => Some(INCONCLUSIVE),
+                _ => None,
+            };
+            let (r, z, p) = vuong(f, g, tx);
+            (c.vuong_r, c.vuong_r_norm, c.vuong_p) = (finite(r), finite(z), finite(p));
+            c.verdict = match (c.vuong_r_norm, c.vuong_p) {
+                (Some(_), Some(p)) if p >= 0.05 => INCONCLUSIVE,
+                (Some(z), Some(_)) if z > 0.0 => m.name(),
+                (Some(_), Some(_)) => partner,
+                _ => "",
+            };
+        }
+        Comparison::Nested(small) => {
+            let p = nested_lr_p(f, &fits[model_index(small)]);
+            c.nested_lr_p = Some(p);
+            c.verdict = if p < 0.05 { m.name() } else { small };
+        }
+    }
+    c
+}
+
+/// The mean and standard deviation over replicas (those with at least 10 tail samples) of
+/// their own fits of the first parameter, and how many there are.
+fn replica_spread(m: Model, a: f64, by_cluster: &[Vec<f64>]) -> (Option<f64>, Option<f64>, usize) {
+    let reps: Vec<f64> = by_cluster
+        .iter()
+        .filter(|v| v.len() >= 10)
+        .map(|v| fit_model(m, a, v).theta[0])
+        .filter(|x| x.is_finite())
+        .collect();
+    if reps.len() >= 2 {
+        let mean = reps.iter().sum::<f64>() / reps.len() as f64;
+        let var = reps.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (reps.len() - 1) as f64;
+        (Some(mean), Some(var.sqrt()), reps.len())
+    } else {
+        (reps.first().copied(), None, reps.len())
     }
 }
 
