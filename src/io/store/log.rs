@@ -197,60 +197,80 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
     };
     names.sort();
     for (name, p) in names {
-        if own_temp(&name).is_some() {
-            continue;
+        read_record(out, &name, p, &mut log, &mut all)?;
+    }
+    published_without_record(out, &mut log, &mut all);
+    resolve_merges(out, &mut log, all);
+    Ok(log)
+}
+
+/// One file of `_commits/`: a valid record into `all`, a damaged one rebuilt from its data
+/// files (or reported), anything else foreign.
+fn read_record(
+    out: &Path,
+    name: &str,
+    p: PathBuf,
+    log: &mut Log,
+    all: &mut BTreeMap<String, Commit>,
+) -> Result<(), IoError> {
+    if own_temp(&name).is_some() {
+        return Ok(());
+    }
+    let Some(stem) = name.strip_suffix(".json").filter(|s| valid_stem(s)) else {
+        log.foreign.push(p);
+        return Ok(());
+    };
+    let bytes = fs::read(&p).map_err(rerr(&p))?;
+    let parsed = match seal::unseal(&bytes) {
+        Ok(b) => {
+            serde_json::from_slice::<Commit>(b).map_err(|e| format!("it does not decode ({e})"))
         }
-        let Some(stem) = name.strip_suffix(".json").filter(|s| valid_stem(s)) else {
-            log.foreign.push(p);
-            continue;
-        };
-        let bytes = fs::read(&p).map_err(rerr(&p))?;
-        let parsed = match seal::unseal(&bytes) {
-            Ok(b) => {
-                serde_json::from_slice::<Commit>(b).map_err(|e| format!("it does not decode ({e})"))
-            }
-            // a record without a checksum (or whose checksum key was hit) is read as it is,
-            // reported and sealed again by the next writer
-            Err(seal::SealError::Unsealed) => serde_json::from_slice::<Commit>(&bytes)
-                .map_err(|e| format!("{} ({e})", seal::SealError::Unsealed))
-                .inspect(|_| {
+        // a record without a checksum (or whose checksum key was hit) is read as it is,
+        // reported and sealed again by the next writer
+        Err(seal::SealError::Unsealed) => serde_json::from_slice::<Commit>(&bytes)
+            .map_err(|e| format!("{} ({e})", seal::SealError::Unsealed))
+            .inspect(|_| {
+                log.rewrite.insert(stem.to_string());
+                log.damage
+                    .push((p.clone(), seal::SealError::Unsealed.to_string(), true));
+            }),
+        Err(e) => Err(e.to_string()),
+    };
+    let checked = parsed.and_then(|c| {
+        if c.stem != stem {
+            Err(format!("it names commit {}", c.stem))
+        } else if !c.names_valid() {
+            Err("it holds names or counts the store never writes".into())
+        } else {
+            Ok(c)
+        }
+    });
+    match checked {
+        Ok(c) => {
+            all.insert(stem.to_string(), c);
+        }
+        Err(why) => {
+            log.rewrite.remove(stem);
+            match rebuild(out, stem, false) {
+                Some(c) => {
+                    log.damage.push((p, why, true));
                     log.rewrite.insert(stem.to_string());
-                    log.damage
-                        .push((p.clone(), seal::SealError::Unsealed.to_string(), true));
-                }),
-            Err(e) => Err(e.to_string()),
-        };
-        let checked = parsed.and_then(|c| {
-            if c.stem != stem {
-                Err(format!("it names commit {}", c.stem))
-            } else if !c.names_valid() {
-                Err("it holds names or counts the store never writes".into())
-            } else {
-                Ok(c)
-            }
-        });
-        match checked {
-            Ok(c) => {
-                all.insert(stem.to_string(), c);
-            }
-            Err(why) => {
-                log.rewrite.remove(stem);
-                match rebuild(out, stem, false) {
-                    Some(c) => {
-                        log.damage.push((p, why, true));
-                        log.rewrite.insert(stem.to_string());
-                        all.insert(stem.to_string(), c);
-                    }
-                    None => log.damage.push((
-                        p,
-                        format!("{why}; no data file carries it: its replicas are pending"),
-                        false,
-                    )),
+                    all.insert(stem.to_string(), c);
                 }
+                None => log.damage.push((
+                    p,
+                    format!("{why}; no data file carries it: its replicas are pending"),
+                    false,
+                )),
             }
         }
     }
-    // published files whose record is gone: a published file was committed
+    Ok(())
+}
+
+/// Published files whose record is gone: a published file was committed, so its record is
+/// rebuilt from the file's own metadata.
+fn published_without_record(out: &Path, log: &mut Log, all: &mut BTreeMap<String, Commit>) {
     for t in DataTable::ALL {
         let Ok(rd) = fs::read_dir(data_dir(out, t.name())) else {
             continue;
@@ -275,7 +295,11 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
             }
         }
     }
-    // merges: complete ones replace what they supersede, incomplete ones count for nothing
+}
+
+/// Merges: complete ones replace what they supersede, incomplete ones count for nothing; the
+/// records sorted into live, superseded and unfinished commits.
+fn resolve_merges(out: &Path, log: &mut Log, all: BTreeMap<String, Commit>) {
     let mut parts: BTreeMap<String, (usize, BTreeSet<usize>)> = BTreeMap::new();
     for c in all.values() {
         if let Some(m) = &c.merge {
@@ -317,7 +341,6 @@ pub fn read_log(out: &Path) -> Result<Log, IoError> {
             log.commits.insert(stem, c);
         }
     }
-    Ok(log)
 }
 
 /// Every live commit of `out`, sorted by stem.

@@ -111,7 +111,9 @@ pub struct StoreState {
     pub temporaries: usize,
 }
 
-/// Reads the state of every replica of `plan` in `out` (never modifies anything).
+/// Reads the state of every replica of `plan` in `out` (never modifies anything): the commit
+/// log and its damage, every committed replica against its files, the staged replicas, then
+/// files no commit lists and temporaries.
 pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoError> {
     for d in super::layout_dirs(out) {
         check_dir(&d)?;
@@ -142,49 +144,10 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
     }
     let mut owner: BTreeMap<String, String> = BTreeMap::new();
     for c in log.commits.values() {
-        let mut bad: BTreeMap<String, (PathBuf, String)> = BTreeMap::new();
-        for (t, f) in &c.files {
-            let p = locate(out, c, t);
+        for t in c.files.keys() {
             listed.insert(data_dir(out, t).join(part_name(&c.stem)));
-            if c.unknown.contains(t) {
-                for r in &c.replicas {
-                    bad.entry(r.replica_id.clone()).or_insert((
-                        p.clone(),
-                        "its file and its commit record are both lost".into(),
-                    ));
-                }
-                continue;
-            }
-            let problem = match fs::metadata(&p) {
-                Err(_) => Some("missing".to_string()),
-                // another size: damaged, or rewritten with the same values (then intact)
-                Ok(m) if m.len() != f.bytes => verify_commit_file(&p, c, t, false)
-                    .err()
-                    .map(|e| format!("{} bytes, {} recorded: {e}", m.len(), f.bytes)),
-                Ok(_) if verify == Verify::Full => verify_commit_file(&p, c, t, true).err(),
-                Ok(_) => None,
-            };
-            if let Some(reason) = problem {
-                let hit = reason
-                    .split_once("replica ")
-                    .and_then(|(_, r)| r.split(':').next())
-                    .filter(|id| c.replicas.iter().any(|r| r.replica_id == *id));
-                match hit {
-                    Some(id) => {
-                        bad.entry(id.to_string()).or_insert((p.clone(), reason));
-                    }
-                    None => {
-                        // a file-level fault damages every replica with rows in it
-                        for r in &c.replicas {
-                            if r.rows.get(t).copied().unwrap_or(0) > 0 || f.rows == 0 {
-                                bad.entry(r.replica_id.clone())
-                                    .or_insert((p.clone(), reason.clone()));
-                            }
-                        }
-                    }
-                }
-            }
         }
+        let bad = damaged_in(out, c, verify);
         if !bad.is_empty() {
             st.damaged_commits.insert(c.stem.clone());
         }
@@ -195,86 +158,162 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
         {
             st.unfinished += 1;
         }
-        for r in &c.replicas {
-            if let Some(first) = owner.get(&r.replica_id) {
-                if first != &c.stem {
-                    st.duplicates.push((r.replica_id.clone(), c.stem.clone()));
-                }
-                continue;
-            }
-            owner.insert(r.replica_id.clone(), c.stem.clone());
-            if !wanted.contains(r.replica_id.as_str()) {
-                st.orphans += 1;
-                continue;
-            }
-            let s = match bad.get(&r.replica_id) {
-                Some((file, reason)) => ReplicaState::Damaged {
-                    file: file.clone(),
-                    reason: reason.clone(),
-                },
-                None => ReplicaState::Committed {
-                    stem: c.stem.clone(),
-                    status: r.status.clone(),
-                    stop: r.stop.clone(),
-                },
-            };
-            st.replicas.insert(r.replica_id.clone(), s);
-        }
+        committed(&mut st, c, &bad, &wanted, &mut owner);
     }
     st.commits = log.commits;
     for id in staged_ids(out) {
-        if st
-            .replicas
-            .get(&id)
-            .is_some_and(|s| matches!(s, ReplicaState::Committed { .. }))
-        {
+        staged(out, &mut st, id, &wanted, verify);
+    }
+    unlisted(out, &listed, &mut st);
+    for j in &plan.replicas {
+        st.replicas
+            .entry(j.id.clone())
+            .or_insert(ReplicaState::Pending);
+    }
+    Ok(st)
+}
+
+/// The damaged replicas of a commit, with the file and the reason: its files checked against
+/// the record (sizes; with `Verify::Full` the content too). A fault that names a replica
+/// damages that one; a file-level fault every replica with rows in the file.
+fn damaged_in(out: &Path, c: &Commit, verify: Verify) -> BTreeMap<String, (PathBuf, String)> {
+    let mut bad: BTreeMap<String, (PathBuf, String)> = BTreeMap::new();
+    for (t, f) in &c.files {
+        let p = locate(out, c, t);
+        if c.unknown.contains(t) {
+            for r in &c.replicas {
+                bad.entry(r.replica_id.clone()).or_insert((
+                    p.clone(),
+                    "its file and its commit record are both lost".into(),
+                ));
+            }
             continue;
         }
-        if !wanted.contains(id.as_str()) {
-            st.orphans += 1;
-            continue;
-        }
-        match staged_record(out, &id) {
-            Ok((rec, damage)) => {
-                if let Some((file, reason)) = damage {
-                    st.metadata.push(MetaDamage {
-                        file,
-                        reason,
-                        repairable: true,
-                    });
+        let problem = match fs::metadata(&p) {
+            Err(_) => Some("missing".to_string()),
+            // another size: damaged, or rewritten with the same values (then intact)
+            Ok(m) if m.len() != f.bytes => verify_commit_file(&p, c, t, false)
+                .err()
+                .map(|e| format!("{} bytes, {} recorded: {e}", m.len(), f.bytes)),
+            Ok(_) if verify == Verify::Full => verify_commit_file(&p, c, t, true).err(),
+            Ok(_) => None,
+        };
+        if let Some(reason) = problem {
+            let hit = reason
+                .split_once("replica ")
+                .and_then(|(_, r)| r.split(':').next())
+                .filter(|id| c.replicas.iter().any(|r| r.replica_id == *id));
+            match hit {
+                Some(id) => {
+                    bad.entry(id.to_string()).or_insert((p.clone(), reason));
                 }
-                match check_staged_files(out, &rec, verify == Verify::Full) {
-                    // a damaged committed copy and an intact staged one: the staged one holds it
-                    Ok(()) => {
-                        st.replicas.insert(
-                            id,
-                            ReplicaState::Staged {
-                                status: rec.status,
-                                stop: rec.stop,
-                            },
-                        );
-                    }
-                    Err((file, reason)) => {
-                        st.replicas
-                            .entry(id)
-                            .or_insert(ReplicaState::Damaged { file, reason });
+                None => {
+                    // a file-level fault damages every replica with rows in it
+                    for r in &c.replicas {
+                        if r.rows.get(t).copied().unwrap_or(0) > 0 || f.rows == 0 {
+                            bad.entry(r.replica_id.clone())
+                                .or_insert((p.clone(), reason.clone()));
+                        }
                     }
                 }
             }
-            Err((file, reason)) => {
-                if file.exists() {
-                    st.metadata.push(MetaDamage {
-                        file: file.clone(),
-                        reason: reason.clone(),
-                        repairable: false,
-                    });
+        }
+    }
+    bad
+}
+
+/// The replicas of commit `c` into the state: the first commit to hold a replica owns it.
+fn committed(
+    st: &mut StoreState,
+    c: &Commit,
+    bad: &BTreeMap<String, (PathBuf, String)>,
+    wanted: &BTreeSet<&str>,
+    owner: &mut BTreeMap<String, String>,
+) {
+    for r in &c.replicas {
+        if let Some(first) = owner.get(&r.replica_id) {
+            if first != &c.stem {
+                st.duplicates.push((r.replica_id.clone(), c.stem.clone()));
+            }
+            continue;
+        }
+        owner.insert(r.replica_id.clone(), c.stem.clone());
+        if !wanted.contains(r.replica_id.as_str()) {
+            st.orphans += 1;
+            continue;
+        }
+        let s = match bad.get(&r.replica_id) {
+            Some((file, reason)) => ReplicaState::Damaged {
+                file: file.clone(),
+                reason: reason.clone(),
+            },
+            None => ReplicaState::Committed {
+                stem: c.stem.clone(),
+                status: r.status.clone(),
+                stop: r.stop.clone(),
+            },
+        };
+        st.replicas.insert(r.replica_id.clone(), s);
+    }
+}
+
+/// A staged replica into the state (a committed copy that is intact wins).
+fn staged(out: &Path, st: &mut StoreState, id: String, wanted: &BTreeSet<&str>, verify: Verify) {
+    if st
+        .replicas
+        .get(&id)
+        .is_some_and(|s| matches!(s, ReplicaState::Committed { .. }))
+    {
+        return;
+    }
+    if !wanted.contains(id.as_str()) {
+        st.orphans += 1;
+        return;
+    }
+    match staged_record(out, &id) {
+        Ok((rec, damage)) => {
+            if let Some((file, reason)) = damage {
+                st.metadata.push(MetaDamage {
+                    file,
+                    reason,
+                    repairable: true,
+                });
+            }
+            match check_staged_files(out, &rec, verify == Verify::Full) {
+                // a damaged committed copy and an intact staged one: the staged one holds it
+                Ok(()) => {
+                    st.replicas.insert(
+                        id,
+                        ReplicaState::Staged {
+                            status: rec.status,
+                            stop: rec.stop,
+                        },
+                    );
+                }
+                Err((file, reason)) => {
                     st.replicas
                         .entry(id)
                         .or_insert(ReplicaState::Damaged { file, reason });
                 }
             }
         }
+        Err((file, reason)) => {
+            if file.exists() {
+                st.metadata.push(MetaDamage {
+                    file: file.clone(),
+                    reason: reason.clone(),
+                    repairable: false,
+                });
+                st.replicas
+                    .entry(id)
+                    .or_insert(ReplicaState::Damaged { file, reason });
+            }
+        }
     }
+}
+
+/// Files under `data/` that no commit lists (foreign) and the store's own temporaries.
+fn unlisted(out: &Path, listed: &BTreeSet<PathBuf>, st: &mut StoreState) {
     for t in DataTable::ALL {
         let dir = data_dir(out, t.name());
         if let Ok(rd) = fs::read_dir(&dir) {
@@ -294,12 +333,6 @@ pub fn scan(out: &Path, plan: &Plan, verify: Verify) -> Result<StoreState, IoErr
             .filter(|f| own_temp(&f.file_name().to_string_lossy()).is_some())
             .count();
     }
-    for j in &plan.replicas {
-        st.replicas
-            .entry(j.id.clone())
-            .or_insert(ReplicaState::Pending);
-    }
-    Ok(st)
 }
 
 /// Decodes one compacted file and checks every replica's rows against its commit: row counts,
