@@ -36,6 +36,53 @@ fn dataset(tag: &str) -> PathBuf {
     common::run_sweep(SWEEP, "report", tag)
 }
 
+/// A dataset fitted at other cuts than the default: the report's summary and verdict table
+/// and the P(f) figures quote the dataset's own cut (its `agg` provenance), with its rows.
+#[test]
+fn the_report_and_figures_quote_the_cut_the_dataset_was_fitted_at() {
+    let dir = dataset("cuts");
+    let mut opts = common::quick_aggregate(2);
+    opts.fit.cuts = vec![0.5, 1.5];
+    aggregate(&dir, &opts).unwrap();
+    report(&dir).unwrap();
+    let text = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(
+        text.contains("Contact-force tails f/&lt;f&gt; &ge; 0.5,"),
+        "the summary does not quote the smallest cut"
+    );
+    assert!(text.contains("<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 0.5,"));
+    assert!(!text.contains("&ge; 1,"), "the default cut is quoted");
+    // the verdict table has rows (fits at 0.5 exist), not the empty table of a missing cut
+    let table = text.split("id=\"verdicts\"").nth(1).unwrap();
+    assert!(table.matches("<tr><td>").count() >= 2, "no verdict rows");
+    let files = softgrain::plot::charts::plot_dataset(
+        &dir,
+        &softgrain::plot::charts::PlotOptions {
+            out_dir: Some(dir.join("plots")),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let pf = files
+        .iter()
+        .find(|f| {
+            let n = f.file_name().unwrap().to_string_lossy();
+            n.starts_with("pf_") && n != "pf_z.svg" && n.ends_with(".svg")
+        })
+        .expect("a P(f) figure");
+    let svg = std::fs::read_to_string(pf).unwrap();
+    assert!(
+        svg.contains("fits at f/&lt;f&gt; &gt;= 0.5;"),
+        "{} does not quote the cut",
+        pf.display()
+    );
+    assert!(
+        !svg.contains("&gt;= 1;"),
+        "{} quotes the default cut",
+        pf.display()
+    );
+}
+
 /// The parse errors of the WHATWG HTML parser.
 fn html_errors(text: &str) -> Vec<String> {
     use html5ever::tendril::TendrilSink;

@@ -18,6 +18,9 @@ pub mod tables;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+/// The Parquet key-value metadata key of every file's provenance.
+pub const PROVENANCE_KEY: &str = "softgrain.provenance";
+
 /// The provenance of a file softgrain writes: `engine` and `engine_version` with the fields of
 /// `what` (an object: what the file is of and how it was made). Every Parquet file carries one
 /// under the key `softgrain.provenance`.

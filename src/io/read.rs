@@ -194,6 +194,12 @@ impl AggFile {
             .collect()
     }
 
+    /// What the file says of itself (its `softgrain.provenance` metadata), where it is JSON.
+    pub fn provenance(&self) -> Option<serde_json::Value> {
+        let text = file_metadata(&self.path, super::PROVENANCE_KEY).ok()??;
+        serde_json::from_str(&text).ok()
+    }
+
     /// The columns of `T` (the table's own, or [`super::agg_schema::FitGroups`] of a force
     /// table).
     pub fn read<T: Table>(&self) -> Result<T, IoError> {

@@ -286,7 +286,7 @@ pub fn encode(
     provenance: &str,
     path_for_errors: &Path,
 ) -> Result<Vec<u8>, IoError> {
-    let props = parquet_props(3, vec![("softgrain.provenance", provenance)], None);
+    let props = parquet_props(3, vec![(super::PROVENANCE_KEY, provenance)], None);
     let perr = |e: parquet::errors::ParquetError| IoError::Parquet {
         path: path_for_errors.to_path_buf(),
         message: e.to_string(),

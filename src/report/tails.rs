@@ -3,8 +3,8 @@
 //! point. Both read `agg/tail_fits` through its typed columns, the headline rows only.
 
 use super::{ReportError, esc};
-use crate::aggregate::HEADLINE_F_MIN;
 use crate::aggregate::fit::{FitStatus, INCONCLUSIVE, Model, gof_p_text};
+use crate::aggregate::{HEADLINE_F_MIN, cuts_of, headline_cut};
 use crate::io::agg_schema::{AggTable, BinKind, CutRule, FitGroups, Normalisation, TailFits};
 use crate::io::read::AggFile;
 use crate::sweep::{Plan, ReplicaJob};
@@ -18,6 +18,8 @@ struct Fits<'a> {
     job: Vec<Option<&'a ReplicaJob>>,
     g: FitGroups,
     t: TailFits,
+    /// The cut the report quotes (the dataset's own, [`crate::aggregate::headline_cut`]).
+    cut: f64,
 }
 
 impl<'a> Fits<'a> {
@@ -35,16 +37,17 @@ impl<'a> Fits<'a> {
             pt,
             g: f.read()?,
             t: f.read()?,
+            cut: headline_cut(&cuts_of(&f)).unwrap_or(HEADLINE_F_MIN),
         }))
     }
 
-    /// A headline row: P*l0 bins, forces over the packing's mean, the fixed cut f/<f> >= 1 (the
+    /// A headline row: P*l0 bins, forces over the packing's mean, the quoted fixed cut (the
     /// cut the verdict table and the summary report).
     fn headline(&self, i: usize) -> bool {
         self.g.bin_kind[i] == BinKind::Pressure
             && self.g.normalisation[i] == Normalisation::Mean
             && self.t.f_min_rule[i] == CutRule::Fixed
-            && (self.t.f_min[i] - HEADLINE_F_MIN).abs() < 1e-12
+            && (self.t.f_min[i] - self.cut).abs() < 1e-12
     }
 
     fn is(&self, i: usize, m: Model) -> bool {
@@ -111,10 +114,18 @@ pub(super) fn summary(
         }
     }
     if groups.is_empty() {
-        h.push_str("<p>No tail fits at f/&lt;f&gt; &ge; 1 over P*l0 bins.</p>\n</section>\n");
+        let _ = writeln!(
+            h,
+            "<p>No tail fits at f/&lt;f&gt; &ge; {} over P*l0 bins.</p>\n</section>",
+            f.cut
+        );
         return Ok(());
     }
-    h.push_str("<p>Contact-force tails f/&lt;f&gt; &ge; 1, exp against halfnorm, per grid point by replica clusters: a point prefers a tail when the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0 (replicas, not contacts, are independent). <em>Replicas</em> counts the replicas whose own log-likelihood ratio favours the preferred tail. The pooled test takes every contact as independent and is shown for comparison only.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail (replica clusters)</th><th>points agreeing</th><th>replicas</th><th>pooled test (contacts as independent)</th></tr>\n");
+    let _ = write!(
+        h,
+        "<p>Contact-force tails f/&lt;f&gt; &ge; {}, exp against halfnorm, per grid point by replica clusters: a point prefers a tail when the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0 (replicas, not contacts, are independent). <em>Replicas</em> counts the replicas whose own log-likelihood ratio favours the preferred tail. The pooled test takes every contact as independent and is shown for comparison only.</p>\n<table>\n<tr><th>friction</th><th>P*l0 bin</th><th>grid points</th><th>preferred tail (replica clusters)</th><th>points agreeing</th><th>replicas</th><th>pooled test (contacts as independent)</th></tr>\n",
+        f.cut
+    );
     for ((fr, _), rows) in &groups {
         summary_row(h, &f, fr, rows);
     }
@@ -203,13 +214,17 @@ fn summary_row(h: &mut String, f: &Fits, fr: &str, rows: &[usize]) {
     );
 }
 
-/// The tail-fit verdicts per grid point and pressure bin at the headline cut.
+/// The tail-fit verdicts per grid point and pressure bin at the quoted cut.
 pub(super) fn verdicts(h: &mut String, dir: &Path, plan: &Plan) -> Result<(), ReportError> {
     let Some(f) = Fits::read(dir, plan)? else {
         return Ok(());
     };
     let (g, t) = (&f.g, &f.t);
-    h.push_str("<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; 1, per grid point and P*l0 bin: the better of exp and halfnorm by replica clusters (the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0; z &lt; 0 favours halfnorm), the replicas whose own log-likelihood ratio favours exp, the pooled statistic and its verdict (every contact taken as independent: for comparison only), the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>95% cluster interval of z</th><th>verdict</th><th>replicas for exp</th><th>pooled z</th><th>pooled verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n");
+    let _ = write!(
+        h,
+        "<h2 id=\"verdicts\">Tail-fit verdicts</h2>\n<p>f/&lt;f&gt; &ge; {}, per grid point and P*l0 bin: the better of exp and halfnorm by replica clusters (the 95% interval of Vuong's statistic, bootstrapped over whole replicas, excludes 0; z &lt; 0 favours halfnorm), the replicas whose own log-likelihood ratio favours exp, the pooled statistic and its verdict (every contact taken as independent: for comparison only), the exp fit's goodness-of-fit p, and cexp's beta. <em>inconclusive</em> where the data do not decide.</p>\n<table>\n<tr><th>point</th><th>friction</th><th>E</th><th>P*l0 bin</th><th>tail contacts</th><th>exp vs</th><th>95% cluster interval of z</th><th>verdict</th><th>replicas for exp</th><th>pooled z</th><th>pooled verdict</th><th>exp GoF p</th><th>cexp beta</th><th>status</th></tr>\n",
+        f.cut
+    );
     let mut rows: Vec<usize> = (0..f.pt.len())
         .filter(|&i| f.headline(i) && f.is(i, Model::EXP))
         .collect();

@@ -181,7 +181,7 @@ pub fn locate(out: &Path, c: &Commit, table: &str) -> PathBuf {
 pub(super) fn zstd_props(provenance: &str, core: &str, sorted_rows: usize) -> WriterProperties {
     crate::io::tables::parquet_props(
         1,
-        vec![("softgrain.provenance", provenance), (COMMIT_KEY, core)],
+        vec![(crate::io::PROVENANCE_KEY, provenance), (COMMIT_KEY, core)],
         Some(sorted_rows.clamp(1, ROW_GROUP_ROWS)),
     )
 }

@@ -2,8 +2,8 @@
 //! the verdicts), `ccdf_<point>`, and `pf_z` (P(f/<f>) at several Z, one panel per grid point).
 
 use super::{Grid, GridPoint, required};
-use crate::aggregate::HEADLINE_F_MIN;
 use crate::aggregate::fit::{FitStatus, Model, logpdf};
+use crate::aggregate::{HEADLINE_F_MIN, cuts_of, headline_cut};
 use crate::io::agg_schema::{
     AggTable, BinKind, CutRule, FitGroups, ForceHist, HistScale, Normalisation, TailFits,
 };
@@ -19,6 +19,8 @@ struct Forces {
     tpt: Vec<usize>,
     tg: FitGroups,
     t: TailFits,
+    /// The cut the figures quote (the dataset's own, [`crate::aggregate::headline_cut`]).
+    cut: f64,
 }
 
 /// What one force group contributes to a figure: its measured P(f) and fitted tails, its CCDF,
@@ -47,11 +49,12 @@ impl Forces {
             tpt: t.points()?,
             tg: t.read()?,
             t: t.read()?,
+            cut: headline_cut(&cuts_of(&t)).unwrap_or(HEADLINE_F_MIN),
         })
     }
 
-    /// The fit row of (point, kind, bin, model) at the headline cut, forces over their
-    /// packing's mean.
+    /// The fit row of (point, kind, bin, model) at the quoted cut, forces over their packing's
+    /// mean.
     fn fit_row(&self, id: usize, kind: BinKind, b: i32, m: Model) -> Option<usize> {
         let (g, t) = (&self.tg, &self.t);
         (0..self.tpt.len()).find(|&i| {
@@ -61,7 +64,7 @@ impl Forces {
                 && g.bin_index[i] == b
                 && t.model[i].as_str() == m.name()
                 && t.f_min_rule[i] == CutRule::Fixed
-                && (t.f_min[i] - HEADLINE_F_MIN).abs() < 1e-12
+                && (t.f_min[i] - self.cut).abs() < 1e-12
         })
     }
 
@@ -132,7 +135,7 @@ impl Forces {
             mark: Mark::Line(Dash::Solid),
             color: k,
         };
-        let xmax = rows.iter().map(|&i| h.x_hi[i]).fold(1.0, f64::max);
+        let xmax = rows.iter().map(|&i| h.x_hi[i]).fold(self.cut, f64::max);
         let mut note = format!("{bl}, {} contacts:", n_all as i64);
         for (m, dash) in [(Model::EXP, Dash::Dashed), (Model::HALFNORM, Dash::Dotted)] {
             let Some(r) = self.fit_row(id, kind, b, m) else {
@@ -144,7 +147,7 @@ impl Forces {
             }
             series.push(Series {
                 label: if legend_fits {
-                    format!("{bl}: {} fit above f/<f> = 1", m.name())
+                    format!("{bl}: {} fit above f/<f> = {}", m.name(), self.cut)
                 } else {
                     String::new()
                 },
@@ -170,8 +173,8 @@ impl Forces {
         let frac = t.n_tail[r] as f64 / n_all;
         let theta = [t.p1[r].unwrap_or(f64::NAN), t.p2[r].unwrap_or(f64::NAN)];
         (0..=60)
-            .map(|s| 1.0 + (xmax - 1.0) * s as f64 / 60.0)
-            .map(|x| (x, frac * logpdf(m, 1.0, theta, x).exp()))
+            .map(|s| self.cut + (xmax - self.cut) * s as f64 / 60.0)
+            .map(|x| (x, frac * logpdf(m, self.cut, theta, x).exp()))
             .collect()
     }
 
@@ -245,9 +248,10 @@ fn pressure_figures(
         pf,
     )
     .with_notes(
-        std::iter::once(
-            "fits at f/<f> >= 1; verdict by replica clusters: the 95% interval of Vuong's z bootstrapped over replicas (z < 0 favours halfnorm); the pooled z takes contacts as independent; bars: Poisson one-sigma intervals of the bin counts".to_string(),
-        )
+        std::iter::once(format!(
+            "fits at f/<f> >= {}; verdict by replica clusters: the 95% interval of Vuong's z bootstrapped over replicas (z < 0 favours halfnorm); the pooled z takes contacts as independent; bars: Poisson one-sigma intervals of the bin counts",
+            f.cut
+        ))
         .chain(notes)
         .collect(),
     )
@@ -322,7 +326,11 @@ fn z_figure(f: &Forces, grid: &Grid, out: &Path, o: &Output) -> Result<Vec<PathB
     for (m, dash) in [(Model::EXP, Dash::Dashed), (Model::HALFNORM, Dash::Dotted)] {
         let last = panels.len() - 1;
         panels[last].series.push(Series {
-            label: format!("{} fit above f/<f> = 1 (colour of its Z bin)", m.name()),
+            label: format!(
+                "{} fit above f/<f> = {} (colour of its Z bin)",
+                m.name(),
+                f.cut
+            ),
             xy: vec![(f64::NAN, f64::NAN)],
             err: None,
             mark: Mark::Line(dash),
@@ -336,7 +344,7 @@ fn z_figure(f: &Forces, grid: &Grid, out: &Path, o: &Output) -> Result<Vec<PathB
         panels,
         cols,
         notes: vec![
-            "Z bins with an ok exp fit at f/<f> >= 1; parameters and verdicts: agg/tail_fits (bin_kind z)".into(),
+            format!("Z bins with an ok exp fit at f/<f> >= {}; parameters and verdicts: agg/tail_fits (bin_kind z)", f.cut),
         ],
     }
     .save(
