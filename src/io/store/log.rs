@@ -213,7 +213,7 @@ fn read_record(
     log: &mut Log,
     all: &mut BTreeMap<String, Commit>,
 ) -> Result<(), IoError> {
-    if own_temp(&name).is_some() {
+    if own_temp(name).is_some() {
         return Ok(());
     }
     let Some(stem) = name.strip_suffix(".json").filter(|s| valid_stem(s)) else {
