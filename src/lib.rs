@@ -28,15 +28,16 @@
 //! 1. [`relax`]: FIRE 2.0 and damped Verlet; [`StopReason`] as data.
 //! 1. [`observables`]: wall forces, areas, porosity, contacts, Z, energies.
 //! 1. [`protocol`]: inflation (quasi-static, finite or ramped), compression and shear;
-//!    [`run_replica`].
+//!    [`run_replica`] (phases: state, inflate, moduli, record).
 //! 1. [`spec`]: TOML input with positions.
 //! 1. [`sweep`]: sweep files, the plan of replicas, ids and seeds.
 //! 1. [`io`]: the dataset: tables, schema, the crash-safe store, readers.
-//! 1. [`runner`]: a plan into a dataset, replicas in parallel.
+//! 1. [`runner`]: a plan into a dataset, replicas in parallel (phases: select, schedule,
+//!    execute; one replica; compact).
 //! 1. [`aggregate`]: P(f) histograms, tail fits, curves, moduli, areas (`agg/`); `fit`.
 //! 1. [`plot`]: figures and pictures of a dataset.
 //! 1. [`accuracy`]: the relaxers' accuracy against their cost.
-//! 1. [`report`]: the morning report, `report.html`.
+//! 1. [`report`]: the morning report, `report.html` (its tail-fit sections, its HTML).
 //! 1. [`results`]: aggregate, plots and report after a run, resumably.
 //! 1. [`cli`]: the command line (`main.rs` only calls it).
 //! <!-- /layers -->

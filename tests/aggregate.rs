@@ -12,21 +12,16 @@ use softgrain::runner::{Progress, RunOptions, run_plan};
 use softgrain::sweep::Plan;
 use std::path::Path;
 
-const SWEEP: &str = r#"
-name = "agg"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "agg"
 seed = 11
-seeds = 3
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 10.0, 20.0, 30.0]
-compress = 0.02
-[axes]
-friction = ["high", "zero"]
-"#;
+seeds = 3"#,
+        "p_l0 = [0.0, 10.0, 20.0, 30.0]\ncompress = 0.02",
+        "",
+    )
+}
 
 fn opts() -> AggregateOptions {
     AggregateOptions {
@@ -42,7 +37,7 @@ fn opts() -> AggregateOptions {
 }
 
 fn run(out: &Path, shard: Option<(usize, usize)>) {
-    let plan = Plan::from_str(SWEEP, Path::new("agg.toml")).unwrap();
+    let plan = Plan::from_str(&sweep_text(), Path::new("agg.toml")).unwrap();
     let mut o = RunOptions::new(out);
     o.shard = shard;
     o.progress = Progress::Quiet;
@@ -267,7 +262,7 @@ fn check_tables(dir: &Path) {
 #[test]
 fn no_data_is_an_error_and_a_failed_aggregate_keeps_the_old_agg() {
     let d = common::tmp_dir("agg", "empty");
-    let plan = Plan::from_str(SWEEP, Path::new("agg.toml")).unwrap();
+    let plan = Plan::from_str(&sweep_text(), Path::new("agg.toml")).unwrap();
     std::fs::create_dir_all(&d).unwrap();
     softgrain::io::dataset::write_plan(&d, &plan, "test").unwrap();
     let e = aggregate(&d, &opts()).unwrap_err().to_string();

@@ -198,32 +198,23 @@ pub fn check_figures(dir: &Path) -> usize {
     files.len()
 }
 
-const SWEEP: &str = r#"
-name = "figs"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "figs"
 seed = 4
-seeds = 2
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = { start = 0.0, stop = 60.0, step = 5.0 }
-compress = 0.02
-shear = 0.01
-[axes]
-friction = ["high", "zero"]
-[record]
-snapshots_every = 4
-snapshot_seeds = 1
-"#;
+seeds = 2"#,
+        "p_l0 = { start = 0.0, stop = 60.0, step = 5.0 }\ncompress = 0.02\nshear = 0.01",
+        "[record]\nsnapshots_every = 4\nsnapshot_seeds = 1",
+    )
+}
 
 /// A small sweep with many pressure bins: every plot's texts inside the canvas, legends
 /// distinct, also at a size given on the command line (the multi-panel figures take it too).
 #[test]
 fn every_text_of_every_plot_is_inside_its_figure() {
     use softgrain::aggregate::aggregate;
-    let dir = common::run_sweep(SWEEP, "figures", "texts");
+    let dir = common::run_sweep(&sweep_text(), "figures", "texts");
     let opts = common::quick_aggregate(6);
     aggregate(&dir, &opts).unwrap();
     for (tag, size) in [("default", None), ("small", Some((640u32, 420u32)))] {

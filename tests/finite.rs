@@ -204,28 +204,23 @@ fn the_budget_goes_with_mode_finite_only() {
 /// Three grid points per friction: quasi-static with an accidental `relax.max_steps` too small
 /// to converge, finite relaxation with the same number of steps as its budget, and quasi-static
 /// relaxed.
-const SWEEP: &str = r#"
-name = "finite"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "finite"
 seed = 3
-seeds = 2
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 5.0, 10.0, 15.0, 20.0, 25.0]
-[relax]
+seeds = 2"#,
+        "p_l0 = [0.0, 5.0, 10.0, 15.0, 20.0, 25.0]",
+        r#"[relax]
 method = "damped"
 [[zip]]
 mode = ["quasistatic", "finite", "quasistatic"]
 budget = ["none", 150, "none"]
 max_steps = [150, 1000000, 1000000]
-[axes]
-friction = ["high", "zero"]
 [record]
-onset = [0.05, 0.5]
-"#;
+onset = [0.05, 0.5]"#,
+    )
+}
 
 fn opts(include_unconverged: bool) -> AggregateOptions {
     AggregateOptions {
@@ -243,8 +238,8 @@ fn opts(include_unconverged: bool) -> AggregateOptions {
 
 #[test]
 fn aggregate_keeps_budget_records_counts_max_steps_and_reports_residuals_and_onsets() {
-    let dir = common::run_sweep(SWEEP, "finite", "agg");
-    let plan = Plan::from_str(SWEEP, Path::new("finite.toml")).unwrap();
+    let dir = common::run_sweep(&sweep_text(), "finite", "agg");
+    let plan = Plan::from_str(&sweep_text(), Path::new("finite.toml")).unwrap();
     // what the steps and replicas tables say, per replica
     let ds = Dataset::open(&dir, Verify::Quick).unwrap();
     let mut max_steps_records = 0u64;

@@ -16,23 +16,19 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-const SWEEP: &str = r#"
-name = "fitq"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "fitq"
 seed = 5
-seeds = 3
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 10.0, 20.0, 30.0]
-[axes]
-friction = ["high", "zero"]
-"#;
+seeds = 3"#,
+        "p_l0 = [0.0, 10.0, 20.0, 30.0]",
+        "",
+    )
+}
 
 fn run(out: &Path, shard: Option<(usize, usize)>) {
-    let plan = Plan::from_str(SWEEP, Path::new("fitq.toml")).unwrap();
+    let plan = Plan::from_str(&sweep_text(), Path::new("fitq.toml")).unwrap();
     let mut o = RunOptions::new(out);
     o.shard = shard;
     o.progress = Progress::Quiet;

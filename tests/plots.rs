@@ -11,24 +11,16 @@ use softgrain::plot::figure::Output;
 use softgrain::plot::render::{Scales, Shade, draw_frame, load_frames, movie, pick, render};
 use std::path::{Path, PathBuf};
 
-const SWEEP: &str = r#"
-name = "pics"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "pics"
 seed = 2
-seeds = 2
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 10.0, 20.0, 30.0]
-compress = 0.02
-[axes]
-friction = ["high", "zero"]
-[record]
-snapshots_every = 1
-snapshot_seeds = 1
-"#;
+seeds = 2"#,
+        "p_l0 = [0.0, 10.0, 20.0, 30.0]\ncompress = 0.02",
+        "[record]\nsnapshots_every = 1\nsnapshot_seeds = 1",
+    )
+}
 
 fn dataset(text: &str, tag: &str) -> PathBuf {
     common::run_sweep(text, "plots", tag)
@@ -91,7 +83,7 @@ fn check_svg(p: &Path) {
 
 #[test]
 fn render_movie_and_plots_of_a_small_sweep() {
-    let dir = dataset(SWEEP, "ok");
+    let dir = dataset(&sweep_text(), "ok");
     let (id, label, frames) = load_frames(&dir, None).unwrap();
     assert_eq!(
         frames.len(),
@@ -235,7 +227,7 @@ fn render_movie_and_plots_of_a_small_sweep() {
 #[test]
 fn missing_snapshots_give_a_clear_error() {
     let dir = dataset(
-        &SWEEP
+        &sweep_text()
             .replace("snapshots_every = 1\nsnapshot_seeds = 1\n", "")
             .replace("[record]\n", ""),
         "nosnap",
@@ -264,7 +256,7 @@ fn missing_snapshots_give_a_clear_error() {
 /// same colour-bar ticks, although the frames' own largest forces differ.
 #[test]
 fn movie_frames_share_their_scales() {
-    let dir = dataset(SWEEP, "scales");
+    let dir = dataset(&sweep_text(), "scales");
     let (_, label, frames) = load_frames(&dir, None).unwrap();
     let all = Scales::of(&frames);
     let own: Vec<Scales> = frames

@@ -12,28 +12,20 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const SWEEP: &str = r#"
-name = "morning"
+/// The sweep of these tests.
+fn sweep_text() -> String {
+    common::small_sweep(
+        r#"name = "morning"
 description = "A small sweep for the report test"
 seed = 5
-seeds = 2
-[scene]
-n_membranes = 9
-n_points = 16
-box = 7.5
-eps_l0 = 300.0
-[protocol]
-p_l0 = [0.0, 10.0, 20.0, 30.0]
-compress = 0.02
-[axes]
-friction = ["high", "zero"]
-[record]
-snapshots_every = 1
-snapshot_seeds = 1
-"#;
+seeds = 2"#,
+        "p_l0 = [0.0, 10.0, 20.0, 30.0]\ncompress = 0.02",
+        "[record]\nsnapshots_every = 1\nsnapshot_seeds = 1",
+    )
+}
 
 fn dataset(tag: &str) -> PathBuf {
-    common::run_sweep(SWEEP, "report", tag)
+    common::run_sweep(&sweep_text(), "report", tag)
 }
 
 /// A dataset fitted at other cuts than the default: the report's summary and verdict table

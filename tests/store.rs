@@ -506,38 +506,23 @@ fn kill_9_mid_run_loses_only_replicas_in_flight() {
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP.replace("seeds = 3", "seeds = 24")).unwrap();
     let out = dir.join("out");
-    let bin = env!("CARGO_BIN_EXE_softgrain");
-    let mut child = Command::new(bin)
-        .args([
-            "run",
-            sweep.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(["--threads", "2", "--quiet", "--data-only"])
-        .spawn()
-        .unwrap();
+    let mut child = common::spawn_run(&sweep, &out, 2);
     // kill once some replicas are staged
-    let t0 = std::time::Instant::now();
-    loop {
-        let n = std::fs::read_dir(out.join("_staging"))
+    common::wait_until(300, || {
+        std::fs::read_dir(out.join("_staging"))
             .map(|rd| {
                 rd.filter_map(Result::ok)
                     .filter(|e| e.file_name().to_string_lossy().ends_with(".done.json"))
                     .count()
             })
-            .unwrap_or(0);
-        if n >= 2 || t0.elapsed().as_secs() > 300 {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(2));
-    }
+            .unwrap_or(0)
+            >= 2
+    });
     assert!(
         child.try_wait().unwrap().is_none(),
         "the run ended before it could be killed"
     );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    common::kill(child);
     let s = status(&out, Verify::Full).unwrap();
     assert!(s.damaged.is_empty(), "{:?}", s.damaged);
     assert!(s.done + s.failed >= 2, "{s:?}");

@@ -438,30 +438,14 @@ fn locks_go_with_their_process_and_garbage_is_no_lock() {
     let sweep = dir.join("tiny.toml");
     std::fs::write(&sweep, SWEEP.replace("seeds = 2", "seeds = 40")).unwrap();
     let o = dir.join("out");
-    let mut child = Command::new(bin())
-        .args([
-            "run",
-            sweep.to_str().unwrap(),
-            "--out",
-            o.to_str().unwrap(),
-            "--threads",
-            "1",
-            "--quiet",
-            "--data-only",
-        ])
-        .spawn()
-        .unwrap();
-    let t0 = std::time::Instant::now();
-    while store::live_writers(&o).is_empty() && t0.elapsed().as_secs() < 120 {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    let child = common::spawn_run(&sweep, &o, 1);
+    common::wait_until(120, || !store::live_writers(&o).is_empty());
     let p = Plan::from_file(&sweep).unwrap();
     assert!(
         Lock::acquire(&o, &p, (0, 1)).is_err(),
         "a live writer's lock held"
     );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    common::kill(child);
     let _l = Lock::acquire(&o, &p, (0, 1)).expect("released by the kernel");
     for d in [out, dir] {
         let _ = std::fs::remove_dir_all(d);

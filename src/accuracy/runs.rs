@@ -20,6 +20,19 @@ pub(super) struct Outcome {
 }
 
 impl Outcome {
+    /// A run that gave no record: why, and the seconds it took.
+    fn failed(stop: String, wall_s: f64) -> Outcome {
+        Outcome {
+            last: None,
+            stop,
+            unconverged: 0,
+            point_steps: 0,
+            evals: 0,
+            pressures: 0,
+            wall_s,
+        }
+    }
+
     pub(super) fn evals_per_pressure(&self) -> f64 {
         if self.pressures == 0 {
             f64::NAN
@@ -50,15 +63,7 @@ pub(super) fn simulate_from(
             wall_s,
             last: Some(rec),
         },
-        Err(e) => Outcome {
-            last: None,
-            stop: e.to_string(),
-            unconverged: 0,
-            point_steps: 0,
-            evals: 0,
-            pressures: 0,
-            wall_s,
-        },
+        Err(e) => Outcome::failed(e.to_string(), wall_s),
     }
 }
 
@@ -104,15 +109,7 @@ pub(super) fn simulate(scene: &SceneParams, proto: &ProtocolParams, rp: &RelaxPa
             pressures,
             wall_s,
         },
-        Err(e) => Outcome {
-            last: None,
-            stop: e.to_string(),
-            unconverged: 0,
-            point_steps: 0,
-            evals: 0,
-            pressures: 0,
-            wall_s,
-        },
+        Err(e) => Outcome::failed(e.to_string(), wall_s),
     }
 }
 
@@ -144,14 +141,9 @@ pub(super) fn run(
     }
     match start {
         Some(start) => simulate_from(&sc, &job.relax, start, p_last),
-        None => Outcome {
-            last: None,
-            stop: "no shared start (the reference run failed before the last pressure)".into(),
-            unconverged: 0,
-            point_steps: 0,
-            evals: 0,
-            pressures: 0,
-            wall_s: 0.0,
-        },
+        None => Outcome::failed(
+            "no shared start (the reference run failed before the last pressure)".into(),
+            0.0,
+        ),
     }
 }

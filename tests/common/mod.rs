@@ -169,3 +169,50 @@ pub fn new_dir(file: &str, tag: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// The small sweep of the analysis tests: 9 membranes of 16 points at E = 300 in a box of 7.5,
+/// both frictions as the axis. `head` holds the top-level keys (`name`, `seed`, `seeds`, ...),
+/// `protocol` the body of `[protocol]`, `tail` any TOML after `[axes]` (`[record]`, `[relax]`,
+/// `[[zip]]`).
+pub fn small_sweep(head: &str, protocol: &str, tail: &str) -> String {
+    format!(
+        "{head}\n[scene]\nn_membranes = 9\nn_points = 16\nbox = 7.5\neps_l0 = 300.0\n[protocol]\n{protocol}\n[axes]\nfriction = [\"high\", \"zero\"]\n{tail}\n"
+    )
+}
+
+/// A `softgrain run` of the sweep file `sweep` into `out` in a child process (`--quiet
+/// --data-only`, `threads` workers), for tests that kill it.
+pub fn spawn_run(
+    sweep: &std::path::Path,
+    out: &std::path::Path,
+    threads: usize,
+) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_softgrain"))
+        .args([
+            "run",
+            sweep.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--threads", &threads.to_string(), "--quiet", "--data-only"])
+        .spawn()
+        .unwrap()
+}
+
+/// Polls `cond` every 2 ms until it holds or `limit_s` seconds pass; returns whether it held.
+pub fn wait_until(limit_s: u64, mut cond: impl FnMut() -> bool) -> bool {
+    let t0 = std::time::Instant::now();
+    while !cond() {
+        if t0.elapsed().as_secs() > limit_s {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    true
+}
+
+/// SIGKILL to a child, reaped.
+pub fn kill(mut child: std::process::Child) {
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
