@@ -316,35 +316,26 @@ impl Fold<'_> {
         .to_string();
         let agg = opts.out.clone().unwrap_or_else(|| dir.join("agg"));
         let staged = StagedDir::new(&agg)?;
-        let concat = |f: fn(&PointTables) -> &arrow_array::RecordBatch| {
+        let concat = |t: AggTable| {
             let e = self.tables(usize::MAX, BTreeMap::new());
-            let parts: Vec<&arrow_array::RecordBatch> = done.values().map(f).collect();
-            arrow_select::concat::concat_batches(&f(&e).schema(), parts)
+            let parts: Vec<&arrow_array::RecordBatch> = done.values().map(|p| p.batch(t)).collect();
+            arrow_select::concat::concat_batches(&e.batch(t).schema(), parts)
                 .expect("every grid point's table has the same schema")
         };
         let mut sums = crate::io::dataset::AggSums {
             files: BTreeMap::new(),
         };
-        let mut write = |t: AggTable, b: arrow_array::RecordBatch| -> Result<(), IoError> {
+        for t in AggTable::ALL {
             let p = agg.join(t.path(dir).file_name().expect("a file name"));
             let name = p.file_name().expect("a file name");
-            let tmp = staged.path().join(name);
-            let bytes = encode(&b, &prov, &p)?;
-            write_atomic(&tmp, &bytes)?;
+            let bytes = encode(&concat(t), &prov, &p)?;
+            write_atomic(&staged.path().join(name), &bytes)?;
             sums.files.insert(
                 name.to_string_lossy().to_string(),
                 (bytes.len() as u64, crate::io::store::hash::sha256(&bytes)),
             );
             report.files.push(p);
-            Ok(())
-        };
-        write(AggTable::Curves, concat(|t| &t.curves))?;
-        write(AggTable::ForceHist, concat(|t| &t.hist))?;
-        write(AggTable::TailFits, concat(|t| &t.fits))?;
-        write(AggTable::AreaDist, concat(|t| &t.area_dist))?;
-        write(AggTable::AreaHist, concat(|t| &t.area_hist))?;
-        write(AggTable::BulkModulus, concat(|t| &t.bulk))?;
-        write(AggTable::Onset, concat(|t| &t.onset))?;
+        }
         write_atomic(
             &staged.path().join(crate::io::dataset::AGG_CHECKSUMS),
             &crate::io::store::seal::seal_json(&sums),

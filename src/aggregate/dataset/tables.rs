@@ -2,6 +2,7 @@
 //! histograms and tail fits per group, areas, moduli and onsets.
 
 use super::*;
+use crate::io::agg_schema::AggTable;
 use crate::aggregate::fit::{ValidFitSpec, gaussian_fit};
 use crate::io::agg_schema::{
     AreaDist, AreaDistRow, AreaHist, AreaHistRow, BulkModulus, BulkModulusRow, Curves, CurvesRow,
@@ -154,6 +155,21 @@ pub(super) struct PointTables {
     pub(super) area_hist: arrow_array::RecordBatch,
     pub(super) bulk: arrow_array::RecordBatch,
     pub(super) onset: arrow_array::RecordBatch,
+}
+
+impl PointTables {
+    /// This grid point's rows of aggregate table `t`.
+    pub(super) fn batch(&self, t: AggTable) -> &arrow_array::RecordBatch {
+        match t {
+            AggTable::Curves => &self.curves,
+            AggTable::ForceHist => &self.hist,
+            AggTable::TailFits => &self.fits,
+            AggTable::AreaDist => &self.area_dist,
+            AggTable::AreaHist => &self.area_hist,
+            AggTable::BulkModulus => &self.bulk,
+            AggTable::Onset => &self.onset,
+        }
+    }
 }
 
 /// Folds the contributions of one grid point's replicas (in plan order) and computes its rows.
