@@ -1,5 +1,6 @@
 //! Free-energy predictions of MODEL.md section 7 (the paper's analytic side), with the paper's
-//! approximate forms and, where possible, the exact discrete forms beside them.
+//! approximate forms and, where possible, the exact discrete forms beside them. Closed forms
+//! only: nothing here simulates or reads data.
 //!
 //! Notation: `E = eps*l0`, n points per membrane, `P` the pressure, `l` the pressure length
 //! (`l0` under law `l0`, the current spring length `2 r sin(pi/n)` under law `area`).

@@ -1,6 +1,7 @@
 //! The command line: [`args`] declares the flags of every subcommand (clap), [`commands`]
 //! turns them into validated library options, calls the library and prints. Errors go up as
-//! `anyhow` with context and are printed by `main` with `{:#}`.
+//! `anyhow` with context and are printed by `main` with `{:#}`. Nothing here computes a result or
+//! writes a dataset file: every number comes from the library.
 
 pub mod args;
 pub mod commands;

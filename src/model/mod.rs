@@ -5,7 +5,8 @@
 //! is the struct-of-arrays
 //! hot state: positions, velocities and forces of all `N*n` points, membranes stored contiguously
 //! (membrane `k` owns points `k*n .. (k+1)*n`, counter-clockwise). [`placement`] builds the seeded
-//! initial state.
+//! initial state. It holds state, not forces or protocols: those are [`crate::forces`] and
+//! [`crate::protocol`], which use it.
 
 pub mod placement;
 

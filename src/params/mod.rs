@@ -1,6 +1,7 @@
 //! What a replica simulates, as validated plain data: [`SceneParams`] (physics, MODEL.md
 //! sections 1-4), [`ProtocolParams`] (section 5) and [`RelaxParams`] (numerics), together a
-//! [`Scenario`].
+//! [`Scenario`]. Plain data and its validation only: no physics runs here, and nothing here
+//! reads files (that is [`crate::spec`]).
 //!
 //! Every user-facing key of these structs is declared once, in [`registry`]: its name, section,
 //! type, allowed range or values, unit, one-line meaning and how it maps onto the struct field.

@@ -1,6 +1,8 @@
 //! Pictures: packings with their force-chain network ([`render`]), inflation movies, and the
 //! standard plots of a dataset ([`charts`]). Every figure is written as SVG and PNG through
 //! plotters; PNG text is rendered with an embedded DejaVu Sans (no system font or library).
+//! The standard plots read `agg/` (through its typed tables) and the plan, and compute no
+//! statistic of their own: every number a chart shows is in `agg/`.
 
 pub mod charts;
 pub mod figure;

@@ -4,6 +4,8 @@
 //!   `[record]`), parsed with positions.
 //! * [`plan`]: validation and expansion into a sorted list of [`ReplicaJob`]s with content ids.
 //! * [`seed`]: replica seeds and ids as pure functions of canonical parameters.
+//!
+//! A plan is data: expanding one never simulates, and never touches a dataset directory.
 
 pub mod plan;
 pub mod seed;
