@@ -2,8 +2,8 @@
 //! histograms and tail fits per group, areas, moduli and onsets.
 
 use super::*;
-use crate::io::agg_schema::AggTable;
 use crate::aggregate::fit::{ValidFitSpec, gaussian_fit};
+use crate::io::agg_schema::AggTable;
 use crate::io::agg_schema::{
     AreaDist, AreaDistRow, AreaHist, AreaHistRow, BulkModulus, BulkModulusRow, Curves, CurvesRow,
     FitGroups, FitGroupsRow, ForceHist, ForceHistRow, Onset, OnsetRow, TailFits, TailFitsRow,
